@@ -1,0 +1,36 @@
+"""robosmc — robust tracking control of robot manipulators.
+
+Reproduces *Design of Super Twisting Integral Sliding Mode Control for Industrial Robot
+Manipulator* exactly (as fixed by SPEC.md) and fast.
+
+>>> import robosmc
+>>> scenario = robosmc.paper_scenario(controller="stismc", q0=(1.0, 1.5))
+>>> scenario.controller.name, scenario.sim.t_final
+('stismc', 20.0)
+"""
+
+from robosmc import metrics
+from robosmc.config import Scenario, load_scenario, with_overrides
+from robosmc.errors import ConfigError, RobosmcError, SimulationDiverged
+from robosmc.experiments.paper import paper_scenario
+from robosmc.robots import RobotModel, TwoLinkArm, TwoLinkParams
+from robosmc.sim import SimResult, simulate
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "ConfigError",
+    "RobosmcError",
+    "RobotModel",
+    "Scenario",
+    "SimResult",
+    "SimulationDiverged",
+    "TwoLinkArm",
+    "TwoLinkParams",
+    "__version__",
+    "load_scenario",
+    "metrics",
+    "paper_scenario",
+    "simulate",
+    "with_overrides",
+]

@@ -1,0 +1,51 @@
+"""One source for the maths: the glue between the readable path and the compiled path.
+
+Every model term, law and reference in robosmc is a plain Python function decorated with
+:func:`jitable`. Called from Python it *is* that plain function (the readable path); called
+from a function compiled with :func:`compile_kernel` numba compiles the very same source
+into the kernel (the fast path). Nothing is written twice.
+
+Kernels follow one convention: inputs first, preallocated output arrays last, no allocation
+inside the per-step work, so that the compiled loop runs at near-C speed.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import TypeVar
+
+from numba import njit
+from numba.extending import register_jitable
+
+F = TypeVar("F", bound=Callable)
+
+
+def jitable(func: F) -> F:
+    """Mark ``func`` as callable both from Python and from compiled kernels.
+
+    Parameters
+    ----------
+    func : callable
+        A function written in the numba-compatible subset of Python (scalars, ``math``,
+        indexing into numpy arrays).
+
+    Returns
+    -------
+    callable
+        ``func`` itself, registered with numba so that compiled kernels compile it in
+        (LLVM inlines the small kernels).
+    """
+    return register_jitable(func)
+
+
+def compile_kernel(func: F) -> F:
+    """Compile ``func`` with numba (``nopython``, ``cache=True``, no runtime).
+
+    Kernels take every buffer as an argument and allocate nothing, so they are compiled
+    without numba's runtime (``_nrt=False``): no atomic reference counting of array views
+    in the per-step loop, which otherwise costs a third of its time.
+
+    The returned dispatcher keeps the plain function as ``.py_func``: that is the readable
+    reference path, and tests hold the two together.
+    """
+    return njit(cache=True, nogil=True, _nrt=False)(func)

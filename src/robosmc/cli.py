@@ -1,0 +1,95 @@
+"""``robosmc`` command line: thin wrappers around the functions the tests import.
+
+Every command validates its input before it writes anything; a bad input prints one line
+``robosmc: error: …`` naming the field and exits with code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from robosmc.errors import RobosmcError
+
+EXIT_USAGE = 2
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # one line, exit 2, like every other bad input
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
+
+
+def _cmd_paper(args: argparse.Namespace) -> int:
+    from robosmc.experiments.paper_run import run_paper
+
+    run_paper(
+        args.out,
+        t_final=args.t_final,
+        refine=not args.no_refine,
+        progress=not args.quiet,
+    )
+    return 0
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from robosmc.experiments.single import run_scenario_file
+
+    run_scenario_file(args.scenario, args.out, progress=not args.quiet)
+    return 0
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from robosmc.bench import main as bench_main
+
+    return bench_main(args)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of the ``robosmc`` command."""
+    parser = _Parser(prog="robosmc", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    p = sub.add_parser("paper", help="reproduce the paper's experiment (Table 2, Figs 2-9)")
+    p.add_argument("--out", type=Path, default=Path("robosmc-paper"), help="output folder")
+    p.add_argument("--t-final", type=float, default=20.0, help="horizon [s] (paper: 20)")
+    p.add_argument("--no-refine", action="store_true", help="skip the dt = 1e-5 check")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+    p.set_defaults(func=_cmd_paper)
+
+    p = sub.add_parser("run", help="run one scenario TOML file")
+    p.add_argument("scenario", type=Path, help="scenario file (.toml)")
+    p.add_argument("--out", type=Path, required=True, help="output folder")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+    p.set_defaults(func=_cmd_run)
+
+    p = sub.add_parser("bench", help="measure speed against a baseline in the same run")
+    p.add_argument("--t-final", type=float, default=20.0, help="horizon of each run [s]")
+    p.add_argument(
+        "--reference-t-final",
+        type=float,
+        default=None,
+        help="horizon of the plain-Python reference loop [s] (default: same as --t-final)",
+    )
+    p.add_argument("--repeat", type=int, default=5, help="timed repetitions (best is kept)")
+    p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    p.set_defaults(func=_cmd_bench)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``robosmc`` console script."""
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except RobosmcError as exc:
+        print(f"robosmc: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("robosmc: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

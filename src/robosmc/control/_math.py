@@ -1,0 +1,60 @@
+"""Elementwise helpers shared by the laws (SPEC §3 conventions).
+
+``sig(x)^a = |x|^a sign(x)``; ``sat(y) = clip(y, -1, 1)``; ``x / ‖x‖^p`` is 0 at x = 0.
+"""
+
+from __future__ import annotations
+
+import math
+
+from robosmc._jit import jitable
+
+
+@jitable
+def abs_pow(x, a):
+    """``x^a`` for x >= 0, with exact fast paths for the exponents the laws use."""
+    if a == 0.5:
+        return math.sqrt(x)
+    if a == 1.5:
+        return x * math.sqrt(x)
+    if a == 1.0:
+        return x
+    return x**a
+
+
+@jitable
+def sig_pow(x, a):
+    """``|x|^a sign(x)`` for a scalar x (0 at x = 0 for every a > 0)."""
+    if x > 0.0:
+        return abs_pow(x, a)
+    if x < 0.0:
+        return -abs_pow(-x, a)
+    return 0.0
+
+
+@jitable
+def sat(y):
+    """``clip(y, -1, 1)`` for a scalar y."""
+    if y > 1.0:
+        return 1.0
+    if y < -1.0:
+        return -1.0
+    return y
+
+
+@jitable
+def norm2(x):
+    """Euclidean norm of a vector."""
+    acc = 0.0
+    for i in range(x.shape[0]):
+        acc += x[i] * x[i]
+    return math.sqrt(acc)
+
+
+@jitable
+def inv_norm_pow(x, p):
+    """``1 / ‖x‖^p``, taken as 0 at x = 0 so that ``x / ‖x‖^p`` is 0 there."""
+    nrm = norm2(x)
+    if nrm == 0.0:
+        return 0.0
+    return 1.0 / abs_pow(nrm, p)

@@ -1,0 +1,1 @@
+"""Runnable studies as data plus thin code: the paper's experiment."""

@@ -1,0 +1,87 @@
+"""Desired joint trajectories with analytic derivatives.
+
+Two families, both evaluated by one compiled kernel (:func:`reference_into`):
+
+* ``"exponential"``: ``q_ref_i(t) = c_i + Σ_j a_ij exp(λ_j t)`` — the paper's eq. 19 is
+  ``c = (1.25, 1.25)``, ``λ = (-1, -4)``, ``a = [[-7/5, 7/20], [1, -1/4]]``.
+* ``"sinusoid"``: ``q_ref_i(t) = c_i + Σ_j a_ij sin(ω_ij t + φ_ij)`` — smooth periodic
+  references for larger robots.
+
+A reference is described by an ``offset`` (size n) and a ``terms`` table (n, K, 3): for
+exponentials ``(a, λ, unused)``, for sinusoids ``(a, ω, φ)``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from robosmc._jit import jitable
+from robosmc.robots.base import Array
+
+REF_EXPONENTIAL = 0
+REF_SINUSOID = 1
+REFERENCE_KINDS = {"exponential": REF_EXPONENTIAL, "sinusoid": REF_SINUSOID}
+
+
+@jitable
+def reference_into(kind, offset, terms, t, q_ref, dq_ref, ddq_ref):
+    """Evaluate the reference at time ``t`` into ``q_ref``, ``dq_ref``, ``ddq_ref`` (size n)."""
+    n = offset.shape[0]
+    for i in range(n):
+        q = offset[i]
+        dq = 0.0
+        ddq = 0.0
+        for j in range(terms.shape[1]):
+            a = terms[i, j, 0]
+            rate = terms[i, j, 1]
+            if kind == REF_EXPONENTIAL:
+                x = a * math.exp(rate * t)
+                q += x
+                dq += rate * x
+                ddq += rate * rate * x
+            else:
+                phase = rate * t + terms[i, j, 2]
+                s = a * math.sin(phase)
+                q += s
+                dq += a * rate * math.cos(phase)
+                ddq -= rate * rate * s
+        q_ref[i] = q
+        dq_ref[i] = dq
+        ddq_ref[i] = ddq
+
+
+@dataclass(frozen=True)
+class Reference:
+    """A desired trajectory: ``kind``, ``offset`` (size n) and ``terms`` (n, K, 3)."""
+
+    kind: str
+    offset: Array
+    terms: Array
+
+    @property
+    def kind_id(self) -> int:
+        return REFERENCE_KINDS[self.kind]
+
+    @property
+    def n(self) -> int:
+        return int(self.offset.shape[0])
+
+    def __call__(self, t: float) -> tuple[Array, Array, Array]:
+        """Return ``(q_ref, dq_ref, ddq_ref)`` at time ``t`` [s]."""
+        q, dq, ddq = np.empty(self.n), np.empty(self.n), np.empty(self.n)
+        reference_into(self.kind_id, self.offset, self.terms, float(t), q, dq, ddq)
+        return q, dq, ddq
+
+
+def paper_reference() -> Reference:
+    """The paper's eq. 19: q_ref(0) = (0.2, 2.0), dq_ref(0) = 0, q_ref(∞) = (1.25, 1.25)."""
+    terms = np.array(
+        [
+            [[-7.0 / 5.0, -1.0, 0.0], [7.0 / 20.0, -4.0, 0.0]],
+            [[1.0, -1.0, 0.0], [-1.0 / 4.0, -4.0, 0.0]],
+        ]
+    )
+    return Reference("exponential", np.array([1.25, 1.25]), terms)
