@@ -14,7 +14,8 @@ from robosmc.config import Scenario, load_scenario, with_overrides
 from robosmc.errors import ConfigError, RobosmcError, SimulationDiverged
 from robosmc.experiments.paper import paper_scenario
 from robosmc.robots import RobotModel, TwoLinkArm, TwoLinkParams
-from robosmc.sim import SimResult, simulate
+from robosmc.sim.result import SimResult
+from robosmc.sim.simulate import simulate
 
 __version__ = "0.1.0"
 

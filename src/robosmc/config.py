@@ -256,7 +256,7 @@ def validate(s: Scenario) -> None:
 
 
 def _choice_message(value: Any, choices: tuple[str, ...]) -> str:
-    close = difflib.get_close_matches(str(value), choices, n=1)
+    close = difflib.get_close_matches(str(value), choices, n=1, cutoff=0.5)
     hint = f"; did you mean {close[0]!r}?" if close else ""
     return f"unknown value {value!r}, expected one of {', '.join(choices)}{hint}"
 
@@ -265,7 +265,7 @@ def _choice_message(value: Any, choices: tuple[str, ...]) -> str:
 
 
 def _unknown_key(path: str, key: str, valid: list[str]) -> ConfigError:
-    close = difflib.get_close_matches(key, valid, n=1)
+    close = difflib.get_close_matches(key, valid, n=1, cutoff=0.5)
     hint = f"; did you mean {close[0]!r}?" if close else ""
     where = f"{path}.{key}" if path else key
     return ConfigError(where, f"unknown key{hint} (valid: {', '.join(valid)})")

@@ -4,7 +4,7 @@ For the system ``ẋ = B (d + u)`` (eq. 5) the law (eq. 6) is
 
     u = B^-1 [ -k1 x/‖x‖^(1/2) - k2 x + v ],     v̇ = -k3 x/‖x‖ - k4 x,     v(0) = 0
 
-and once ``x`` has reached 0 in finite time, ``v = -d`` (eq. 9): the algorithm is both a
+and once ``x`` has reached 0 in finite time, ``v = -B d`` (eq. 9, ``-d`` for B = I): the algorithm is both a
 controller and a disturbance estimator, ``d_hat = -v``. The same kernel
 (:func:`supertwisting_into`) is the continuous part of the proposed ST-ISMC law, acting on
 its sliding variable.
@@ -56,11 +56,15 @@ class SuperTwistingRun:
     u: Array
     v: Array
     d: Array
+    B: Array
 
     @property
     def d_hat(self) -> Array:
-        """The disturbance estimate ``-v`` (eq. 9)."""
-        return -self.v
+        """The disturbance estimate ``-B^-1 v`` (eq. 9; ``-v`` for B = I).
+
+        In closed loop ``ẋ = B d - k1 x/‖x‖^(1/2) - k2 x + v``, so at x = 0, ``v = -B d``.
+        """
+        return -np.linalg.solve(self.B, self.v.T).T
 
 
 def simulate_supertwisting(
@@ -90,7 +94,7 @@ def simulate_supertwisting(
     Returns
     -------
     SuperTwistingRun
-        With ``d_hat = -v`` converging to ``d`` once ``x`` has reached 0.
+        With ``d_hat = -B^-1 v`` converging to ``d`` once ``x`` has reached 0.
 
     Examples
     --------
@@ -118,4 +122,4 @@ def simulate_supertwisting(
         xs[k], us[k], vs[k], ds[k] = x, u, v, dk
         x = x + dt * (B @ (dk + u))
         v = v + dt * dv
-    return SuperTwistingRun(t, xs, us, vs, ds)
+    return SuperTwistingRun(t, xs, us, vs, ds, B)

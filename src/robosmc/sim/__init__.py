@@ -1,6 +1,2 @@
-"""Simulation: the sampled-data loop, its driver and its result."""
-
-from robosmc.sim.result import SimResult
-from robosmc.sim.simulate import simulate
-
-__all__ = ["SimResult", "simulate"]
+"""Simulation: the sampled-data loop (:mod:`.loop`), its driver (:mod:`.simulate`) and the
+record of a run (:mod:`.result`). ``robosmc.simulate`` is :func:`.simulate.simulate`."""
