@@ -45,3 +45,11 @@ def test_estimate_error_only_for_the_proposed_law():
     m = metrics.summary(res)
     late = res.t >= 1.0
     np.testing.assert_allclose(m["d_hat_error_rms"], metrics.rms(res.d_hat[late] - res.d[late]))
+
+
+def test_loop_metrics_equal_the_record_metrics():
+    res = robosmc.simulate(robosmc.paper_scenario("stismc").replace(**{"sim.t_final": 1.5}))
+    m = metrics.summary(res)
+    assert set(m) == set(res.loop_metrics)
+    for key in m:
+        np.testing.assert_array_equal(m[key], res.loop_metrics[key])

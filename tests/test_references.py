@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from robosmc.disturbances import external_torque, measurement_noise, paper_disturbance_terms
+from robosmc.disturbances import external_torque, paper_disturbance_terms
 from robosmc.references import Reference, paper_reference
 
 
@@ -54,11 +54,29 @@ def test_paper_disturbance():
         np.testing.assert_allclose(external_torque(terms, t), expected, atol=1e-14)
 
 
-def test_measurement_noise_seeded_and_scaled():
-    a = measurement_noise(20_000, 2, 0.01, 0.1, seed=7)
-    b = measurement_noise(20_000, 2, 0.01, 0.1, seed=7)
-    c = measurement_noise(20_000, 2, 0.01, 0.1, seed=8)
+def test_noise_generator_seeded_reproducible_and_normal():
+    from robosmc.rng import gauss_pair, rng_state, uniform_next
+
+    def draws(seed, n=20_000):
+        st = rng_state(seed)
+        return np.array([gauss_pair(st) for _ in range(n)]).ravel()
+
+    a, b, c = draws(7), draws(7), draws(8)
     np.testing.assert_array_equal(a, b)
     assert not np.array_equal(a, c)
-    np.testing.assert_allclose(a.std(axis=0), [0.01, 0.01, 0.1, 0.1], rtol=0.03)
-    assert measurement_noise(10, 2, 0.0, 0.0, seed=1).shape == (0, 4)
+    assert abs(a.mean()) < 0.02 and abs(a.std() - 1.0) < 0.02
+    st = rng_state(1)
+    u = np.array([uniform_next(st) for _ in range(10_000)])
+    assert 0.0 < u.min() and u.max() < 1.0 and abs(u.mean() - 0.5) < 0.01
+
+
+def test_noise_enters_the_measurement_reproducibly():
+    import robosmc
+
+    base = robosmc.paper_scenario("ctc").replace(**{"sim.t_final": 0.05})
+    noisy = base.replace(**{"noise.q_std": 1e-3, "noise.seed": 4})
+    r0, r1, r2 = (robosmc.simulate(s) for s in (base, noisy, noisy))
+    np.testing.assert_array_equal(r1.tau, r2.tau)
+    assert np.max(np.abs(r1.tau - r0.tau)) > 1e-3
+    other = robosmc.simulate(noisy.replace(**{"noise.seed": 5}))
+    assert not np.array_equal(other.tau, r1.tau)

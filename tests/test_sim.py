@@ -9,7 +9,8 @@ import pytest
 
 import robosmc
 from robosmc.errors import SimulationDiverged
-from robosmc.sim.loop import new_workspace, sampled_data_loop
+from robosmc.sim.loop import R_Q
+from robosmc.sim.simulate import KernelInputs, run_loop
 
 
 class ForcedOscillator:
@@ -28,35 +29,34 @@ class ForcedOscillator:
 def _oscillator_run(dt: float, t_final: float = 2.0):
     """Forced oscillator with tau_ext = A sin(Ω t), started at rest at q0."""
     omega, amp, big_omega, q0 = 2.0, 3.0, 5.0, 0.7
-    n_steps = round(t_final / dt)
-    recs = [np.zeros((n_steps + 1, 1)) for _ in range(10)]
-    sampled_data_loop(
-        ForcedOscillator(omega),
-        ForcedOscillator(omega),
-        0,
-        np.zeros((1, 2)),
-        0,
-        np.zeros(1),
-        np.zeros((1, 0, 3)),
-        np.array([[[amp, big_omega, 0.0]]]),
-        np.array([q0]),
-        np.zeros(1),
-        dt,
-        n_steps,
-        1,
-        np.zeros((0, 2)),
-        np.full(1, np.inf),
-        0.0,
-        1e6,
-        *recs,
-        *new_workspace(1),
+    inp = KernelInputs(
+        robot_true=ForcedOscillator(omega),
+        robot_nom=ForcedOscillator(omega),
+        law=0,
+        P=np.zeros((1, 2)),
+        ref_kind=0,
+        ref_offset=np.zeros(1),
+        ref_terms=np.zeros((1, 0, 3)),
+        dist_terms=np.array([[[amp, big_omega, 0.0]]]),
+        q0=np.array([q0]),
+        dq0=np.zeros(1),
+        dt=dt,
+        n_steps=round(t_final / dt),
+        control_every=1,
+        noise_std=np.zeros(2),
+        seed=0,
+        tau_max=np.full(1, np.inf),
+        filter_alpha=0.0,
+        bound=1e6,
+        first_scored=0,
     )
+    out = run_loop(inp, backend="python")
     t = t_final
     c = amp / (omega**2 - big_omega**2)
     exact = q0 * math.cos(omega * t) + c * (
         math.sin(big_omega * t) - big_omega / omega * math.sin(omega * t)
     )
-    return recs[0][-1, 0], exact
+    return out.rec[R_Q][-1, 0], exact
 
 
 def test_rk4_empirical_order_is_four():

@@ -98,38 +98,23 @@ def test_gravity_is_gradient_of_potential():
 
 def test_energy_conserved_without_torque_or_disturbance():
     """tau = 0, tau_ext = 0: RK4 at dt = 1e-4 keeps the energy to 1e-9 J over 5 s."""
-    from robosmc.sim.loop import new_workspace, sampled_data_loop_jit
+    import dataclasses
 
-    arm = TwoLinkArm()
-    # A torque limit of 0 clips the applied torque to exactly zero, so the plant runs
-    # unforced; no disturbance terms. The law (CTC, zero gains) is irrelevant here.
-    n_steps = 50_000
-    recs = [np.zeros((n_steps + 1, 2)) for _ in range(10)]
-    status, _ = sampled_data_loop_jit(
-        arm.packed,
-        arm.packed,
-        0,
-        np.zeros((2, 2)),
-        0,
-        np.zeros(2),
-        np.zeros((2, 0, 3)),
-        np.zeros((2, 0, 3)),
-        np.array([1.0, 1.5]),
-        np.array([0.0, 0.5]),
-        1e-4,
-        n_steps,
-        1,
-        np.zeros((0, 4)),
-        np.zeros(2),  # |tau| <= 0: the applied torque is exactly zero
-        0.0,
-        1e6,
-        *recs,
-        *new_workspace(2),
+    import robosmc
+    from robosmc.sim.loop import R_DQ, R_Q, R_TAU
+    from robosmc.sim.simulate import kernel_inputs, run_loop
+
+    sc = robosmc.paper_scenario("ctc").replace(
+        **{"sim.t_final": 5.0, "disturbance.terms": [[], []], "initial.dq0": [0.0, 0.5]}
     )
-    assert status == 0
-    q, dq, tau = recs[0], recs[1], recs[5]
-    assert np.all(tau == 0.0)
-    energy = np.array([arm.energy(q[k], dq[k]) for k in range(0, n_steps + 1, 500)])
+    # A torque limit of 0 clips the applied torque to exactly zero: the plant runs unforced.
+    inp = dataclasses.replace(kernel_inputs(sc), tau_max=np.zeros(2))
+    out = run_loop(inp)
+    assert out.status == 0
+    q, dq = out.rec[R_Q], out.rec[R_DQ]
+    assert np.all(out.rec[R_TAU] == 0.0)
+    arm = TwoLinkArm()
+    energy = np.array([arm.energy(q[k], dq[k]) for k in range(0, q.shape[0], 500)])
     assert np.ptp(energy) <= 1e-9
     assert np.ptp(q[:, 0]) > 0.5  # it really moved
 

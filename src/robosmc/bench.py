@@ -78,9 +78,7 @@ def bench_single(
 def format_single(res: dict[str, Any]) -> str:
     """A plain-text table of :func:`bench_single`'s result."""
     scaled = res["python_reference_t_final"] != res["t_final"]
-    note = (
-        f" (measured over {res['python_reference_t_final']:g} s, scaled)" if scaled else ""
-    )
+    note = f" (measured over {res['python_reference_t_final']:g} s, scaled)" if scaled else ""
     lines = [
         f"One {res['t_final']:g} s paper run at dt = {res['dt']:g} s "
         f"({round(res['t_final'] / res['dt']) + 1} samples), warm:",

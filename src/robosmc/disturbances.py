@@ -4,8 +4,8 @@ External torque (paper eq. 18) as a sum of sinusoids per joint,
 ``tau_ext_i(t) = Σ_j A_ij sin(ω_ij t + φ_ij)``, described by a table (n, K, 3) of
 ``(A, ω, φ)``. The paper's ``cos 2t`` is ``sin(2t + π/2)``.
 
-Measurement noise: zero-mean Gaussian on the measured q and dq, drawn from a seeded
-``numpy.random.Generator`` so that every run is reproducible (:func:`measurement_noise`).
+Measurement noise (zero-mean Gaussian on the measured q and dq) is drawn inside the loop
+from a seeded generator, :mod:`robosmc.rng`, so every run is reproducible.
 """
 
 from __future__ import annotations
@@ -43,18 +43,3 @@ def external_torque(terms: Array, t: float) -> Array:
     out = np.empty(terms.shape[0])
     sinusoid_sum_into(terms, float(t), out)
     return out
-
-
-def measurement_noise(n_samples: int, n: int, q_std: float, dq_std: float, seed: int) -> Array:
-    """Gaussian noise for ``n_samples`` control samples, shape ``(n_samples, 2 n)``.
-
-    Columns ``[:n]`` perturb the measured q [rad], ``[n:]`` the measured dq [rad/s].
-    Returns an empty ``(0, 2 n)`` array when both standard deviations are zero.
-    """
-    if q_std == 0.0 and dq_std == 0.0:
-        return np.zeros((0, 2 * n))
-    rng = np.random.default_rng(seed)
-    z = rng.standard_normal((n_samples, 2 * n))
-    z[:, :n] *= q_std
-    z[:, n:] *= dq_std
-    return z

@@ -18,8 +18,11 @@ Every function takes time-first arrays ``(N + 1, n)`` and returns one value per 
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
+from robosmc._jit import compile_kernel, jitable
 from robosmc.robots.base import Array
 
 TABLE_METRICS: tuple[str, ...] = (
@@ -33,56 +36,182 @@ TABLE_METRICS: tuple[str, ...] = (
     "tau_max",
     "chattering",
 )
-ESTIMATE_SETTLE_TIME = 1.0  # [s] d_hat - d is scored after this time
+ALL_METRICS: tuple[str, ...] = (*TABLE_METRICS, "d_hat_error_rms")
+(
+    M_RMS,
+    M_L2,
+    M_IAE,
+    M_ITAE,
+    M_IAE_SUM,
+    M_ITAE_SUM,
+    M_TAU_RMS,
+    M_TAU_MAX,
+    M_CHATTERING,
+    M_D_HAT_ERROR_RMS,
+) = range(10)
+N_METRICS = 10
+ESTIMATE_SETTLE_TIME = 1.0  # [s] d_hat - d is scored from this time on
+
+# Running sums per joint, updated sample by sample (so that batches need no traces).
+(
+    A_SUM_E2,
+    A_SUM_ABS_E,
+    A_SUM_K_ABS_E,
+    A_ABS_E_FIRST,
+    A_ABS_E_LAST,
+    A_SUM_TAU2,
+    A_MAX_ABS_TAU,
+    A_TV_TAU,
+    A_TAU_LAST,
+    A_SUM_EST2,
+    A_N_EST,
+    A_N,
+) = range(12)
+ACC_WIDTH = 12
+
+
+@jitable
+def metrics_update(acc, k, e, tau, est_err, scored):
+    """Add sample ``k`` (error e, torque tau, estimate error est_err) to the running sums.
+
+    ``acc`` is (n, ACC_WIDTH), zero before the first sample; ``scored`` says whether the
+    estimate error counts at this sample (t_k >= ESTIMATE_SETTLE_TIME).
+    """
+    for i in range(e.shape[0]):
+        ae = abs(e[i])
+        acc[i, A_SUM_E2] += e[i] * e[i]
+        acc[i, A_SUM_ABS_E] += ae
+        acc[i, A_SUM_K_ABS_E] += k * ae
+        if k == 0:
+            acc[i, A_ABS_E_FIRST] = ae
+        else:
+            acc[i, A_TV_TAU] += abs(tau[i] - acc[i, A_TAU_LAST])
+        acc[i, A_ABS_E_LAST] = ae
+        acc[i, A_SUM_TAU2] += tau[i] * tau[i]
+        if abs(tau[i]) > acc[i, A_MAX_ABS_TAU]:
+            acc[i, A_MAX_ABS_TAU] = abs(tau[i])
+        acc[i, A_TAU_LAST] = tau[i]
+        if scored:
+            acc[i, A_SUM_EST2] += est_err[i] * est_err[i]
+            acc[i, A_N_EST] += 1.0
+        acc[i, A_N] += 1.0
+
+
+@jitable
+def metrics_finalize(acc, dt, out):
+    """The metrics of SPEC §5 from the running sums, into ``out`` (n, N_METRICS).
+
+    Notes
+    -----
+    With N + 1 samples, ``t_k = k dt``:
+
+    * rms = sqrt(Σ e² / (N+1)), l2 = sqrt(Σ e²), iae_sum = Σ |e|, itae_sum = Σ k |e|;
+    * iae = dt (Σ |e| - (|e_0| + |e_N|)/2) — the trapezoid rule;
+    * itae = dt² (Σ k |e| - N |e_N| / 2) — the trapezoid rule on t |e| (zero at t = 0);
+    * tau_rms, tau_max = max |tau|, chattering = Σ |tau_k+1 - tau_k|;
+    * d_hat_error_rms over the scored samples (NaN when none was scored).
+    """
+    for i in range(acc.shape[0]):
+        n_samples = acc[i, A_N]
+        last = n_samples - 1.0
+        out[i, M_RMS] = math.sqrt(acc[i, A_SUM_E2] / n_samples)
+        out[i, M_L2] = math.sqrt(acc[i, A_SUM_E2])
+        out[i, M_IAE] = dt * (
+            acc[i, A_SUM_ABS_E] - 0.5 * (acc[i, A_ABS_E_FIRST] + acc[i, A_ABS_E_LAST])
+        )
+        out[i, M_ITAE] = dt * dt * (acc[i, A_SUM_K_ABS_E] - 0.5 * last * acc[i, A_ABS_E_LAST])
+        out[i, M_IAE_SUM] = acc[i, A_SUM_ABS_E]
+        out[i, M_ITAE_SUM] = acc[i, A_SUM_K_ABS_E]
+        out[i, M_TAU_RMS] = math.sqrt(acc[i, A_SUM_TAU2] / n_samples)
+        out[i, M_TAU_MAX] = acc[i, A_MAX_ABS_TAU]
+        out[i, M_CHATTERING] = acc[i, A_TV_TAU]
+        if acc[i, A_N_EST] > 0.0:
+            out[i, M_D_HAT_ERROR_RMS] = math.sqrt(acc[i, A_SUM_EST2] / acc[i, A_N_EST])
+        else:
+            out[i, M_D_HAT_ERROR_RMS] = math.nan
+
+
+def _accumulate_arrays(e, tau, est_err, first_scored, dt, acc, out):
+    for k in range(e.shape[0]):
+        metrics_update(acc, k, e[k], tau[k], est_err[k], k >= first_scored)
+    metrics_finalize(acc, dt, out)
+
+
+_accumulate_arrays_jit = compile_kernel(_accumulate_arrays)
+
+
+def metric_table(
+    e: Array,
+    tau: Array | None = None,
+    dt: float = 1.0,
+    est_err: Array | None = None,
+    first_scored: int = 0,
+) -> Array:
+    """Every metric of time-first arrays, shape (n, N_METRICS), columns :data:`ALL_METRICS`.
+
+    The same :func:`metrics_update` / :func:`metrics_finalize` kernels run inside the
+    simulation loop, so single runs, batches and recorded arrays agree exactly.
+    """
+    e = np.ascontiguousarray(e, dtype=float)
+    if e.ndim == 1:
+        e = e[:, None]
+    tau = np.zeros_like(e) if tau is None else np.ascontiguousarray(tau, dtype=float)
+    scored = est_err is not None
+    est = np.ascontiguousarray(est_err, dtype=float) if scored else np.zeros_like(e)
+    n = e.shape[1]
+    acc, out = np.zeros((n, ACC_WIDTH)), np.zeros((n, N_METRICS))
+    _accumulate_arrays_jit(
+        e, tau, est, first_scored if scored else e.shape[0] + 1, float(dt), acc, out
+    )
+    return out
 
 
 def rms(x: Array) -> Array:
-    """Root mean square over time, per column."""
-    x = np.asarray(x, dtype=float)
-    return np.sqrt(np.mean(x * x, axis=0))
+    """Root mean square over time, per column: ``sqrt(mean(x²))``."""
+    return metric_table(x)[:, M_RMS]
 
 
 def l2(x: Array) -> Array:
-    """Euclidean norm over time (no dt), per column."""
-    x = np.asarray(x, dtype=float)
-    return np.sqrt(np.sum(x * x, axis=0))
-
-
-def _trapezoid(y: Array, dt: float) -> Array:
-    return dt * (np.sum(y, axis=0) - 0.5 * (y[0] + y[-1]))
+    """Euclidean norm over time (no dt), per column: ``sqrt(sum(x²))``."""
+    return metric_table(x)[:, M_L2]
 
 
 def iae(e: Array, dt: float) -> Array:
     """∫ |e| dt by the trapezoid rule on the uniform grid of step ``dt``."""
-    return _trapezoid(np.abs(e), dt)
+    return metric_table(e, dt=dt)[:, M_IAE]
 
 
 def itae(e: Array, dt: float) -> Array:
     """∫ t |e| dt by the trapezoid rule, ``t_k = k dt``."""
-    e = np.abs(np.asarray(e, dtype=float))
-    t = np.arange(e.shape[0]) * dt
-    return _trapezoid(t[:, None] * e, dt)
+    return metric_table(e, dt=dt)[:, M_ITAE]
 
 
 def iae_sum(e: Array) -> Array:
     """Σ_k |e_k| — the paper's Table 2 convention."""
-    return np.sum(np.abs(e), axis=0)
+    return metric_table(e)[:, M_IAE_SUM]
 
 
 def itae_sum(e: Array) -> Array:
     """Σ_k k |e_k|, k the sample index — the paper's Table 2 convention."""
-    e = np.abs(np.asarray(e, dtype=float))
-    return np.arange(e.shape[0]) @ e
+    return metric_table(e)[:, M_ITAE_SUM]
 
 
 def peak(x: Array) -> Array:
     """max_k |x_k| per column."""
-    return np.max(np.abs(x), axis=0)
+    x = np.asarray(x, dtype=float)
+    return metric_table(np.zeros_like(x), x)[:, M_TAU_MAX]
 
 
 def total_variation(x: Array) -> Array:
     """Σ_k |x_k+1 - x_k| per column (the chattering index when x is the torque)."""
-    return np.sum(np.abs(np.diff(x, axis=0)), axis=0)
+    x = np.asarray(x, dtype=float)
+    return metric_table(np.zeros_like(x), x)[:, M_CHATTERING]
+
+
+def table_to_dict(table: Array, with_estimate: bool) -> dict[str, Array]:
+    """Turn a (n, N_METRICS) table into ``{metric: array (n,)}``."""
+    names = ALL_METRICS if with_estimate else TABLE_METRICS
+    return {name: table[:, ALL_METRICS.index(name)].copy() for name in names}
 
 
 def summary(result) -> dict[str, Array]:
@@ -101,20 +230,7 @@ def summary(result) -> dict[str, Array]:
     >>> sorted(m)[:3], m["rms"].shape
     (['chattering', 'iae', 'iae_sum'], (2,))
     """
-    e, dt = result.e, result.dt
-    out = {
-        "rms": rms(e),
-        "l2": l2(e),
-        "iae": iae(e, dt),
-        "itae": itae(e, dt),
-        "iae_sum": iae_sum(e),
-        "itae_sum": itae_sum(e),
-        "tau_rms": rms(result.tau),
-        "tau_max": peak(result.tau),
-        "chattering": total_variation(result.tau),
-    }
-    if result.d_hat is not None:
-        settled = result.t >= ESTIMATE_SETTLE_TIME
-        if np.any(settled):
-            out["d_hat_error_rms"] = rms(result.d_hat[settled] - result.d[settled])
-    return out
+    est = None if result.d_hat is None else result.d_hat - result.d
+    first = int(np.searchsorted(result.t, ESTIMATE_SETTLE_TIME - 1e-12))
+    table = metric_table(result.e, result.tau, result.dt, est, first)
+    return table_to_dict(table, est is not None)

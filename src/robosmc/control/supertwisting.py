@@ -4,8 +4,8 @@ For the system ``ẋ = B (d + u)`` (eq. 5) the law (eq. 6) is
 
     u = B^-1 [ -k1 x/‖x‖^(1/2) - k2 x + v ],     v̇ = -k3 x/‖x‖ - k4 x,     v(0) = 0
 
-and once ``x`` has reached 0 in finite time, ``v = -B d`` (eq. 9, ``-d`` for B = I): the algorithm is both a
-controller and a disturbance estimator, ``d_hat = -v``. The same kernel
+and once ``x`` has reached 0 in finite time, ``v = -B d`` (eq. 9; ``-d`` for B = I): the
+algorithm is both a controller and a disturbance estimator, ``d_hat = -v``. The same kernel
 (:func:`supertwisting_into`) is the continuous part of the proposed ST-ISMC law, acting on
 its sliding variable.
 """

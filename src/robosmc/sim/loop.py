@@ -1,10 +1,10 @@
 """The sampled-data loop of SPEC §4, written once.
 
-:func:`sampled_data_loop` is plain Python in the numba subset. ``simulate(...,
-backend="python")`` calls it as it is (the readable path, which also accepts any robot
-object with ``*_into`` methods); ``backend="jit"`` calls :data:`sampled_data_loop_jit`,
-the same source compiled by numba (the fast path). ``tests/test_paths.py`` holds the two
-together to 1e-12.
+:func:`advance` is plain Python in the numba subset. ``simulate(..., backend="python")``
+calls it as it is (the readable path, which also accepts any robot object with ``*_into``
+methods); ``backend="jit"`` calls :data:`advance_jit`, the same source compiled by numba
+(the fast path); the batched engine (:mod:`robosmc.sim.batch`) calls it for each scenario
+inside a parallel kernel. ``tests/test_paths.py`` holds the paths together to 1e-12.
 
 Timing (tested in ``tests/test_sim.py``):
 
@@ -15,9 +15,15 @@ Timing (tested in ``tests/test_sim.py``):
   advance by forward Euler over the control period ``control_every · dt``;
 * the torque is held (zero-order hold) while the plant advances by one classic RK4 step
   per sample, ``tau_ext`` evaluated at the stage times ``t_k``, ``t_k + dt/2``, ``t_{k+1}``;
-* recorded per sample: the true q, dq, the reference, the applied tau, w, s, d_hat and the
-  true lumped disturbance ``d = ddq - ddq_ref - w`` (acceleration units), where ``ddq`` is
-  the true plant acceleration at ``t_k`` — RK4's first stage.
+* per sample: the metrics' running sums (always) and, every ``record_every`` samples when
+  traces are kept, the true q, dq, the reference, the applied tau, w, s, d_hat and the true
+  lumped disturbance ``d = ddq - ddq_ref - w`` (acceleration units), ``ddq`` being the true
+  plant acceleration at ``t_k`` — RK4's first stage.
+
+The loop is resumable: every piece of per-run state lives in the buffers of
+:func:`new_workspace`, so a run can be advanced block by block (``k_start``/``k_stop``); the
+batched engine does so to share the reference and the disturbance, which depend on t only
+(``ref_tab`` and ``dist_tab``; empty tables mean "evaluate inline").
 """
 
 from __future__ import annotations
@@ -27,15 +33,59 @@ import numpy as np
 from robosmc._jit import compile_kernel, jitable
 from robosmc.control.laws import law_init, law_step
 from robosmc.disturbances import sinusoid_sum_into
+from robosmc.metrics import metrics_update
 from robosmc.references import reference_into
+from robosmc.rng import gauss_pair
 from robosmc.robots.dispatch import robot_forward_dynamics, robot_inverse_dynamics
 
 STATUS_OK, STATUS_NONFINITE, STATUS_BOUND = 0, 1, 2
-WORK_ROWS = 25
+STATUS_REASONS = {
+    STATUS_NONFINITE: "state became non-finite",
+    STATUS_BOUND: "|q| or |dq| exceeded state_bound",
+}
+# Rows of the work buffer. Rows up to W_TAU_EXT carry state from one sample to the next.
+(
+    W_Q,
+    W_DQ,
+    W_W,
+    W_TAU,
+    W_TAU_EXT,
+    W_QM,
+    W_DQM,
+    W_Q_REF,
+    W_DQ_REF,
+    W_DDQ_REF,
+    W_E,
+    W_DE,
+    W_DDQ_CMD,
+    W_TAU_CMD,
+    W_TAU_STAGE,
+    W_TAU_EXT_HALF,
+    W_TAU_EXT_NEXT,
+    W_A1,
+    W_A2,
+    W_A3,
+    W_A4,
+    W_Q_S,
+    W_DQ_S2,
+    W_DQ_S3,
+    W_DQ_S4,
+    W_E_TRUE,
+    W_EST_ERR,
+) = range(27)
+WORK_ROWS = 27
+# Signals of the record, first axis of ``rec``.
+RECORDED = ("q", "dq", "q_ref", "dq_ref", "ddq_ref", "tau", "w", "s", "d_hat", "d")
+R_Q, R_DQ, R_Q_REF, R_DQ_REF, R_DDQ_REF, R_TAU, R_W, R_S, R_D_HAT, R_D = range(10)
+N_RECORDED = 10
 
 
 def new_workspace(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Scratch buffers ``(work, aux_buf, z_buf)`` for :func:`sampled_data_loop`."""
+    """Per-run state and scratch ``(work, aux, z)`` for :func:`advance`.
+
+    ``work`` is (WORK_ROWS, n); ``aux`` (n, 2) holds the law's [s, d_hat]; ``z`` (2, n, 3)
+    the law's state and its next value.
+    """
     return np.zeros((WORK_ROWS, n)), np.zeros((n, 2)), np.zeros((2, n, 3))
 
 
@@ -44,15 +94,14 @@ def check_state(q, dq, bound):
     """0 if every entry of q and dq is finite and within ``bound``, else a status code."""
     status = 0
     for i in range(q.shape[0]):
-        for x in (q[i], dq[i]):
-            if not np.isfinite(x):
-                return 1
-            if abs(x) > bound:
-                status = 2
+        if not (np.isfinite(q[i]) and np.isfinite(dq[i])):
+            return 1
+        if abs(q[i]) > bound or abs(dq[i]) > bound:
+            status = 2
     return status
 
 
-def sampled_data_loop(
+def advance(
     robot_true,
     robot_nom,
     law,
@@ -66,92 +115,125 @@ def sampled_data_loop(
     dt,
     n_steps,
     control_every,
-    noise,
+    noise_std,
+    rng,
     tau_max,
     filter_alpha,
     bound,
-    rec_q,
-    rec_dq,
-    rec_q_ref,
-    rec_dq_ref,
-    rec_ddq_ref,
-    rec_tau,
-    rec_w,
-    rec_s,
-    rec_d_hat,
-    rec_d,
+    first_scored,
+    k_start,
+    k_stop,
+    ref_tab,
+    dist_tab,
+    record_every,
+    rec,
+    acc,
     work,
-    aux_buf,
-    z_buf,
+    aux,
+    z,
 ):
-    """Run one closed loop and fill the ``rec_*`` arrays (each (n_steps + 1, n)).
+    """Process samples ``k_start <= k < k_stop`` of one closed-loop run.
 
-    ``work`` (WORK_ROWS, n), ``aux_buf`` (n, 2) and ``z_buf`` (2, n, 3) are scratch buffers
-    from :func:`new_workspace`: the loop allocates nothing, so the compiled kernel runs
-    without numba's reference counting (``_nrt=False``).
+    Parameters (sizes: n joints, N = n_steps)
+    ----------
+    robot_true, robot_nom : the plant and the controller's model (packed two-link params,
+        or in Python any object with ``*_into`` dynamics methods).
+    law, P : the law's id and packed gains (n, P).
+    ref_kind, ref_offset, ref_terms : the reference (:mod:`robosmc.references`).
+    dist_terms : the external torque table (n, K, 3) (:mod:`robosmc.disturbances`).
+    q0, dq0 : initial state (size n), used when ``k_start == 0``.
+    dt, n_steps, control_every : the time grid and the control period.
+    noise_std : [q_std, dq_std]; rng : the noise generator state (:mod:`robosmc.rng`).
+    tau_max : per-joint torque limit (inf for none); filter_alpha : low-pass pole (0: none).
+    bound : |q|, |dq| beyond this stop the run; first_scored : first sample whose
+        estimate error counts in the metrics.
+    ref_tab : (k_stop - k_start, 3, n) precomputed reference, or empty to evaluate inline.
+    dist_tab : (k_stop - k_start, 2, n) precomputed tau_ext at t_k + dt/2 and t_k+1, or empty.
+    record_every, rec : keep every record_every-th sample in rec (N_RECORDED, R, n);
+        rec with R = 0 keeps none.
+    acc : (n, ACC_WIDTH) metric running sums; work, aux, z : from :func:`new_workspace`.
 
     Returns
     -------
     status : int
-        ``STATUS_OK``, or why the run stopped (non-finite state, state beyond ``bound``).
-    k_last : int
-        Index of the last recorded sample (``n_steps`` when the run completed).
+        ``STATUS_OK``, or why the run stopped (the offending state stays in ``work``).
+    k_next : int
+        The next sample to process (``k_stop`` unless the run stopped).
     """
     n = q0.shape[0]
-    q = work[0]
-    dq = work[1]
-    qm = work[2]
-    dqm = work[3]
-    q_ref = work[4]
-    dq_ref = work[5]
-    ddq_ref = work[6]
-    e = work[7]
-    de = work[8]
-    w = work[9]
-    ddq_cmd = work[10]
-    tau_cmd = work[11]
-    tau = work[12]
-    tau_stage = work[13]
-    tau_ext = work[14]
-    tau_ext_half = work[15]
-    tau_ext_next = work[16]
-    a1 = work[17]
-    a2 = work[18]
-    a3 = work[19]
-    a4 = work[20]
-    q_s = work[21]
-    dq_s2 = work[22]
-    dq_s3 = work[23]
-    dq_s4 = work[24]
-    aux = aux_buf
-    z = z_buf[0]
-    z_next = z_buf[1]
-    for i in range(n):
-        q[i] = q0[i]
-        dq[i] = dq0[i]
-        w[i] = 0.0
-        tau[i] = 0.0
-    has_noise = noise.shape[0] > 0
+    q = work[W_Q]
+    dq = work[W_DQ]
+    w = work[W_W]
+    tau = work[W_TAU]
+    tau_ext = work[W_TAU_EXT]
+    qm = work[W_QM]
+    dqm = work[W_DQM]
+    q_ref = work[W_Q_REF]
+    dq_ref = work[W_DQ_REF]
+    ddq_ref = work[W_DDQ_REF]
+    e = work[W_E]
+    de = work[W_DE]
+    ddq_cmd = work[W_DDQ_CMD]
+    tau_cmd = work[W_TAU_CMD]
+    tau_stage = work[W_TAU_STAGE]
+    tau_ext_half = work[W_TAU_EXT_HALF]
+    tau_ext_next = work[W_TAU_EXT_NEXT]
+    a1 = work[W_A1]
+    a2 = work[W_A2]
+    a3 = work[W_A3]
+    a4 = work[W_A4]
+    q_s = work[W_Q_S]
+    dq_s2 = work[W_DQ_S2]
+    dq_s3 = work[W_DQ_S3]
+    dq_s4 = work[W_DQ_S4]
+    e_true = work[W_E_TRUE]
+    est_err = work[W_EST_ERR]
+    z_now = z[0]
+    z_next = z[1]
+    has_noise = noise_std[0] != 0.0 or noise_std[1] != 0.0
+    hoisted_ref = ref_tab.shape[0] > 0
+    hoisted_dist = dist_tab.shape[0] > 0
+    keep = rec.shape[1] > 0
     t_control = dt * control_every
-    k_control = 0
-    sinusoid_sum_into(dist_terms, 0.0, tau_ext)
-    for k in range(n_steps + 1):
+    h = 0.5 * dt
+
+    if k_start == 0:
+        for i in range(n):
+            q[i] = q0[i]
+            dq[i] = dq0[i]
+            w[i] = 0.0
+            tau[i] = 0.0
+        sinusoid_sum_into(dist_terms, 0.0, tau_ext)
+
+    for k in range(k_start, k_stop):
         t = k * dt
-        reference_into(ref_kind, ref_offset, ref_terms, t, q_ref, dq_ref, ddq_ref)
+        j = k - k_start
+        if hoisted_ref:
+            for i in range(n):
+                q_ref[i] = ref_tab[j, 0, i]
+                dq_ref[i] = ref_tab[j, 1, i]
+                ddq_ref[i] = ref_tab[j, 2, i]
+        else:
+            reference_into(ref_kind, ref_offset, ref_terms, t, q_ref, dq_ref, ddq_ref)
+
         if k % control_every == 0:
             for i in range(n):
                 qm[i] = q[i]
                 dqm[i] = dq[i]
-                if has_noise:
-                    qm[i] += noise[k_control, i]
-                    dqm[i] += noise[k_control, n + i]
+            if has_noise:
+                for i in range(n):
+                    zq, zdq = gauss_pair(rng)
+                    qm[i] += noise_std[0] * zq
+                    dqm[i] += noise_std[1] * zdq
+            for i in range(n):
                 e[i] = qm[i] - q_ref[i]
                 de[i] = dqm[i] - dq_ref[i]
             if k == 0:
-                law_init(law, P, e, de, z)
-            law_step(law, P, z, e, de, t_control, w, z_next, aux)
-            z, z_next = z_next, z
+                law_init(law, P, e, de, z_now)
+            law_step(law, P, z_now, e, de, t_control, w, z_next, aux)
             for i in range(n):
+                for c in range(z_now.shape[1]):
+                    z_now[i, c] = z_next[i, c]
                 ddq_cmd[i] = ddq_ref[i] + w[i]
             robot_inverse_dynamics(robot_nom, qm, dqm, ddq_cmd, tau_cmd)
             for i in range(n):
@@ -163,30 +245,39 @@ def sampled_data_loop(
                     tau[i] = tau_max[i]
                 elif tau[i] < -tau_max[i]:
                     tau[i] = -tau_max[i]
-            k_control += 1
 
         # RK4 stage 1 at t_k: also the true acceleration that defines d.
         for i in range(n):
             tau_stage[i] = tau[i] + tau_ext[i]
         robot_forward_dynamics(robot_true, q, dq, tau_stage, a1)
         for i in range(n):
-            rec_q[k, i] = q[i]
-            rec_dq[k, i] = dq[i]
-            rec_q_ref[k, i] = q_ref[i]
-            rec_dq_ref[k, i] = dq_ref[i]
-            rec_ddq_ref[k, i] = ddq_ref[i]
-            rec_tau[k, i] = tau[i]
-            rec_w[k, i] = w[i]
-            rec_s[k, i] = aux[i, 0]
-            rec_d_hat[k, i] = aux[i, 1]
-            rec_d[k, i] = a1[i] - ddq_ref[i] - w[i]
+            e_true[i] = q[i] - q_ref[i]
+            est_err[i] = aux[i, 1] - (a1[i] - ddq_ref[i] - w[i])
+        metrics_update(acc, k, e_true, tau, est_err, k >= first_scored)
+        if keep and k % record_every == 0:
+            r = k // record_every
+            for i in range(n):
+                rec[0, r, i] = q[i]
+                rec[1, r, i] = dq[i]
+                rec[2, r, i] = q_ref[i]
+                rec[3, r, i] = dq_ref[i]
+                rec[4, r, i] = ddq_ref[i]
+                rec[5, r, i] = tau[i]
+                rec[6, r, i] = w[i]
+                rec[7, r, i] = aux[i, 0]
+                rec[8, r, i] = aux[i, 1]
+                rec[9, r, i] = a1[i] - ddq_ref[i] - w[i]
         if k == n_steps:
             break
 
         # RK4 stages 2-4 under the held torque.
-        h = 0.5 * dt
-        sinusoid_sum_into(dist_terms, (k + 0.5) * dt, tau_ext_half)
-        sinusoid_sum_into(dist_terms, (k + 1) * dt, tau_ext_next)
+        if hoisted_dist:
+            for i in range(n):
+                tau_ext_half[i] = dist_tab[j, 0, i]
+                tau_ext_next[i] = dist_tab[j, 1, i]
+        else:
+            sinusoid_sum_into(dist_terms, (k + 0.5) * dt, tau_ext_half)
+            sinusoid_sum_into(dist_terms, (k + 1) * dt, tau_ext_next)
         for i in range(n):
             q_s[i] = q[i] + h * dq[i]
             dq_s2[i] = dq[i] + h * a1[i]
@@ -207,12 +298,8 @@ def sampled_data_loop(
             tau_ext[i] = tau_ext_next[i]
         status = check_state(q, dq, bound)
         if status != STATUS_OK:
-            # Record the offending state so the error message can show it.
-            for i in range(n):
-                rec_q[k + 1, i] = q[i]
-                rec_dq[k + 1, i] = dq[i]
             return status, k + 1
-    return STATUS_OK, n_steps
+    return STATUS_OK, k_stop
 
 
-sampled_data_loop_jit = compile_kernel(sampled_data_loop)
+advance_jit = compile_kernel(advance)

@@ -37,6 +37,8 @@ class SimResult:
         The disturbance estimate ``-v`` [rad/s²] (proposed law only).
     d : array (N+1, n)
         The true lumped disturbance ``d = ddq - ddq_ref - w`` [rad/s²].
+    loop_metrics : dict, optional
+        The metrics accumulated inside the loop (equal to ``metrics.summary(result)``).
     """
 
     scenario: Scenario
@@ -51,6 +53,7 @@ class SimResult:
     s: Array | None
     d_hat: Array | None
     d: Array
+    loop_metrics: dict[str, Array] | None = None
 
     def __post_init__(self) -> None:
         for name in ("t", "q", "dq", "q_ref", "dq_ref", "ddq_ref", "tau", "w", "s", "d_hat", "d"):

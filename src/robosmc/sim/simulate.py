@@ -10,22 +10,32 @@ import numpy as np
 
 from robosmc.config import Scenario
 from robosmc.control.laws import HAS_ESTIMATE, HAS_SLIDING_VARIABLE, law_id
-from robosmc.disturbances import measurement_noise
 from robosmc.errors import SimulationDiverged
+from robosmc.metrics import (
+    ACC_WIDTH,
+    ESTIMATE_SETTLE_TIME,
+    N_METRICS,
+    metrics_finalize,
+    table_to_dict,
+)
 from robosmc.references import REFERENCE_KINDS
+from robosmc.rng import rng_state
 from robosmc.robots.base import Array
 from robosmc.robots.two_link import TwoLinkArm, TwoLinkParams
 from robosmc.sim.loop import (
-    STATUS_NONFINITE,
+    N_RECORDED,
+    STATUS_BOUND,
     STATUS_OK,
+    STATUS_REASONS,
+    W_DQ,
+    W_Q,
+    advance,
+    advance_jit,
     new_workspace,
-    sampled_data_loop,
-    sampled_data_loop_jit,
 )
 from robosmc.sim.result import SimResult
 
 Backend = Literal["jit", "python"]
-N_RECORDS = 10
 
 
 def build_robots(scenario: Scenario) -> tuple[TwoLinkArm, TwoLinkArm]:
@@ -40,7 +50,7 @@ def build_robots(scenario: Scenario) -> tuple[TwoLinkArm, TwoLinkArm]:
 
 @dataclass(frozen=True)
 class KernelInputs:
-    """Everything the loop takes besides the record and scratch buffers, packed."""
+    """The per-run constants of :func:`~robosmc.sim.loop.advance`, packed from a scenario."""
 
     robot_true: Array
     robot_nom: Array
@@ -55,12 +65,19 @@ class KernelInputs:
     dt: float
     n_steps: int
     control_every: int
-    noise: Array
+    noise_std: Array
+    seed: int
     tau_max: Array
     filter_alpha: float
     bound: float
+    first_scored: int
 
-    def as_args(self) -> tuple:
+    @property
+    def n(self) -> int:
+        return int(self.q0.shape[0])
+
+    def head_args(self) -> tuple:
+        """Arguments of ``advance`` before ``rng`` (every run-constant but the noise state)."""
         return (
             self.robot_true,
             self.robot_nom,
@@ -75,15 +92,16 @@ class KernelInputs:
             self.dt,
             self.n_steps,
             self.control_every,
-            self.noise,
-            self.tau_max,
-            self.filter_alpha,
-            self.bound,
+            self.noise_std,
         )
+
+    def tail_args(self) -> tuple:
+        """Arguments of ``advance`` between ``rng`` and ``k_start``."""
+        return (self.tau_max, self.filter_alpha, self.bound, self.first_scored)
 
 
 def kernel_inputs(scenario: Scenario) -> KernelInputs:
-    """Pack ``scenario`` into the arrays and scalars of :func:`sampled_data_loop`."""
+    """Pack ``scenario`` into the arrays and scalars of :func:`~robosmc.sim.loop.advance`."""
     true, nominal = build_robots(scenario)
     n = true.n
     sim = scenario.sim
@@ -91,13 +109,10 @@ def kernel_inputs(scenario: Scenario) -> KernelInputs:
     dist[:, :, 0] *= scenario.disturbance.amplitude_scale
     dist[:, :, 1] *= scenario.disturbance.frequency_scale
     ref = scenario.reference
-    n_control = sim.n_steps // sim.control_every + 1
-    noise = measurement_noise(
-        n_control, n, scenario.noise.q_std, scenario.noise.dq_std, scenario.noise.seed
-    )
     tau_max = np.full(n, np.inf) if sim.tau_max is None else np.array(sim.tau_max, dtype=float)
     t_control = sim.dt * sim.control_every
     alpha = 0.0 if sim.tau_filter_tc is None else math.exp(-t_control / sim.tau_filter_tc)
+    t = np.arange(sim.n_steps + 1) * sim.dt
     return KernelInputs(
         robot_true=true.packed.copy(),
         robot_nom=nominal.packed.copy(),
@@ -112,11 +127,61 @@ def kernel_inputs(scenario: Scenario) -> KernelInputs:
         dt=float(sim.dt),
         n_steps=int(sim.n_steps),
         control_every=int(sim.control_every),
-        noise=noise,
+        noise_std=np.array([scenario.noise.q_std, scenario.noise.dq_std], dtype=float),
+        seed=int(scenario.noise.seed),
         tau_max=tau_max,
         filter_alpha=alpha,
         bound=float(sim.state_bound),
+        first_scored=int(np.searchsorted(t, ESTIMATE_SETTLE_TIME - 1e-12)),
     )
+
+
+EMPTY_TABLE = np.zeros((0, 3, 1))
+EMPTY_DIST_TABLE = np.zeros((0, 2, 1))
+
+
+@dataclass(frozen=True)
+class LoopOutput:
+    """What one call of the loop over a whole run leaves behind."""
+
+    status: int
+    k_next: int
+    rec: Array  # (N_RECORDED, R, n)
+    acc: Array  # (n, ACC_WIDTH)
+    work: Array  # (WORK_ROWS, n): the final (or offending) state in rows W_Q, W_DQ
+
+
+def run_loop(inp: KernelInputs, *, backend: Backend = "jit", record_every: int = 1) -> LoopOutput:
+    """Run the loop over a whole horizon for packed inputs ``inp``.
+
+    ``backend="python"`` also accepts robot objects with ``inverse_dynamics_into`` and
+    ``forward_dynamics_into`` in place of the packed two-link parameters (any plant whose
+    dynamics are not compiled, e.g. a URDF robot).
+    """
+    if backend not in ("jit", "python"):
+        raise ValueError(f"backend must be 'jit' or 'python', got {backend!r}")
+    n, n_steps = inp.n, inp.n_steps
+    n_rec = 0 if record_every == 0 else n_steps // record_every + 1
+    rec = np.empty((N_RECORDED, n_rec, n))
+    acc = np.zeros((n, ACC_WIDTH))
+    work, aux, z = new_workspace(n)
+    loop = advance_jit if backend == "jit" else advance
+    status, k_next = loop(
+        *inp.head_args(),
+        rng_state(inp.seed),
+        *inp.tail_args(),
+        0,
+        n_steps + 1,
+        EMPTY_TABLE,
+        EMPTY_DIST_TABLE,
+        max(record_every, 1),
+        rec,
+        acc,
+        work,
+        aux,
+        z,
+    )
+    return LoopOutput(int(status), int(k_next), rec, acc, work)
 
 
 def simulate(scenario: Scenario, *, backend: Backend = "jit") -> SimResult:
@@ -128,7 +193,7 @@ def simulate(scenario: Scenario, *, backend: Backend = "jit") -> SimResult:
         The run (robot, law, reference, disturbance, noise, initial state, timing).
     backend : {"jit", "python"}
         ``"jit"`` runs the numba-compiled loop; ``"python"`` runs the very same loop source
-        as plain Python (the readable reference path; ~300x slower).
+        as plain Python (the readable reference path; ~100x slower).
 
     Returns
     -------
@@ -148,25 +213,22 @@ def simulate(scenario: Scenario, *, backend: Backend = "jit") -> SimResult:
     >>> res.q.shape
     (101, 2)
     """
-    if backend not in ("jit", "python"):
-        raise ValueError(f"backend must be 'jit' or 'python', got {backend!r}")
-    inputs = kernel_inputs(scenario)
-    n, n_steps = inputs.q0.shape[0], inputs.n_steps
-    records = [np.zeros((n_steps + 1, n)) for _ in range(N_RECORDS)]
-    loop = sampled_data_loop_jit if backend == "jit" else sampled_data_loop
-    status, k_last = loop(*inputs.as_args(), *records, *new_workspace(n))
-    q, dq, q_ref, dq_ref, ddq_ref, tau, w, s, d_hat, d = records
+    inp = kernel_inputs(scenario)
+    out = run_loop(inp, backend=backend)
+    status, work, rec, acc = out.status, out.work, out.rec, out.acc
+    n, n_steps, k_next = inp.n, inp.n_steps, out.k_next
     name = scenario.controller.name
     if status != STATUS_OK:
-        reason = (
-            "state became non-finite"
-            if status == STATUS_NONFINITE
-            else f"|q| or |dq| exceeded state_bound = {scenario.sim.state_bound:g}"
-        )
-        raise SimulationDiverged(name, k_last * inputs.dt, q[k_last], dq[k_last], reason)
+        reason = STATUS_REASONS[status]
+        if status == STATUS_BOUND:
+            reason += f" = {scenario.sim.state_bound:g}"
+        raise SimulationDiverged(name, k_next * inp.dt, work[W_Q], work[W_DQ], reason)
+    table = np.zeros((n, N_METRICS))
+    metrics_finalize(acc, inp.dt, table)
+    q, dq, q_ref, dq_ref, ddq_ref, tau, w, s, d_hat, d = rec
     return SimResult(
         scenario=scenario,
-        t=np.arange(n_steps + 1) * inputs.dt,
+        t=np.arange(n_steps + 1) * inp.dt,
         q=q,
         dq=dq,
         q_ref=q_ref,
@@ -177,4 +239,5 @@ def simulate(scenario: Scenario, *, backend: Backend = "jit") -> SimResult:
         s=s if HAS_SLIDING_VARIABLE[name] else None,
         d_hat=d_hat if HAS_ESTIMATE[name] else None,
         d=d,
+        loop_metrics=table_to_dict(table, HAS_ESTIMATE[name]),
     )
