@@ -41,7 +41,7 @@ def test_overrides_by_dotted_path():
 
 
 BAD_INPUTS = {
-    "unknown key": ("[robot]\nm3 = 1.0\n", "robot.m3: unknown key; did you mean 'm1'?"),
+    "unknown key": ("[robot]\nm11 = 1.0\n", "robot.m11: unknown key; did you mean 'm1'?"),
     "unknown section": ("[robto]\nm1 = 1.0\n", "robto: unknown key; did you mean 'robot'?"),
     "unknown gain": (
         '[controller]\nname = "smc"\nalpah = 6.0\n',

@@ -14,12 +14,14 @@ from robosmc.config import Scenario, load_scenario, with_overrides
 from robosmc.errors import ConfigError, RobosmcError, SimulationDiverged
 from robosmc.experiments.paper import paper_scenario
 from robosmc.robots import RobotModel, TwoLinkArm, TwoLinkParams
+from robosmc.sim.batch import BatchResult, simulate_batch
 from robosmc.sim.result import SimResult
 from robosmc.sim.simulate import simulate
 
 __version__ = "0.1.0"
 
 __all__ = [
+    "BatchResult",
     "ConfigError",
     "RobosmcError",
     "RobotModel",
@@ -33,5 +35,6 @@ __all__ = [
     "metrics",
     "paper_scenario",
     "simulate",
+    "simulate_batch",
     "with_overrides",
 ]

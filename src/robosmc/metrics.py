@@ -71,6 +71,15 @@ ACC_WIDTH = 12
 
 
 @jitable
+def first_scored_index(dt: float, settle: float = ESTIMATE_SETTLE_TIME) -> int:
+    """Index of the first sample ``t_k = k dt`` with ``t_k >= settle`` (to 1e-12 s)."""
+    k = max(0, math.ceil((settle - 1e-12) / dt) - 1)
+    while k * dt < settle - 1e-12:
+        k += 1
+    return k
+
+
+@jitable
 def metrics_update(acc, k, e, tau, est_err, scored):
     """Add sample ``k`` (error e, torque tau, estimate error est_err) to the running sums.
 
@@ -231,6 +240,5 @@ def summary(result) -> dict[str, Array]:
     (['chattering', 'iae', 'iae_sum'], (2,))
     """
     est = None if result.d_hat is None else result.d_hat - result.d
-    first = int(np.searchsorted(result.t, ESTIMATE_SETTLE_TIME - 1e-12))
-    table = metric_table(result.e, result.tau, result.dt, est, first)
+    table = metric_table(result.e, result.tau, result.dt, est, first_scored_index(result.dt))
     return table_to_dict(table, est is not None)

@@ -91,7 +91,7 @@ def minmax_decimate(t: Array, y: Array, max_points: int = MAX_POINTS) -> tuple[A
     Returns
     -------
     t_out, y_out : array (M,)
-        Actual samples of ``(t, y)``, ``M <= max_points + window``; the input itself when
+        Actual samples of ``(t, y)``, ``M <= max_points + 2``; the input itself when
         it is already short enough.
 
     Examples
@@ -99,7 +99,7 @@ def minmax_decimate(t: Array, y: Array, max_points: int = MAX_POINTS) -> tuple[A
     >>> t = np.arange(10.0)
     >>> y = np.array([0, 5, 1, 2, -3, 0, 0, 1, 0, 9.0])
     >>> minmax_decimate(t, y, max_points=4)[1].tolist()
-    [0.0, 5.0, -3.0, 1.0, 0.0, 9.0]
+    [5.0, -3.0, 0.0, 9.0]
     """
     t = np.asarray(t, dtype=float)
     y = np.asarray(y, dtype=float)
@@ -217,10 +217,18 @@ def _style(ax: Axes, ylabel: str, title: str, *, xlabel: str = "t [s]") -> None:
     ax.grid(True, alpha=0.3)
 
 
-def _legend(fig: Figure, ax: Axes, ncols: int) -> None:
+def _legend(fig: Figure, ax: Axes, ncols: int, title: str | None = None) -> None:
     handles, labels = ax.get_legend_handles_labels()
     if handles:
-        fig.legend(handles, labels, loc="outside lower center", ncols=ncols, fontsize="small")
+        fig.legend(
+            handles,
+            labels,
+            loc="outside lower center",
+            ncols=ncols,
+            fontsize="small",
+            title=title,
+            title_fontsize="small",
+        )
 
 
 # --------------------------------------------------------------------------- panels
@@ -473,7 +481,13 @@ def torque_figure(
         _panel_torque(c, results, j - 1, c0, c1, every=True)
         _style(c, f"τ{j} [N m]", f"(c) close-up {c0:g}–{c1:g} s, every sample")
     _suptitle(fig, "torque", joints, results, title)
-    _legend(fig, axes[0, 0], ncols=2)
+    dt = results[0].dt
+    _legend(
+        fig,
+        axes[0, 0],
+        ncols=2,
+        title=f"TV = Σ_k |τ_k+1 − τ_k|, the chattering index, at dt = {dt:g} s",
+    )
     return fig
 
 

@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from robosmc._jit import jitable
 
 
@@ -19,6 +21,9 @@ def abs_pow(x, a):
         return x * math.sqrt(x)
     if a == 1.0:
         return x
+    if a == 2.0 / 3.0:
+        c = np.cbrt(x)
+        return c * c
     return x**a
 
 

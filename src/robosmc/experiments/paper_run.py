@@ -41,7 +41,7 @@ from robosmc.experiments.paper import (
     TABLE_START,
     paper_scenario,
 )
-from robosmc.metrics import ESTIMATE_SETTLE_TIME, TABLE_METRICS, rms, summary
+from robosmc.metrics import ESTIMATE_SETTLE_TIME, TABLE_METRICS, summary
 from robosmc.sim.simulate import simulate
 
 CSV_COLUMNS: tuple[str, ...] = ("q0_1", "q0_2", "controller", "joint", *TABLE_METRICS)
@@ -151,8 +151,16 @@ class _Progress:
         )
 
 
-def _plain(m: Mapping[str, np.ndarray]) -> dict[str, list[float]]:
-    return {k: [float(x) for x in np.asarray(v)] for k, v in m.items()}
+def _plain(m: Mapping[str, np.ndarray]) -> dict[str, list[float | None]]:
+    """Metric arrays as lists of floats; a non-finite value (nothing scored) becomes None."""
+    return {
+        k: [float(x) if math.isfinite(x) else None for x in np.asarray(v, dtype=float)]
+        for k, v in m.items()
+    }
+
+
+def _rms(x: np.ndarray) -> np.ndarray:
+    return np.sqrt(np.mean(np.square(x), axis=0))
 
 
 def _per_joint(m: Mapping[str, list[float]]) -> dict[str, dict[str, float]]:
@@ -160,25 +168,28 @@ def _per_joint(m: Mapping[str, list[float]]) -> dict[str, dict[str, float]]:
     return {str(j + 1): {k: v[j] for k, v in m.items()} for j in range(n)}
 
 
-def _estimate_quality(result) -> dict[str, Any] | None:
-    """RMS of d̂ − d after the settling time, of d itself, and of d̂ − d averaged over 10 ms."""
+def _estimate_quality(result, d_hat_error_rms: list[float | None]) -> dict[str, Any] | None:
+    """RMS of d̂ − d after the settling time (from the metrics), of d itself, and of d̂ − d
+    averaged over one 10 ms period of the 100 Hz term."""
     settled = result.t >= ESTIMATE_SETTLE_TIME
-    if result.d_hat is None or not np.any(settled):
+    if result.d_hat is None or not np.any(settled) or None in d_hat_error_rms:
         return None
     err = result.d_hat[settled] - result.d[settled]
-    d_rms = rms(result.d[settled])
+    d_rms = _rms(result.d[settled])
     out = {
         "settle_time": ESTIMATE_SETTLE_TIME,
-        "d_hat_error_rms": [float(x) for x in rms(err)],
+        "d_hat_error_rms": list(d_hat_error_rms),
         "d_rms": [float(x) for x in d_rms],
-        "relative_error": [float(x) for x in rms(err) / np.where(d_rms > 0, d_rms, np.nan)],
+        "relative_error": [
+            float(a / b) if b > 0 else None for a, b in zip(d_hat_error_rms, d_rms, strict=True)
+        ],
         "ripple_averaged_error_rms": None,
     }
     width = round(RIPPLE_PERIOD / result.dt)
     if 1 < width < err.shape[0]:
         c = np.cumsum(np.vstack([np.zeros((1, err.shape[1])), err]), axis=0)
         mean = (c[width:] - c[:-width]) / width
-        out["ripple_averaged_error_rms"] = [float(x) for x in rms(mean)]
+        out["ripple_averaged_error_rms"] = [float(x) for x in _rms(mean)]
     return out
 
 
@@ -228,14 +239,21 @@ def _claims(
     for j in (1, 2):
         paper_values = {c: PAPER_TABLE2[c][j]["rms"] for c in laws}
         lines.append(f"the paper, RMS e{j}: {_order_text(_paper_ranking(j), paper_values)} rad")
+    margins = []
     for j in (1, 2):
         ours = metrics[fig_key]
         best_other = min(ours[c][str(j)]["rms"] for c in laws if c != ESTIMATING_LAW)
         paper_other = min(PAPER_TABLE2[c][j]["rms"] for c in laws if c != ESTIMATING_LAW)
+        mine = ours[ESTIMATING_LAW][str(j)]["rms"]
+        margins.append(
+            (
+                best_other / mine if mine > 0 else math.inf,
+                paper_other / PAPER_TABLE2[ESTIMATING_LAW][j]["rms"],
+            )
+        )
         lines.append(
             f"margin on e{j} (best other law's RMS / the proposed law's): ours from {fig_key} "
-            f"{best_other / ours[ESTIMATING_LAW][str(j)]['rms']:.3g}, the paper's "
-            f"{paper_other / PAPER_TABLE2[ESTIMATING_LAW][j]['rms']:.3g}"
+            f"{margins[-1][0]:.3g}, the paper's {margins[-1][1]:.3g}"
         )
     nts_better = all(
         metrics[fig_key]["ntsmc"][str(j)]["rms"]
@@ -248,6 +266,12 @@ def _claims(
         if first_everywhere
         else "The proposed law does NOT have the smallest RMS error everywhere — this "
         "disagrees with the paper."
+    )
+    verdict += (
+        f" From the figures' start {fig_key} the best other law's RMS is "
+        f"{margins[0][0]:.3g}× / {margins[1][0]:.3g}× the proposed law's (e1 / e2); in the "
+        f"paper {margins[0][1]:.3g}× / {margins[1][1]:.3g}×"
+        + (" — our margin is much smaller." if max(m[0] / m[1] for m in margins) < 0.75 else ".")
     )
     verdict += (
         " The full order of the four laws matches the paper's on every joint and start."
@@ -349,12 +373,14 @@ def _claims(
         if q is None:
             continue
         for j in (1, 2):
-            rel_max.append(q["relative_error"][j - 1])
+            rel = q["relative_error"][j - 1]
+            rel_max.append(math.inf if rel is None else rel)
+            rel_text = "n/a" if rel is None else f"{rel:.1%}"
             avg = q["ripple_averaged_error_rms"]
             lines.append(
                 f"{key}, joint {j}: RMS(d̂ − d) after {q['settle_time']:g} s = "
                 f"{_fmt(q['d_hat_error_rms'][j - 1], 3)} rad/s², RMS(d) = "
-                f"{_fmt(q['d_rms'][j - 1], 3)} rad/s² (relative {q['relative_error'][j - 1]:.1%})"
+                f"{_fmt(q['d_rms'][j - 1], 3)} rad/s² (relative {rel_text})"
                 + (
                     f"; averaged over one {RIPPLE_PERIOD * 1e3:g} ms period of the 100 Hz "
                     f"term the error is {_fmt(avg[j - 1], 3)} rad/s²"
@@ -792,7 +818,7 @@ def run_paper(
                 run_seconds += time.perf_counter() - tic
                 log.run(job, time.perf_counter() - tic, "  (diverged)")
                 continue
-            literal["controllers"][job.controller] = {"rms": [float(x) for x in rms(result.e)]}
+            literal["controllers"][job.controller] = {"rms": _plain(summary(result))["rms"]}
             del result
         else:
             result = simulate(job.scenario)
@@ -801,7 +827,7 @@ def run_paper(
                 metrics.setdefault(key, {})[job.controller] = _per_joint(m)
                 scenarios.setdefault(key, {})[job.controller] = job.scenario.to_dict()
                 if result.d_hat is not None:
-                    estimate[key] = _estimate_quality(result)
+                    estimate[key] = _estimate_quality(result, m.get("d_hat_error_rms", [None]))
                 for j in range(result.q.shape[1]):
                     rows.append(
                         {

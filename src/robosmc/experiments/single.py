@@ -17,6 +17,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -43,32 +44,40 @@ UNITS = {
 }
 
 
-def _columns(metrics: dict[str, list[float]]) -> list[str]:
+def _num(x: float | None) -> str:
+    return "" if x is None else repr(x)
+
+
+def _short(x: float | None) -> str:
+    return "n/a" if x is None else f"{x:.5g}"
+
+
+def _columns(metrics: dict[str, list[float | None]]) -> list[str]:
     return [k for k in (*TABLE_METRICS, "d_hat_error_rms") if k in metrics]
 
 
-def _csv_text(controller: str, metrics: dict[str, list[float]]) -> str:
+def _csv_text(controller: str, metrics: dict[str, list[float | None]]) -> str:
     cols = _columns(metrics)
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
     writer.writerow(["controller", "joint", *cols])
     for j in range(len(metrics["rms"])):
-        writer.writerow([controller, j + 1, *(repr(metrics[k][j]) for k in cols)])
+        writer.writerow([controller, j + 1, *(_num(metrics[k][j]) for k in cols)])
     return buf.getvalue()
 
 
-def _terminal_table(name: str, controller: str, metrics: dict[str, list[float]]) -> str:
+def _terminal_table(name: str, controller: str, metrics: dict[str, list[float | None]]) -> str:
     cols = _columns(metrics)
     head = f"{'metric':<16} {'unit':<7}" + "".join(
         f" {'joint ' + str(j + 1):>12}" for j in range(len(metrics["rms"]))
     )
     lines = [f"{name} ({controller})", head, "-" * len(head)]
     for k in cols:
-        lines.append(f"{k:<16} {UNITS[k]:<7}" + "".join(f" {v:>12.5g}" for v in metrics[k]))
+        lines.append(f"{k:<16} {UNITS[k]:<7}" + "".join(f" {_short(v):>12}" for v in metrics[k]))
     return "\n".join(lines) + "\n"
 
 
-def _report(scenario, metrics: dict[str, list[float]], figures: list[str]) -> str:
+def _report(scenario, metrics: dict[str, list[float | None]], figures: list[str]) -> str:
     sim = scenario.sim
     cols = _columns(metrics)
     n = len(metrics["rms"])
@@ -85,7 +94,7 @@ def _report(scenario, metrics: dict[str, list[float]], figures: list[str]) -> st
         "|---|---|" + "---|" * n,
     ]
     for k in cols:
-        md.append(f"| {k} | {UNITS[k]} | " + " | ".join(f"{v:.5g}" for v in metrics[k]) + " |")
+        md.append(f"| {k} | {UNITS[k]} | " + " | ".join(_short(v) for v in metrics[k]) + " |")
     md += [
         "",
         "iae_sum / itae_sum are sums over samples without dt (the paper's convention); "
@@ -139,7 +148,11 @@ def run_scenario_file(
     tic = time.perf_counter()
     result = simulate(scenario)
     seconds = time.perf_counter() - tic
-    metrics = {k: [float(x) for x in np.asarray(v)] for k, v in summary(result).items()}
+    # A metric with nothing to score (d_hat_error_rms before 1 s) is NaN: None in the files.
+    metrics = {
+        k: [float(x) if math.isfinite(x) else None for x in np.asarray(v, dtype=float)]
+        for k, v in summary(result).items()
+    }
 
     from robosmc import __version__
     from robosmc.plots import plot_run, save_figure

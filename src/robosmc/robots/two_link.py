@@ -107,15 +107,39 @@ class TwoLinkParams:
 
 
 @jitable
+def two_link_terms(p, q, dq1, dq2):
+    """``(m11, m12, m22, b1, b2)``: M(q) and the bias C(q, dq) dq + G(q) of eq. 17.
+
+    Every other kernel derives from this one, which needs only sin and cos of q1 and q2
+    (``cos(q1 + q2) = c1 c2 - s1 s2``).
+    """
+    l1, l2, m1, m2, g = p[P_L1], p[P_L2], p[P_M1], p[P_M2], p[P_G]
+    s1, c1 = math.sin(q[0]), math.cos(q[0])
+    s2, c2 = math.sin(q[1]), math.cos(q[1])
+    c12 = c1 * c2 - s1 * s2
+    m12 = m2 * l2 * l2 + m2 * l1 * l2 * c2
+    m11 = (m1 + m2) * l1 * l1 + m2 * l2 * l2 + 2.0 * m2 * l1 * l2 * c2 + p[P_J1]
+    m22 = m2 * l2 * l2 + p[P_J2]
+    h = m2 * l1 * l2 * s2
+    g2 = g * m2 * l2 * c12
+    if p[P_LITERAL] != 0.0:
+        # As printed: C q̇ = [-b12 q̇1² - 2 b12 q̇1 q̇2, b12 q̇2²], c1 with cos(q2).
+        b1 = g * (m1 + m2) * l1 * c2 + g2 - h * dq1 * dq1 - 2.0 * h * dq1 * dq2
+        b2 = g2 + h * dq2 * dq2
+    else:
+        b1 = g * (m1 + m2) * l1 * c1 + g2 - h * (2.0 * dq1 * dq2 + dq2 * dq2)
+        b2 = g2 + h * dq1 * dq1
+    return m11, m12, m22, b1, b2
+
+
+@jitable
 def two_link_mass_matrix_into(p, q, out):
     """M(q) of eq. 17 into ``out`` (2 x 2)."""
-    l1, l2, m1, m2 = p[P_L1], p[P_L2], p[P_M1], p[P_M2]
-    c2 = math.cos(q[1])
-    m12 = m2 * l2 * l2 + m2 * l1 * l2 * c2
-    out[0, 0] = (m1 + m2) * l1 * l1 + m2 * l2 * l2 + 2.0 * m2 * l1 * l2 * c2 + p[P_J1]
+    m11, m12, m22, _, _ = two_link_terms(p, q, 0.0, 0.0)
+    out[0, 0] = m11
     out[0, 1] = m12
     out[1, 0] = m12
-    out[1, 1] = m2 * l2 * l2 + p[P_J2]
+    out[1, 1] = m22
 
 
 @jitable
@@ -141,55 +165,37 @@ def two_link_coriolis_matrix_into(p, q, dq, out):
 
 @jitable
 def two_link_gravity_into(p, q, out):
-    """G(q) of eq. 17 into ``out`` (size 2)."""
-    l1, l2, m1, m2, g = p[P_L1], p[P_L2], p[P_M1], p[P_M2], p[P_G]
-    c12 = math.cos(q[0] + q[1])
-    # The paper prints cos(q2) in c1; the physical model has cos(q1).
-    c_first = math.cos(q[1]) if p[P_LITERAL] != 0.0 else math.cos(q[0])
-    out[0] = g * ((m1 + m2) * l1 * c_first + m2 * l2 * c12)
-    out[1] = g * m2 * l2 * c12
+    """G(q) of eq. 17 into ``out`` (size 2): the bias at dq = 0."""
+    _, _, _, b1, b2 = two_link_terms(p, q, 0.0, 0.0)
+    out[0] = b1
+    out[1] = b2
 
 
 @jitable
 def two_link_bias_into(p, q, dq, out):
-    """C(q, dq) dq + G(q) into ``out`` (size 2), without forming C."""
-    h = p[P_M2] * p[P_L1] * p[P_L2] * math.sin(q[1])
-    two_link_gravity_into(p, q, out)
-    if p[P_LITERAL] != 0.0:
-        out[0] += -h * dq[0] * dq[0] - 2.0 * h * dq[0] * dq[1]
-        out[1] += h * dq[1] * dq[1]
-    else:
-        out[0] += -h * (2.0 * dq[0] * dq[1] + dq[1] * dq[1])
-        out[1] += h * dq[0] * dq[0]
+    """C(q, dq) dq + G(q) into ``out`` (size 2)."""
+    _, _, _, b1, b2 = two_link_terms(p, q, dq[0], dq[1])
+    out[0] = b1
+    out[1] = b2
 
 
 @jitable
 def two_link_inverse_dynamics_into(p, q, dq, ddq, out):
     """tau = M(q) ddq + C(q, dq) dq + G(q) into ``out`` (size 2)."""
-    l1, l2, m1, m2 = p[P_L1], p[P_L2], p[P_M1], p[P_M2]
-    c2 = math.cos(q[1])
-    m11 = (m1 + m2) * l1 * l1 + m2 * l2 * l2 + 2.0 * m2 * l1 * l2 * c2 + p[P_J1]
-    m12 = m2 * l2 * l2 + m2 * l1 * l2 * c2
-    m22 = m2 * l2 * l2 + p[P_J2]
-    two_link_bias_into(p, q, dq, out)
-    out[0] += m11 * ddq[0] + m12 * ddq[1]
-    out[1] += m12 * ddq[0] + m22 * ddq[1]
+    m11, m12, m22, b1, b2 = two_link_terms(p, q, dq[0], dq[1])
+    out[0] = m11 * ddq[0] + m12 * ddq[1] + b1
+    out[1] = m12 * ddq[0] + m22 * ddq[1] + b2
 
 
 @jitable
 def two_link_forward_dynamics_into(p, q, dq, tau, out):
     """ddq = M(q)^-1 (tau - C dq - G) into ``out`` (size 2), closed-form 2 x 2 solve."""
-    l1, l2, m1, m2 = p[P_L1], p[P_L2], p[P_M1], p[P_M2]
-    c2 = math.cos(q[1])
-    m11 = (m1 + m2) * l1 * l1 + m2 * l2 * l2 + 2.0 * m2 * l1 * l2 * c2 + p[P_J1]
-    m12 = m2 * l2 * l2 + m2 * l1 * l2 * c2
-    m22 = m2 * l2 * l2 + p[P_J2]
-    two_link_bias_into(p, q, dq, out)
-    r0 = tau[0] - out[0]
-    r1 = tau[1] - out[1]
+    m11, m12, m22, b1, b2 = two_link_terms(p, q, dq[0], dq[1])
+    r1 = tau[0] - b1
+    r2 = tau[1] - b2
     det = m11 * m22 - m12 * m12
-    out[0] = (m22 * r0 - m12 * r1) / det
-    out[1] = (m11 * r1 - m12 * r0) / det
+    out[0] = (m22 * r1 - m12 * r2) / det
+    out[1] = (m11 * r2 - m12 * r1) / det
 
 
 def two_link_potential_energy(p: Array, q: Array) -> float:

@@ -101,6 +101,7 @@ def check_state(q, dq, bound):
     return status
 
 
+@jitable
 def advance(
     robot_true,
     robot_nom,

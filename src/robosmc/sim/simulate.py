@@ -13,7 +13,7 @@ from robosmc.control.laws import HAS_ESTIMATE, HAS_SLIDING_VARIABLE, law_id
 from robosmc.errors import SimulationDiverged
 from robosmc.metrics import (
     ACC_WIDTH,
-    ESTIMATE_SETTLE_TIME,
+    first_scored_index,
     N_METRICS,
     metrics_finalize,
     table_to_dict,
@@ -112,7 +112,6 @@ def kernel_inputs(scenario: Scenario) -> KernelInputs:
     tau_max = np.full(n, np.inf) if sim.tau_max is None else np.array(sim.tau_max, dtype=float)
     t_control = sim.dt * sim.control_every
     alpha = 0.0 if sim.tau_filter_tc is None else math.exp(-t_control / sim.tau_filter_tc)
-    t = np.arange(sim.n_steps + 1) * sim.dt
     return KernelInputs(
         robot_true=true.packed.copy(),
         robot_nom=nominal.packed.copy(),
@@ -132,7 +131,7 @@ def kernel_inputs(scenario: Scenario) -> KernelInputs:
         tau_max=tau_max,
         filter_alpha=alpha,
         bound=float(sim.state_bound),
-        first_scored=int(np.searchsorted(t, ESTIMATE_SETTLE_TIME - 1e-12)),
+        first_scored=first_scored_index(sim.dt),
     )
 
 
