@@ -73,9 +73,28 @@ def build_parser() -> argparse.ArgumentParser:
         help="horizon of the plain-Python reference loop [s] (default: same as --t-final)",
     )
     p.add_argument("--repeat", type=int, default=5, help="timed repetitions (best is kept)")
+    p.add_argument(
+        "--batch",
+        type=int,
+        default=None,
+        metavar="B",
+        help="also benchmark the batched engine on B scenarios (issue: B = 1024)",
+    )
+    p.add_argument("--threads", type=int, default=None, help="threads of the batched engine")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.set_defaults(func=_cmd_bench)
+
+    _add_study_commands(sub)
     return parser
+
+
+def _add_study_commands(sub) -> None:
+    """Subcommands of robosmc.studies (sweeps and tuning on Dask)."""
+    try:
+        from robosmc.studies.cli import add_commands
+    except ImportError:  # pragma: no cover - the studies package is optional
+        return
+    add_commands(sub)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
