@@ -1,13 +1,18 @@
 """``robosmc bench``: speed figures, each beside a baseline measured in the same run.
 
-Single runs: the warm wall time of one paper run per controller through the compiled loop,
-beside the very same loop run as plain Python (``simulate(..., backend="python")``).
+* Single runs: the warm wall time of one paper run per controller through the compiled
+  loop, beside the very same loop run as plain Python (``simulate(..., backend="python")``).
+* ``--batch B``: scenario-steps per second of the batched engine on B paper runs of the
+  proposed law (true masses ±20 %), beside the same work as single compiled runs in a loop
+  and beside a numpy-vectorized implementation (:mod:`robosmc.bench_numpy`); plus the peak
+  resident memory of the process and the single-run times.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import resource
 import sys
 import time
 from typing import Any
@@ -32,6 +37,7 @@ def bench_single(
     repeat: int = 5,
     reference_t_final: float | None = None,
     progress: bool = True,
+    python: bool = True,
 ) -> dict[str, Any]:
     """Time one paper run per controller: compiled loop vs the same loop in plain Python.
 
@@ -44,6 +50,8 @@ def bench_single(
     reference_t_final : float, optional
         Horizon of the plain-Python reference run (default ``t_final``). When shorter, its
         time is scaled to ``t_final`` by the step count, and the output says so.
+    python : bool
+        Run the plain-Python reference at all.
 
     Returns
     -------
@@ -63,11 +71,13 @@ def bench_single(
         sc = paper_scenario(name).replace(**{"sim.t_final": t_final})
         simulate(sc)  # compile or load the cache
         jit_s = _best_of(lambda sc=sc: simulate(sc), repeat)
+        out["single_run_ms"][name] = 1e3 * jit_s
+        if not python:
+            continue
         sc_ref = sc.replace(**{"sim.t_final": ref_t})
         t0 = time.perf_counter()
         simulate(sc_ref, backend="python")
         py_s = (time.perf_counter() - t0) * (sc.sim.n_steps / sc_ref.sim.n_steps)
-        out["single_run_ms"][name] = 1e3 * jit_s
         out["python_reference_ms"][name] = 1e3 * py_s
         out["speedup"][name] = py_s / jit_s
         if progress:
@@ -93,8 +103,136 @@ def format_single(res: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def _mc_scenarios(b: int, t_final: float, seed: int = 0) -> list:
+    """B paper runs of the proposed law with true masses drawn within ±20 %."""
+    import numpy as np
+
+    from robosmc.sim.batch import expand
+
+    rng = np.random.default_rng(seed)
+    base = paper_scenario("stismc").replace(**{"sim.t_final": t_final})
+    return expand(
+        base,
+        {"robot.m1": 0.5 * rng.uniform(0.8, 1.2, b), "robot.m2": 1.5 * rng.uniform(0.8, 1.2, b)},
+    )
+
+
+def peak_rss_mb() -> float:
+    """Peak resident memory of this process so far [MiB]."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def bench_batch(
+    b: int = 1024,
+    *,
+    t_final: float = 20.0,
+    threads: int | None = None,
+    numpy_t_final: float = 0.5,
+    single_subset: int = 32,
+    progress: bool = False,
+) -> dict[str, Any]:
+    """Scenario-steps per second: batched engine vs single runs in a loop vs numpy.
+
+    Parameters
+    ----------
+    b : int
+        Batch size (the issue's figure: 1024).
+    t_final : float
+        Horizon of every run [s] (paper: 20 s, dt = 1e-4).
+    threads : int, optional
+        Threads of the batched engine (default: all cores).
+    numpy_t_final : float
+        Horizon of the numpy-vectorized baseline, which is slow; its rate is per step.
+    single_subset : int
+        How many of the B scenarios the single-run loop runs (its rate is per step).
+
+    Returns
+    -------
+    dict
+        With ``batch_scenario_steps_per_s``, ``threads``, ``single_run_ms``, ``peak_rss_mb``,
+        ``single_loop_scenario_steps_per_s``, ``numpy_scenario_steps_per_s``.
+    """
+    import numba
+
+    from robosmc.bench_numpy import numpy_batch_rms
+    from robosmc.sim.batch import simulate_batch
+    from robosmc.sim.simulate import kernel_inputs, run_loop
+
+    scenarios = _mc_scenarios(b, t_final)
+    n_steps = scenarios[0].sim.n_steps
+    simulate_batch(scenarios[:2], threads=threads)  # compile or load the cache
+    t0 = time.perf_counter()
+    res = simulate_batch(scenarios, threads=threads, progress=progress)
+    batch_s = time.perf_counter() - t0
+    batch_rate = b * n_steps / batch_s
+
+    subset = scenarios[: min(single_subset, b)]
+    inputs = [kernel_inputs(s) for s in subset]
+    run_loop(inputs[0], record_every=0)
+    t0 = time.perf_counter()
+    for inp in inputs:
+        run_loop(inp, record_every=0)
+    single_rate = len(subset) * n_steps / (time.perf_counter() - t0)
+
+    np_scenarios = _mc_scenarios(b, numpy_t_final)
+    t0 = time.perf_counter()
+    numpy_batch_rms(np_scenarios)
+    numpy_rate = b * np_scenarios[0].sim.n_steps / (time.perf_counter() - t0)
+
+    singles = bench_single(t_final, repeat=3, reference_t_final=None, progress=False, python=False)
+    return {
+        "batch": b,
+        "t_final": t_final,
+        "batch_scenario_steps_per_s": batch_rate,
+        "batch_wall_s": batch_s,
+        "threads": threads if threads is not None else numba.get_num_threads(),
+        "diverged": int(res.diverged.sum()),
+        "single_loop_scenario_steps_per_s": single_rate,
+        "single_loop_scenarios_timed": len(subset),
+        "numpy_scenario_steps_per_s": numpy_rate,
+        "numpy_t_final": numpy_t_final,
+        "single_run_ms": singles["single_run_ms"],
+        "peak_rss_mb": peak_rss_mb(),
+    }
+
+
+def format_batch(res: dict[str, Any]) -> str:
+    """A plain-text table of :func:`bench_batch`'s result."""
+    rate = res["batch_scenario_steps_per_s"]
+    rows = [
+        ("batched engine", rate, f"{res['threads']} thread(s), {res['batch_wall_s']:.1f} s wall"),
+        (
+            "single compiled runs, loop",
+            res["single_loop_scenario_steps_per_s"],
+            f"{res['single_loop_scenarios_timed']} of the {res['batch']} runs timed",
+        ),
+        (
+            "numpy-vectorized",
+            res["numpy_scenario_steps_per_s"],
+            f"all {res['batch']} runs over {res['numpy_t_final']:g} s",
+        ),
+    ]
+    lines = [
+        f"Batch of {res['batch']} paper runs of the proposed law (masses ±20 %), "
+        f"T = {res['t_final']:g} s, dt = 1e-4 s, metrics only:",
+        f"{'path':<28} {'scenario-steps/s':>17} {'vs engine':>10}  notes",
+    ]
+    for name, r, note in rows:
+        lines.append(f"{name:<28} {r:>17.3e} {rate / r:>9.1f}x  {note}")
+    singles = ", ".join(f"{k} {v:.1f} ms" for k, v in res["single_run_ms"].items())
+    lines.append(f"single 20 s runs (compiled, warm): {singles}")
+    lines.append(f"peak resident memory: {res['peak_rss_mb']:.0f} MiB")
+    return "\n".join(lines)
+
+
 def main(args: argparse.Namespace) -> int:
     """CLI entry of ``robosmc bench``."""
+    if args.batch is not None:
+        res = bench_batch(
+            args.batch, t_final=args.t_final, threads=args.threads, progress=not args.json
+        )
+        print(json.dumps(res, indent=2) if args.json else format_batch(res))
+        return 0
     res = bench_single(
         args.t_final,
         repeat=args.repeat,

@@ -1,0 +1,138 @@
+"""The batched engine agrees with single runs, whatever the threads (issue 3)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import robosmc
+from robosmc.errors import ConfigError
+from robosmc.sim.batch import expand
+
+
+def _mixed(controller: str, b: int = 6, t_final: float = 1.2) -> list[robosmc.Scenario]:
+    """Scenarios that differ in every way a batch allows."""
+    rng = np.random.default_rng(42)
+    base = robosmc.paper_scenario(controller).replace(**{"sim.t_final": t_final})
+    gain = {"ctc": "controller.kp", "smc": "controller.k1", "ntsmc": "controller.k2"}.get(
+        controller, "controller.k1"
+    )
+    g0 = base.to_dict()["controller"][gain.split(".")[1]]
+    return expand(
+        base,
+        {
+            "robot.m1": rng.uniform(0.4, 0.6, b),
+            "robot.m2": rng.uniform(1.2, 1.8, b),
+            "robot.m2_nominal": rng.uniform(1.0, 1.4, b),
+            gain: g0 * rng.uniform(0.8, 1.2, b),
+            "disturbance.amplitude_scale": rng.uniform(0.5, 1.5, b),
+            "disturbance.frequency_scale": np.where(np.arange(b) % 2 == 0, 1.0, 1.1),
+            "initial.q0": rng.uniform([0.8, 1.3], [1.2, 1.7], (b, 2)),
+            "noise.q_std": np.where(np.arange(b) % 3 == 0, 0.0, 1e-4),
+            "noise.seed": np.arange(b),
+        },
+    )
+
+
+@pytest.mark.parametrize("controller", robosmc.control.LAW_NAMES)
+def test_batch_equals_single_runs(controller):
+    scenarios = _mixed(controller)
+    res = robosmc.simulate_batch(scenarios)
+    assert not res.diverged.any()
+    for b, sc in enumerate(scenarios):
+        single = robosmc.simulate(sc).loop_metrics
+        assert set(single) == set(res.metrics)
+        for name, value in single.items():
+            np.testing.assert_allclose(res.metrics[name][b], value, rtol=1e-12, atol=0)
+
+
+def test_identical_with_one_and_two_threads_and_any_block():
+    scenarios = _mixed("stismc", 8, 1.1)
+    one = robosmc.simulate_batch(scenarios, threads=1)
+    two = robosmc.simulate_batch(scenarios, threads=2, block=777)
+    for name in one.metrics:
+        np.testing.assert_array_equal(one.metrics[name], two.metrics[name])
+    assert two.info["threads"] == 2
+
+
+def test_shared_disturbance_table_gives_the_same_numbers():
+    base = robosmc.paper_scenario("smc").replace(**{"sim.t_final": 0.3})
+    shared = robosmc.simulate_batch(base, {"robot.m2": np.array([1.3, 1.7])})
+    assert shared.info["shared_disturbance"]
+    for b, sc in enumerate(shared.scenarios):
+        single = robosmc.simulate(sc).loop_metrics
+        for name, value in single.items():
+            np.testing.assert_array_equal(shared.metrics[name][b], value)
+
+
+def test_decimated_traces_equal_the_single_record():
+    scenarios = _mixed("stismc", 3, 0.2)
+    res = robosmc.simulate_batch(scenarios, record_every=7)
+    for b, sc in enumerate(scenarios):
+        single = robosmc.simulate(sc)
+        np.testing.assert_array_equal(res.t, single.t[::7])
+        for name in ("q", "tau", "d_hat", "d"):
+            np.testing.assert_array_equal(res.traces[name][b], getattr(single, name)[::7])
+
+
+def test_a_diverging_scenario_is_marked_and_the_rest_complete():
+    base = robosmc.paper_scenario("ctc").replace(**{"sim.t_final": 0.5, "sim.dt": 1e-3})
+    res = robosmc.simulate_batch(base, {"controller.kp": np.array([25.0, 1e9, 30.0])})
+    assert res.diverged.tolist() == [False, True, False]
+    assert 0.0 < res.t_stop[1] < 0.5 and np.isnan(res.t_stop[0])
+    assert "exceeded state_bound" in res.reasons[1] or "non-finite" in res.reasons[1]
+    assert res.reasons[0] is None
+    assert np.all(np.isnan(res.metrics["rms"][1]))
+    assert np.all(np.isfinite(res.metrics["rms"][[0, 2]]))
+
+
+def test_compact_form_equals_the_list():
+    base = robosmc.paper_scenario("ntsmc").replace(**{"sim.t_final": 0.2})
+    masses = np.array([1.4, 1.6])
+    compact = robosmc.simulate_batch(base, {"robot.m2": masses})
+    listed = robosmc.simulate_batch([base.replace(**{"robot.m2": m}) for m in masses])
+    np.testing.assert_array_equal(compact.metrics["rms"], listed.metrics["rms"])
+
+
+def test_batch_rejects_mixed_controllers_and_grids():
+    a = robosmc.paper_scenario("ctc").replace(**{"sim.t_final": 0.1})
+    with pytest.raises(ConfigError, match=r"controller\.name"):
+        robosmc.simulate_batch([a, robosmc.paper_scenario("smc").replace(**{"sim.t_final": 0.1})])
+    with pytest.raises(ConfigError, match=r"sim\.dt"):
+        robosmc.simulate_batch([a, a.replace(**{"sim.dt": 2e-4})])
+    with pytest.raises(ConfigError, match="same length"):
+        robosmc.simulate_batch(a, {"robot.m1": [0.5], "robot.m2": [1.0, 2.0]})
+    with pytest.raises(ConfigError, match=r"robot\.m9"):
+        robosmc.simulate_batch(a, {"robot.m9": [0.5]})
+
+
+MEMORY_PROBE = """
+import json, resource, sys, numpy as np, robosmc
+t_final = float(sys.argv[1])
+base = robosmc.paper_scenario("stismc").replace(**{"sim.t_final": t_final})
+rng = np.random.default_rng(0)
+res = robosmc.simulate_batch(base, {"robot.m2": rng.uniform(1.2, 1.8, 10_000)})
+print(json.dumps({"peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+                  "ok": int((~res.diverged).sum())}))
+"""
+
+
+def test_memory_of_ten_thousand_scenarios_does_not_grow_with_the_horizon():
+    """B = 10,000, metrics only: resident memory far below 1 GiB and flat in T."""
+    peaks = []
+    for t_final in (0.01, 0.04):
+        proc = subprocess.run(
+            [sys.executable, "-c", MEMORY_PROBE, str(t_final)],
+            capture_output=True,
+            text=True,
+            check=True,
+        )
+        out = json.loads(proc.stdout.strip().splitlines()[-1])
+        assert out["ok"] == 10_000
+        peaks.append(out["peak_mb"])
+    assert max(peaks) < 1024
+    assert abs(peaks[1] - peaks[0]) < 32, peaks
