@@ -13,8 +13,8 @@ from robosmc.control.laws import HAS_ESTIMATE, HAS_SLIDING_VARIABLE, law_id
 from robosmc.errors import SimulationDiverged
 from robosmc.metrics import (
     ACC_WIDTH,
-    first_scored_index,
     N_METRICS,
+    first_scored_index,
     metrics_finalize,
     table_to_dict,
 )
