@@ -21,9 +21,6 @@ def abs_pow(x, a):
         return x * math.sqrt(x)
     if a == 1.0:
         return x
-    if a == 2.0 / 3.0:
-        c = np.cbrt(x)
-        return c * c
     return x**a
 
 
@@ -58,8 +55,20 @@ def norm2(x):
 
 @jitable
 def inv_norm_pow(x, p):
-    """``1 / ‖x‖^p``, taken as 0 at x = 0 so that ``x / ‖x‖^p`` is 0 there."""
-    nrm = norm2(x)
-    if nrm == 0.0:
+    """``1 / ‖x‖^p``, taken as 0 at x = 0 so that ``x / ‖x‖^p`` is 0 there.
+
+    Computed from the squared norm, with exact fast paths for p = 1, 1/2 and 2/3 (the
+    exponents of the proposed law): one square root or cube root instead of a power.
+    """
+    sq = 0.0
+    for i in range(x.shape[0]):
+        sq += x[i] * x[i]
+    if sq == 0.0:
         return 0.0
-    return 1.0 / abs_pow(nrm, p)
+    if p == 1.0:
+        return 1.0 / math.sqrt(sq)
+    if p == 0.5:
+        return 1.0 / math.sqrt(math.sqrt(sq))
+    if p == 2.0 / 3.0:
+        return 1.0 / np.cbrt(sq)
+    return sq ** (-0.5 * p)

@@ -193,9 +193,9 @@ def two_link_forward_dynamics_into(p, q, dq, tau, out):
     m11, m12, m22, b1, b2 = two_link_terms(p, q, dq[0], dq[1])
     r1 = tau[0] - b1
     r2 = tau[1] - b2
-    det = m11 * m22 - m12 * m12
-    out[0] = (m22 * r1 - m12 * r2) / det
-    out[1] = (m11 * r2 - m12 * r1) / det
+    inv_det = 1.0 / (m11 * m22 - m12 * m12)
+    out[0] = (m22 * r1 - m12 * r2) * inv_det
+    out[1] = (m11 * r2 - m12 * r1) * inv_det
 
 
 def two_link_potential_energy(p: Array, q: Array) -> float:

@@ -206,6 +206,7 @@ def advance(
             tau[i] = 0.0
         sinusoid_sum_into(dist_terms, 0.0, tau_ext)
 
+    phase = k_start % control_every  # samples since the last control sample
     for k in range(k_start, k_stop):
         t = k * dt
         j = k - k_start
@@ -217,7 +218,7 @@ def advance(
         else:
             reference_into(ref_kind, ref_offset, ref_terms, t, q_ref, dq_ref, ddq_ref)
 
-        if k % control_every == 0:
+        if phase == 0:
             for i in range(n):
                 qm[i] = q[i]
                 dqm[i] = dq[i]
@@ -246,6 +247,9 @@ def advance(
                     tau[i] = tau_max[i]
                 elif tau[i] < -tau_max[i]:
                     tau[i] = -tau_max[i]
+        phase += 1
+        if phase == control_every:
+            phase = 0
 
         # RK4 stage 1 at t_k: also the true acceleration that defines d.
         for i in range(n):
