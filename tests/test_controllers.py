@@ -45,6 +45,14 @@ def test_ctc_exact_model_regulates_to_1e_9():
     assert np.max(np.abs(res.e[late])) <= 1e-9
 
 
+def test_ctc_exact_model_tracks_the_paper_trajectory_to_1e_9():
+    """Exact model, no disturbance, start on eq. 19: once the reference's jerk has decayed,
+    the zero-order hold's O(dt) error has too, and CTC tracks to below 1e-9."""
+    res = robosmc.simulate(exact_model("ctc", 20.0))
+    assert np.max(np.abs(res.e)) < 2e-5  # the hold's error while the reference is fast
+    assert np.max(np.abs(res.e[res.t >= 10.0])) <= 1e-9
+
+
 def test_ctc_exact_model_tracks_to_first_order_in_dt():
     """On the moving reference the only error is the zero-order hold's, O(dt)."""
     errs = []
