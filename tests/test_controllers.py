@@ -175,3 +175,12 @@ def test_every_law_has_paper_defaults():
         gains = robosmc.paper_scenario(name).controller.gains.as_dict()
         for key, value in expected[name].items():
             assert gains[key] == value
+
+
+def test_estimate_in_torque_units_is_nominal_mass_matrix_times_d_hat():
+    res = robosmc.simulate(robosmc.paper_scenario("stismc").replace(**{"sim.t_final": 0.02}))
+    _, nominal = robosmc.sim.simulate.build_robots(res.scenario)
+    tau_hat = res.tau_d_hat
+    for k in (0, 57, 200):
+        np.testing.assert_allclose(tau_hat[k], nominal.mass_matrix(res.q[k]) @ res.d_hat[k])
+    assert robosmc.simulate(res.scenario.replace(**{"controller.name": "ctc"})).tau_d_hat is None
