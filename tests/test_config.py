@@ -18,7 +18,8 @@ PAPER_TOML = Path(str(paper_toml_path())).read_text()
 
 
 def test_paper_toml_is_the_paper_scenario():
-    assert load_scenario(paper_toml_path()) == robosmc.paper_scenario("stismc").replace(name="paper")
+    expected = robosmc.paper_scenario("stismc").replace(name="paper")
+    assert load_scenario(paper_toml_path()) == expected
 
 
 def test_round_trip_through_dict_and_toml(tmp_path):

@@ -118,7 +118,7 @@ def _step(name, gains, e, de):
 
 def test_ntsmc_finite_at_zero_error_rate():
     for e in (np.array([0.1, -0.2]), np.zeros(2)):
-        w, aux = _step("ntsmc", NTSMCGains(), e, np.zeros(2))
+        w, _ = _step("ntsmc", NTSMCGains(), e, np.zeros(2))
         assert np.all(np.isfinite(w))
     res = robosmc.simulate(
         robosmc.paper_scenario("ntsmc", q0=(0.2, 2.0)).replace(**{"sim.t_final": 0.5})

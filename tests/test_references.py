@@ -12,7 +12,7 @@ from robosmc.references import Reference, paper_reference
 
 
 def test_paper_reference_values():
-    q, dq, ddq = paper_reference()(0.0)
+    q, dq, _ = paper_reference()(0.0)
     np.testing.assert_allclose(q, [0.2, 2.0], atol=1e-15)
     np.testing.assert_allclose(dq, [0.0, 0.0], atol=1e-15)
     q_inf, _, _ = paper_reference()(60.0)

@@ -30,7 +30,7 @@ from robosmc.errors import ConfigError
 from robosmc.references import REFERENCE_KINDS, paper_reference
 from robosmc.robots.two_link import VARIANTS
 
-ROBOT_KINDS = ("two_link",)
+ROBOT_KINDS = ("two_link", "urdf", "example")
 
 
 def _paper_ref_terms() -> tuple:
@@ -45,23 +45,64 @@ def _to_tuple(a) -> Any:
 
 @dataclass(frozen=True)
 class RobotConfig:
-    """The robot: the true plant and the controller's nominal model (SPEC §1, Table 1)."""
+    """The robot: the true plant and the controller's nominal model.
 
-    kind: str = "two_link"  # which robot family; "two_link" is the paper's arm
-    model: str = "physical"  # "physical" (default) or "paper_literal" (eq. 17 as printed)
-    l1: float = 1.0  # [m] length of link 1, Table 1
-    l2: float = 0.85  # [m] length of link 2, Table 1
-    m1: float = 0.5  # [kg] true mass of link 1, Table 1
-    m2: float = 1.5  # [kg] true mass of link 2, Table 1
-    J1: float = 5.0  # [kg m²] motor 1 inertia, Table 1
-    J2: float = 5.0  # [kg m²] motor 2 inertia, Table 1
-    g: float = 9.8  # [m/s²] gravity, Table 1
-    m1_nominal: float = 0.4  # [kg] estimated mass of link 1 (m̂1), Table 1
-    m2_nominal: float = 1.2  # [kg] estimated mass of link 2 (m̂2), Table 1
+    ``kind = "two_link"`` is the paper's arm (SPEC §1, Table 1), described by the fields
+    ``model`` … ``m2_nominal``. ``kind = "urdf"`` (a file) or ``"example"`` (a robot of
+    example-robot-data) is any fixed-base robot through Pinocchio (``docs/robots.md``),
+    described by the fields ``urdf`` … ``perturbation_seed``; its nominal model is derived
+    from the true one. ``g`` is used by every kind.
+    """
+
+    kind: str = "two_link"  # "two_link" (the paper's arm), "urdf" or "example"
+    model: str = "physical"  # two_link: "physical" or "paper_literal" (eq. 17 as printed)
+    l1: float = 1.0  # [m] two_link: length of link 1, Table 1
+    l2: float = 0.85  # [m] two_link: length of link 2, Table 1
+    m1: float = 0.5  # [kg] two_link: true mass of link 1, Table 1
+    m2: float = 1.5  # [kg] two_link: true mass of link 2, Table 1
+    J1: float = 5.0  # [kg m²] two_link: motor 1 inertia, Table 1
+    J2: float = 5.0  # [kg m²] two_link: motor 2 inertia, Table 1
+    g: float = 9.8  # [m/s²] gravity (Table 1); URDF robots: along -z of the world
+    m1_nominal: float = 0.4  # [kg] two_link: estimated mass of link 1 (m̂1), Table 1
+    m2_nominal: float = 1.2  # [kg] two_link: estimated mass of link 2 (m̂2), Table 1
+    urdf: str = ""  # urdf: path of the URDF file (relative: from the scenario file's folder)
+    example: str = ""  # example: a robot of example-robot-data, e.g. "panda"
+    lock_joints: tuple[str, ...] = ()  # urdf/example: joints held fixed at 0 (fingers)
+    armature: tuple[float, ...] = ()  # [kg m²] urdf/example: rotor inertia per joint
+    nominal: str = "scale"  # urdf/example: "scale", "random" (seeded factors) or "same"
+    mass_scale_nominal: float = 0.8  # [-] nominal = "scale": every mass and inertia × this
+    perturbation_low: float = 0.8  # [-] nominal = "random": lowest factor
+    perturbation_high: float = 1.2  # [-] nominal = "random": highest factor
+    perturbation_seed: int = 0  # nominal = "random": seed of the factors
 
     @property
     def n(self) -> int:
-        return 2
+        """Degrees of freedom (loads a URDF robot once to count its joints)."""
+        if self.kind == "two_link":
+            return 2
+        from robosmc.robots.build import load_true_robot
+
+        return load_true_robot(self).n
+
+
+TWO_LINK_FIELDS = ("model", "l1", "l2", "m1", "m2", "J1", "J2", "m1_nominal", "m2_nominal")
+URDF_FIELDS = (
+    "urdf",
+    "example",
+    "lock_joints",
+    "armature",
+    "nominal",
+    "mass_scale_nominal",
+    "perturbation_low",
+    "perturbation_high",
+    "perturbation_seed",
+)
+NOMINAL_KINDS = ("scale", "random", "same")
+
+
+def robot_fields(kind: str) -> tuple[str, ...]:
+    """The fields of :class:`RobotConfig` that describe a robot of ``kind``."""
+    return ("kind", *(TWO_LINK_FIELDS if kind == "two_link" else URDF_FIELDS), "g")
 
 
 @dataclass(frozen=True)
@@ -195,16 +236,7 @@ def _fmt(shape: tuple[int | None, ...]) -> str:
 
 def validate(s: Scenario) -> None:
     """Check every domain rule of a scenario; raise :class:`ConfigError` naming the field."""
-    r = s.robot
-    if r.kind not in ROBOT_KINDS:
-        raise ConfigError("robot.kind", _choice_message(r.kind, ROBOT_KINDS))
-    if r.model not in VARIANTS:
-        raise ConfigError("robot.model", _choice_message(r.model, VARIANTS))
-    for name in ("l1", "l2", "m1", "m2", "m1_nominal", "m2_nominal"):
-        _positive(f"robot.{name}", getattr(r, name))
-    for name in ("J1", "J2", "g"):
-        _positive(f"robot.{name}", getattr(r, name), strict=False)
-    n = r.n
+    n = validate_robot(s.robot)
 
     c = s.controller
     if c.name not in LAW_NAMES:
@@ -255,6 +287,46 @@ def validate(s: Scenario) -> None:
     _positive("sim.state_bound", sim.state_bound)
 
 
+def validate_robot(r: RobotConfig) -> int:
+    """Check the robot section; return its degrees of freedom."""
+    if r.kind not in ROBOT_KINDS:
+        raise ConfigError("robot.kind", _choice_message(r.kind, ROBOT_KINDS))
+    _positive("robot.g", r.g, strict=False)
+    if r.kind == "two_link":
+        if r.model not in VARIANTS:
+            raise ConfigError("robot.model", _choice_message(r.model, VARIANTS))
+        for name in ("l1", "l2", "m1", "m2", "m1_nominal", "m2_nominal"):
+            _positive(f"robot.{name}", getattr(r, name))
+        for name in ("J1", "J2"):
+            _positive(f"robot.{name}", getattr(r, name), strict=False)
+        return 2
+    source, other = ("urdf", "example") if r.kind == "urdf" else ("example", "urdf")
+    if not getattr(r, source):
+        raise ConfigError(f"robot.{source}", f"is required for kind = {r.kind!r}")
+    if getattr(r, other):
+        raise ConfigError(f"robot.{other}", f"does not go with kind = {r.kind!r}")
+    if r.nominal not in NOMINAL_KINDS:
+        raise ConfigError("robot.nominal", _choice_message(r.nominal, NOMINAL_KINDS))
+    _positive("robot.mass_scale_nominal", r.mass_scale_nominal)
+    _positive("robot.perturbation_low", r.perturbation_low)
+    _positive("robot.perturbation_high", r.perturbation_high)
+    if r.perturbation_low > r.perturbation_high:
+        raise ConfigError(
+            "robot.perturbation_low",
+            f"must be <= perturbation_high = {r.perturbation_high}, got {r.perturbation_low}",
+        )
+    if not isinstance(r.perturbation_seed, int) or r.perturbation_seed < 0:
+        raise ConfigError(
+            "robot.perturbation_seed", f"must be an integer >= 0, got {r.perturbation_seed!r}"
+        )
+    n = r.n  # loads the robot: a missing or malformed URDF fails here, naming the field
+    if r.armature:
+        arr = _shape("robot.armature", r.armature, (n,))
+        if np.any(arr < 0.0):
+            raise ConfigError("robot.armature", f"must be >= 0, got {r.armature!r}")
+    return n
+
+
 def _choice_message(value: Any, choices: tuple[str, ...]) -> str:
     close = difflib.get_close_matches(str(value), choices, n=1, cutoff=0.5)
     hint = f"; did you mean {close[0]!r}?" if close else ""
@@ -293,6 +365,12 @@ def _coerce(path: str, value: Any, annotation: str) -> Any:
         if not math.isfinite(value):
             raise ConfigError(path, f"must be finite, got {value!r}")
         return float(value)
+    if base == "tuple[str, ...]":
+        if isinstance(value, str):
+            value = [value]
+        if not isinstance(value, list | tuple) or not all(isinstance(v, str) for v in value):
+            raise ConfigError(path, f"must be a list of strings, got {value!r}")
+        return tuple(value)
     if base.startswith("tuple"):
         if isinstance(value, int | float) and not isinstance(value, bool):
             value = [value]
@@ -378,6 +456,8 @@ def scenario_to_dict(s: Scenario) -> dict[str, Any]:
         if key == "controller":
             table = {"name": section.name}
             table.update({k: plain(v) for k, v in section.gains.as_dict().items()})
+        elif key == "robot":
+            table = {f: plain(getattr(section, f)) for f in robot_fields(section.kind)}
         else:
             table = {
                 f.name: plain(getattr(section, f.name))
@@ -388,14 +468,7 @@ def scenario_to_dict(s: Scenario) -> dict[str, Any]:
     return out
 
 
-def load_scenario(path: str | Path) -> Scenario:
-    """Read a scenario TOML file.
-
-    Raises
-    ------
-    ConfigError
-        For a missing file, TOML that does not parse, or any invalid field.
-    """
+def _read_toml(path: str | Path) -> dict[str, Any]:
     path = Path(path)
     if not path.is_file():
         raise ConfigError("", f"scenario file not found: {path}")
@@ -405,7 +478,65 @@ def load_scenario(path: str | Path) -> Scenario:
         raise ConfigError("", f"{path}: not valid TOML ({exc})") from None
     except UnicodeDecodeError:
         raise ConfigError("", f"{path}: not a UTF-8 text file") from None
-    return scenario_from_dict(data)
+    robot = data.get("robot")
+    if isinstance(robot, dict) and isinstance(robot.get("urdf"), str) and robot["urdf"]:
+        urdf = Path(robot["urdf"]).expanduser()
+        if not urdf.is_absolute():
+            robot["urdf"] = str((path.parent / urdf).resolve())
+    return data
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read a scenario TOML file (a relative ``robot.urdf`` is taken from its folder).
+
+    Raises
+    ------
+    ConfigError
+        For a missing file, TOML that does not parse, or any invalid field.
+    """
+    return scenario_from_dict(_read_toml(path))
+
+
+@dataclass(frozen=True)
+class RunFile:
+    """What ``robosmc run`` reads: a scenario and, optionally, laws to compare on it."""
+
+    scenario: Scenario
+    compare: dict[str, Gains] | None = None  # law name -> gains, from [compare.<law>]
+
+
+def load_run_file(path: str | Path) -> RunFile:
+    """Read a scenario file that may also hold ``[compare.<law>]`` gain tables.
+
+    Each ``[compare.<law>]`` table runs the same scenario under that law with those gains
+    (e.g. the four laws on one robot, ``examples/panda.toml``).
+    """
+    data = _read_toml(path)
+    table = data.pop("compare", None)
+    scenario = scenario_from_dict(data)
+    if table is None:
+        return RunFile(scenario)
+    if not isinstance(table, Mapping) or not table:
+        raise ConfigError("compare", "must hold one or more [compare.<law>] gain tables")
+    compare: dict[str, Gains] = {}
+    for law, gains in table.items():
+        if not isinstance(gains, Mapping):
+            raise ConfigError(f"compare.{law}", f"must be a table of gains, got {gains!r}")
+        if "name" in gains:
+            raise ConfigError(f"compare.{law}.name", "the law is the table's name")
+        try:
+            cfg = _controller_from_dict({"name": law, **dict(gains)})
+        except ConfigError as exc:
+            field_name = exc.field.replace("controller", f"compare.{law}", 1)
+            raise ConfigError(field_name, str(exc).split(": ", 1)[-1]) from None
+        compare[law] = cfg.gains
+        with_controller(scenario, law, cfg.gains)  # validates the gains' sizes
+    return RunFile(scenario, compare)
+
+
+def with_controller(s: Scenario, name: str, gains: Gains) -> Scenario:
+    """A copy of ``s`` run by law ``name`` with ``gains`` (validated)."""
+    return dataclasses.replace(s, controller=ControllerConfig(name=name, gains=gains))
 
 
 def with_overrides(s: Scenario, overrides: Mapping[str, Any]) -> Scenario:
@@ -434,7 +565,7 @@ def with_overrides(s: Scenario, overrides: Mapping[str, Any]) -> Scenario:
 
 
 def dump_toml(data: Mapping[str, Any]) -> str:
-    """Write a scenario dict (tables of scalars and arrays) as TOML text."""
+    """Write a scenario dict (nested tables of scalars and arrays) as TOML text."""
 
     def value(v: Any) -> str:
         if isinstance(v, bool):
@@ -453,8 +584,12 @@ def dump_toml(data: Mapping[str, Any]) -> str:
             return "[" + ", ".join(value(x) for x in v) + "]"
         raise TypeError(f"cannot write {v!r} as TOML")
 
-    lines = [f"{k} = {value(v)}" for k, v in data.items() if not isinstance(v, Mapping)]
-    for k, v in data.items():
-        if isinstance(v, Mapping):
-            lines += ["", f"[{k}]"] + [f"{kk} = {value(vv)}" for kk, vv in v.items()]
-    return "\n".join(lines) + "\n"
+    def table(prefix: str, d: Mapping[str, Any]) -> list[str]:
+        out = [f"{k} = {value(v)}" for k, v in d.items() if not isinstance(v, Mapping)]
+        for k, v in d.items():
+            if isinstance(v, Mapping):
+                name = f"{prefix}.{k}" if prefix else k
+                out += ["", f"[{name}]", *table(name, v)]
+        return out
+
+    return "\n".join(table("", data)) + "\n"

@@ -578,34 +578,38 @@ def paper_figures(results: Sequence[SimResult]) -> dict[str, Figure]:
     return figures
 
 
-def plot_run(result: SimResult) -> dict[str, Figure]:
-    """The figures of one run (``robosmc run``): every joint in each figure.
+def plot_run(result: SimResult | Sequence[SimResult]) -> dict[str, Figure]:
+    """The figures of ``robosmc run``: every joint in each figure, one or several laws.
 
     Parameters
     ----------
-    result : SimResult
-        Any run.
+    result : SimResult or sequence of SimResult
+        One run, or runs of several laws on the same scenario (``[compare]`` tables).
 
     Returns
     -------
     dict
-        ``"tracking"``, ``"errors"``, ``"torque"`` and, when the law estimates the
-        disturbance, ``"estimate"`` → Figure.
+        ``"tracking"``, ``"errors"``, ``"torque"`` and, when a law estimates the
+        disturbance, ``"estimate"`` (of the first such law) → Figure.
     """
-    joints = tuple(range(1, result.q.shape[1] + 1))
-    name = result.scenario.name
-    label = _label(result.controller)
+    results = list(result) if isinstance(result, Sequence) else [result]
+    first = results[0]
+    joints = tuple(range(1, first.q.shape[1] + 1))
+    name = first.scenario.name
+    label = _label(first.controller) if len(results) == 1 else "four laws"
+    if 1 < len(results) != 4:
+        label = f"{len(results)} laws"
     figures = {
-        "tracking": tracking_figure(
-            [result], joints, title=f"{name}: position tracking — {label}"
-        ),
-        "errors": error_figure([result], joints, title=f"{name}: tracking error — {label}"),
-        "torque": torque_figure([result], joints, title=f"{name}: control torque — {label}"),
+        "tracking": tracking_figure(results, joints, title=f"{name}: position tracking — {label}"),
+        "errors": error_figure(results, joints, title=f"{name}: tracking error — {label}"),
+        "torque": torque_figure(results, joints, title=f"{name}: control torque — {label}"),
     }
-    if result.d_hat is not None:
+    estimating = [r for r in results if r.d_hat is not None]
+    if estimating:
         figures["estimate"] = estimate_figure(
-            result,
+            estimating[0],
             joints,
-            title=f"{name}: disturbance estimate d̂ = −v vs true d [rad/s²] — {label}",
+            title=f"{name}: disturbance estimate d̂ = −v vs true d [rad/s²] — "
+            f"{_label(estimating[0].controller)}",
         )
     return figures

@@ -1,10 +1,14 @@
 """``robosmc run SCENARIO.toml``: one scenario, its metrics, figures and a short report.
 
+A scenario file may also hold ``[compare.<law>]`` gain tables: the scenario then runs under
+each of those laws (e.g. ``examples/panda.toml``: the four laws on the Franka Panda), and
+every output covers every law.
+
 Writes into the output folder (atomically: on failure nothing is written):
 
 - ``metrics.json``: every metric of :func:`robosmc.metrics.summary` per joint, and the
   scenario as a dict;
-- ``metrics.csv``: one row per joint;
+- ``metrics.csv``: one row per law and joint;
 - ``scenario.toml``: the complete scenario, defaults filled in, so the run can be
   repeated with ``robosmc run scenario.toml``;
 - ``tracking.png``, ``errors.png``, ``torque.png`` (and ``estimate.png`` for a law that
@@ -26,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from robosmc._io import atomic_output_dir
-from robosmc.config import dump_toml, load_scenario
+from robosmc.config import dump_toml, load_run_file, with_controller
 from robosmc.metrics import TABLE_METRICS, summary
 from robosmc.sim.simulate import simulate
 
@@ -56,13 +60,18 @@ def _columns(metrics: dict[str, list[float | None]]) -> list[str]:
     return [k for k in (*TABLE_METRICS, "d_hat_error_rms") if k in metrics]
 
 
-def _csv_text(controller: str, metrics: dict[str, list[float | None]]) -> str:
-    cols = _columns(metrics)
+def _csv_text(per_law: dict[str, dict[str, list[float | None]]]) -> str:
+    cols = [
+        k for k in (*TABLE_METRICS, "d_hat_error_rms") if any(k in m for m in per_law.values())
+    ]
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
     writer.writerow(["controller", "joint", *cols])
-    for j in range(len(metrics["rms"])):
-        writer.writerow([controller, j + 1, *(_num(metrics[k][j]) for k in cols)])
+    for law, metrics in per_law.items():
+        for j in range(len(metrics["rms"])):
+            writer.writerow(
+                [law, j + 1, *(_num(metrics[k][j]) if k in metrics else "" for k in cols)]
+            )
     return buf.getvalue()
 
 
@@ -77,6 +86,20 @@ def _terminal_table(name: str, controller: str, metrics: dict[str, list[float | 
     return "\n".join(lines) + "\n"
 
 
+def _robot_text(scenario) -> str:
+    r = scenario.robot
+    if r.kind == "two_link":
+        return f"robot: the paper's two-link arm, model `{r.model}`"
+    source = r.example if r.kind == "example" else Path(r.urdf).name
+    locked = f", locked joints {', '.join(r.lock_joints)}" if r.lock_joints else ""
+    nominal = {
+        "scale": f"every mass and inertia × {r.mass_scale_nominal:g}",
+        "random": f"seeded factors in [{r.perturbation_low:g}, {r.perturbation_high:g}]",
+        "same": "no uncertainty",
+    }[r.nominal]
+    return f"robot `{source}` ({r.n} joints{locked}) through Pinocchio, nominal model: {nominal}"
+
+
 def _report(scenario, metrics: dict[str, list[float | None]], figures: list[str]) -> str:
     sim = scenario.sim
     cols = _columns(metrics)
@@ -84,7 +107,7 @@ def _report(scenario, metrics: dict[str, list[float | None]], figures: list[str]
     md = [
         f"# robosmc run — {scenario.name}",
         "",
-        f"Law `{scenario.controller.name}`, robot model `{scenario.robot.model}`, "
+        f"Law `{scenario.controller.name}`, {_robot_text(scenario)}, "
         f"q(0) = {tuple(scenario.initial.q0)}, dq(0) = {tuple(scenario.initial.dq0)}, "
         f"T = {sim.t_final:g} s, dt = {sim.dt:g} s ({sim.n_steps + 1} samples). "
         "The complete scenario is in `scenario.toml` (`robosmc run scenario.toml` repeats "
@@ -106,6 +129,59 @@ def _report(scenario, metrics: dict[str, list[float | None]], figures: list[str]
     return "\n".join(md)
 
 
+def _compare_report(
+    scenario, laws: dict[str, Any], metrics: dict[str, dict], seconds: dict, figures: list[str]
+) -> str:
+    sim = scenario.sim
+    n = len(next(iter(metrics.values()))["rms"])
+    md = [
+        f"# robosmc run — {scenario.name}: {len(laws)} laws",
+        "",
+        f"{_robot_text(scenario)[0].upper()}{_robot_text(scenario)[1:]}; reference "
+        f"`{scenario.reference.kind}`, q(0) = {tuple(round(x, 4) for x in scenario.initial.q0)}, "
+        f"T = {sim.t_final:g} s, dt = {sim.dt:g} s. The complete file is in `scenario.toml`; "
+        "the numbers are in `metrics.json` and `metrics.csv`.",
+        "",
+        "## Gains",
+        "",
+    ]
+    for law, gains in laws.items():
+        md.append(f"- `{law}`: " + ", ".join(f"{k} = {v}" for k, v in gains.as_dict().items()))
+    md += ["", "## Metrics per joint", ""]
+    for key in (*TABLE_METRICS, "d_hat_error_rms"):
+        present = [law for law in metrics if key in metrics[law]]
+        if not present:
+            continue
+        md += [
+            f"**{key}** [{UNITS[key]}]",
+            "",
+            "| law | " + " | ".join(f"joint {j + 1}" for j in range(n)) + " |",
+            "|---|" + "---|" * n,
+        ]
+        for law in present:
+            md.append(f"| {law} | " + " | ".join(_short(v) for v in metrics[law][key]) + " |")
+        md.append("")
+    md += [
+        "iae_sum / itae_sum are sums over samples without dt (the paper's convention); "
+        f"chattering is the total variation of τ at dt = {sim.dt:g} s; d_hat_error_rms is the "
+        "RMS of d̂ − d after 1 s.",
+        "",
+        "Wall time per run: " + ", ".join(f"{k} {v:.2f} s" for k, v in seconds.items()) + ".",
+        "",
+    ]
+    for name in figures:
+        md += [f"![{name}]({name})", ""]
+    return "\n".join(md)
+
+
+def _plain_metrics(result) -> dict[str, list[float | None]]:
+    # A metric with nothing to score (d_hat_error_rms before 1 s) is NaN: None in the files.
+    return {
+        k: [float(x) if math.isfinite(x) else None for x in np.asarray(v, dtype=float)]
+        for k, v in summary(result).items()
+    }
+
+
 def run_scenario_file(
     path: str | Path, out: str | Path, *, progress: bool = True
 ) -> dict[str, Any]:
@@ -114,84 +190,107 @@ def run_scenario_file(
     Parameters
     ----------
     path : str or Path
-        Scenario file (see ``robosmc/experiments/paper.toml`` for every field).
+        Scenario file (see ``robosmc/experiments/paper.toml`` for every field); it may add
+        ``[compare.<law>]`` gain tables to run the scenario under several laws.
     out : str or Path
         Output folder; created if needed. Files of the same name are replaced, all at
         once at the end.
     progress : bool
-        A line on stderr when the run starts and ends. The metrics table goes to stdout
-        either way.
+        A line on stderr when each run starts and at the end. The metrics table goes to
+        stdout either way.
 
     Returns
     -------
     dict
-        ``scenario`` (the Scenario), ``metrics`` (metric → per-joint list), ``seconds``
-        (simulation wall time) and ``paths`` (the written files, by name).
+        ``scenario`` (the Scenario), ``metrics`` (metric → per-joint list; with
+        ``[compare]``: law → metric → list), ``seconds`` and ``paths`` (the written files).
 
     Raises
     ------
     ConfigError
         For a missing, unparsable or invalid file — before anything is written.
     SimulationDiverged
-        If the run diverges (its message names the controller, the time and the state);
+        If a run diverges (its message names the controller, the time and the state);
         nothing is written.
     """
-    scenario = load_scenario(path)
+    run_file = load_run_file(path)
+    scenario = run_file.scenario
+    laws = run_file.compare or {scenario.controller.name: scenario.controller.gains}
     sim = scenario.sim
-    if progress:
-        print(
-            f"robosmc run: {scenario.name} — {scenario.controller.name}, "
-            f"T = {sim.t_final:g} s, dt = {sim.dt:g} s",
-            file=sys.stderr,
-            flush=True,
-        )
-    tic = time.perf_counter()
-    result = simulate(scenario)
-    seconds = time.perf_counter() - tic
-    # A metric with nothing to score (d_hat_error_rms before 1 s) is NaN: None in the files.
-    metrics = {
-        k: [float(x) if math.isfinite(x) else None for x in np.asarray(v, dtype=float)]
-        for k, v in summary(result).items()
-    }
+    results, seconds = {}, {}
+    for law, gains in laws.items():
+        sc = with_controller(scenario, law, gains)
+        if progress:
+            print(
+                f"robosmc run: {scenario.name} — {law}, T = {sim.t_final:g} s, dt = {sim.dt:g} s",
+                file=sys.stderr,
+                flush=True,
+            )
+        tic = time.perf_counter()
+        results[law] = simulate(sc)
+        seconds[law] = time.perf_counter() - tic
+    per_law = {law: _plain_metrics(r) for law, r in results.items()}
+    single = run_file.compare is None
+    metrics = per_law[scenario.controller.name] if single else per_law
 
     from robosmc import __version__
     from robosmc.plots import plot_run, save_figure
 
+    scenario_dict = scenario.to_dict()
+    if not single:
+        scenario_dict["compare"] = {
+            law: {k: list(v) if isinstance(v, tuple) else v for k, v in g.as_dict().items()}
+            for law, g in laws.items()
+        }
     with atomic_output_dir(out) as stage:
         figure_files = []
-        for name, fig in plot_run(result).items():
+        for name, fig in plot_run(list(results.values())).items():
             save_figure(fig, stage / f"{name}.png")
             figure_files.append(f"{name}.png")
-        data = {
-            "package": "robosmc",
-            "version": __version__,
-            "command": "robosmc run",
-            "controller": scenario.controller.name,
-            "n_samples": int(result.t.shape[0]),
-            "units": {k: UNITS[k] for k in metrics},
-            "metrics": metrics,
-            "joints": {
-                str(j + 1): {k: v[j] for k, v in metrics.items()}
-                for j in range(len(metrics["rms"]))
-            },
-            "scenario": scenario.to_dict(),
-        }
+        n_samples = int(next(iter(results.values())).t.shape[0])
+        if single:
+            data = {
+                "package": "robosmc",
+                "version": __version__,
+                "command": "robosmc run",
+                "controller": scenario.controller.name,
+                "n_samples": n_samples,
+                "units": {k: UNITS[k] for k in metrics},
+                "metrics": metrics,
+                "joints": {
+                    str(j + 1): {k: v[j] for k, v in metrics.items()}
+                    for j in range(len(metrics["rms"]))
+                },
+                "scenario": scenario_dict,
+            }
+            report = _report(scenario, metrics, figure_files)
+        else:
+            data = {
+                "package": "robosmc",
+                "version": __version__,
+                "command": "robosmc run",
+                "controllers": list(laws),
+                "n_samples": n_samples,
+                "units": {k: UNITS[k] for k in UNITS},
+                "metrics": per_law,
+                "seconds": seconds,
+                "scenario": scenario_dict,
+            }
+            report = _compare_report(scenario, laws, per_law, seconds, figure_files)
         (stage / "metrics.json").write_text(json.dumps(data, indent=1) + "\n", encoding="utf-8")
-        (stage / "metrics.csv").write_text(
-            _csv_text(scenario.controller.name, metrics), encoding="utf-8"
-        )
-        (stage / "scenario.toml").write_text(dump_toml(scenario.to_dict()), encoding="utf-8")
-        (stage / "report.md").write_text(
-            _report(scenario, metrics, figure_files), encoding="utf-8"
-        )
+        (stage / "metrics.csv").write_text(_csv_text(per_law), encoding="utf-8")
+        (stage / "scenario.toml").write_text(dump_toml(scenario_dict), encoding="utf-8")
+        (stage / "report.md").write_text(report, encoding="utf-8")
         written = ["metrics.json", "metrics.csv", "scenario.toml", "report.md", *figure_files]
     out = Path(out)
     if progress:
-        print(f"done in {seconds:.2f} s; wrote {out}", file=sys.stderr, flush=True)
-    print(_terminal_table(scenario.name, scenario.controller.name, metrics), end="", flush=True)
+        total = sum(seconds.values())
+        print(f"done in {total:.2f} s; wrote {out}", file=sys.stderr, flush=True)
+    for law, m in per_law.items():
+        print(_terminal_table(scenario.name, law, m), end="", flush=True)
     return {
         "scenario": scenario,
         "metrics": metrics,
-        "seconds": seconds,
+        "seconds": seconds[scenario.controller.name] if single else seconds,
         "paths": {name: out / name for name in written},
     }

@@ -288,6 +288,13 @@ def simulate_batch(
         raise ValueError("simulate_batch needs at least one scenario")
     if record_every < 0 or block < 1:
         raise ValueError("record_every must be >= 0 and block >= 1")
+    for b, s in enumerate(scenarios):
+        if s.robot.kind != "two_link":
+            raise ConfigError(
+                f"scenarios[{b}].robot.kind",
+                "the batched engine runs the analytic two-link arm; for URDF robots use "
+                "robosmc.sim.pinocchio_batch.simulate_batch",
+            )
     inputs = [kernel_inputs(s) for s in scenarios]
     _common(inputs, scenarios)
     first = inputs[0]

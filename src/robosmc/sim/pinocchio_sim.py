@@ -23,17 +23,12 @@ door; copy the result into ``out``", and ``return status, k`` becomes a write in
 backends, and ``tests/test_pinocchio.py`` holds them together to 1e-12. The derived source is
 written once per loop version to a cache folder (``$ROBOSMC_CACHE_DIR``, default
 ``~/.cache/robosmc``) so that numba can cache its compiled code between processes.
-
-Prototype scenario support (until :mod:`robosmc.config` knows URDF robots):
-:class:`PinocchioRobotConfig` and :func:`robot_scenario` build a :class:`Scenario` for an
-n-joint URDF robot; :func:`simulate_robot` runs it.
 """
 
 from __future__ import annotations
 
 import ast
 import dataclasses
-import difflib
 import hashlib
 import importlib.util
 import inspect
@@ -42,25 +37,19 @@ import os
 import sys
 import textwrap
 import time
-import tomllib
 import types
-from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 
-from robosmc import config as _config
 from robosmc._jit import jitable
-from robosmc.config import RobotConfig, Scenario
-from robosmc.control.laws import HAS_ESTIMATE, HAS_SLIDING_VARIABLE, law_id
-from robosmc.errors import ConfigError, SimulationDiverged
-from robosmc.metrics import ACC_WIDTH, N_METRICS, first_scored_index, metrics_finalize
-from robosmc.metrics import table_to_dict
-from robosmc.references import REFERENCE_KINDS
+from robosmc.config import Scenario
+from robosmc.metrics import (
+    ACC_WIDTH,
+)
 from robosmc.rng import rng_state
-from robosmc.robots.base import Array
 from robosmc.sim import loop as _loop
 from robosmc.sim.result import SimResult
 from robosmc.sim.simulate import (
@@ -68,6 +57,8 @@ from robosmc.sim.simulate import (
     EMPTY_TABLE,
     KernelInputs,
     LoopOutput,
+    kernel_inputs,
+    result_from_loop,
     run_loop,
 )
 
@@ -153,6 +144,65 @@ class _DoorsToYields(ast.NodeTransformer):
         return ast.parse(f"outcome[0] = {status}\noutcome[1] = {k}\nreturn").body
 
 
+class _InlineViews(ast.NodeTransformer):
+    """Replace row-view aliases (``q = work[W_Q]``) by direct indexing (``work[W_Q, i]``).
+
+    A numba generator saves every live array into its state at each ``yield``, reference
+    counts included; with some fifty live views that costs about 0.5 µs per yield. Indexing
+    the buffers directly leaves only the arguments live. Only aliases bound once, at the
+    top level of the function, to ``arg[index]`` are inlined.
+    """
+
+    def __init__(self, aliases: dict[str, ast.Subscript]):
+        self.aliases = aliases
+
+    def visit_Subscript(self, node: ast.Subscript) -> Any:
+        if isinstance(node.value, ast.Name) and node.value.id in self.aliases:
+            base = self.aliases[node.value.id]
+            inner = node.slice.elts if isinstance(node.slice, ast.Tuple) else [node.slice]
+            outer = base.slice.elts if isinstance(base.slice, ast.Tuple) else [base.slice]
+            index = [self.visit(e) for e in inner]
+            return ast.Subscript(
+                value=base.value,
+                slice=ast.Tuple(elts=[*outer, *index], ctx=ast.Load()),
+                ctx=node.ctx,
+            )
+        self.generic_visit(node)
+        return node
+
+    def visit_Name(self, node: ast.Name) -> Any:
+        if node.id in self.aliases and isinstance(node.ctx, ast.Load):
+            base = self.aliases[node.id]
+            return ast.Subscript(value=base.value, slice=base.slice, ctx=ast.Load())
+        return node
+
+
+def _inline_views(fn: ast.FunctionDef) -> None:
+    args = {a.arg for a in fn.args.args}
+    stores: dict[str, int] = {}
+    for node in ast.walk(fn):
+        if isinstance(node, ast.Name) and isinstance(node.ctx, ast.Store):
+            stores[node.id] = stores.get(node.id, 0) + 1
+    aliases: dict[str, ast.Subscript] = {}
+    body = []
+    for stmt in fn.body:
+        if (
+            isinstance(stmt, ast.Assign)
+            and len(stmt.targets) == 1
+            and isinstance(stmt.targets[0], ast.Name)
+            and stores.get(stmt.targets[0].id) == 1
+            and isinstance(stmt.value, ast.Subscript)
+            and isinstance(stmt.value.value, ast.Name)
+            and stmt.value.value.id in args
+            and isinstance(stmt.value.slice, ast.Name | ast.Constant)
+        ):
+            aliases[stmt.targets[0].id] = stmt.value
+            continue
+        body.append(stmt)
+    fn.body = body
+    _InlineViews(aliases).visit(fn)
+
+
 def door_source(func: Any = None) -> str:
     """The source of the door-yielding generator derived from ``func`` (default: the loop).
 
@@ -169,6 +219,7 @@ def door_source(func: Any = None) -> str:
         raise RuntimeError("the loop must be a plain function")
     transformer = _DoorsToYields()
     fn = transformer.visit(fn)
+    _inline_views(fn)
     fn.name = GENERATED_NAME
     fn.decorator_list = []
     fn.args.args += [ast.arg(arg=a) for a in DOOR_ARGS]
@@ -229,7 +280,13 @@ def door_loop() -> Any:
     import numba
 
     source = door_source()
-    digest = hashlib.sha1(source.encode()).hexdigest()[:16]
+    digest = hashlib.sha1(source.encode())
+    # numba's cache does not see changes in the functions the loop calls: key the derived
+    # file on their sources too (laws, references, disturbances, metrics, noise, loop).
+    root = Path(_loop.__file__).resolve().parent.parent
+    for dep in sorted([*root.glob("control/*.py"), *root.glob("*.py"), *root.glob("sim/loop.py")]):
+        digest.update(dep.read_bytes())
+    digest = digest.hexdigest()[:16]
     module_name = f"_robosmc_doors_{digest}"
     path = None
     for folder in (_cache_dir(), Path(os.path.realpath(os.environ.get("TMPDIR", "/tmp")))):
@@ -251,11 +308,11 @@ def door_loop() -> Any:
         sys.modules[module_name] = module
         spec.loader.exec_module(module)
         func = getattr(module, GENERATED_NAME)
-        _GENERATOR = numba.njit(cache=True, nogil=True)(func)
+        _GENERATOR = numba.njit(cache=True, nogil=True, _nrt=False)(func)
     else:  # pragma: no cover - no writable folder: compile without a cache
         namespace: dict[str, Any] = {}
         exec(compile(source, f"<{module_name}>", "exec"), namespace)
-        _GENERATOR = numba.njit(nogil=True)(namespace[GENERATED_NAME])
+        _GENERATOR = numba.njit(nogil=True, _nrt=False)(namespace[GENERATED_NAME])
     return _GENERATOR
 
 
@@ -325,7 +382,9 @@ def run_loop_doors(
     m_true, d_true, true_tau, true_ddq = robot_true.dynamics_views()
     m_nom, d_nom, nom_tau, nom_ddq = robot_nom.dynamics_views()
     head = inp.head_args()
-    gen = door_loop()(
+    # Compiled without numba's runtime, the generator holds no references: ``args`` keeps
+    # every buffer alive until the loop is done.
+    args = (
         0,
         0,
         *head[2:],
@@ -350,6 +409,7 @@ def run_loop_doors(
         true_ddq,
         outcome,
     )
+    gen = door_loop()(*args)
     rnea, aba = pin.rnea, pin.aba
     if timings is None:
         for door in gen:
@@ -388,74 +448,8 @@ def run_loop_doors(
         timings.pinocchio_s += t_pin
         timings.n_rnea += n_rnea
         timings.n_aba += n_aba
+    del gen, args
     return LoopOutput(int(outcome[0]), int(outcome[1]), rec, acc, work)
-
-
-def robot_kernel_inputs(scenario: Scenario, n: int) -> KernelInputs:
-    """Pack ``scenario`` for an n-joint robot (robots left as placeholders ``0``).
-
-    The same packing as :func:`robosmc.sim.simulate.kernel_inputs`, with ``n`` given
-    instead of taken from the two-link arm.
-    """
-    sim = scenario.sim
-    dist = np.array(scenario.disturbance.terms, dtype=float).reshape(n, -1, 3)
-    dist[:, :, 0] *= scenario.disturbance.amplitude_scale
-    dist[:, :, 1] *= scenario.disturbance.frequency_scale
-    ref = scenario.reference
-    tau_max = np.full(n, np.inf) if sim.tau_max is None else np.array(sim.tau_max, dtype=float)
-    t_control = sim.dt * sim.control_every
-    alpha = 0.0 if sim.tau_filter_tc is None else math.exp(-t_control / sim.tau_filter_tc)
-    return KernelInputs(
-        robot_true=0,  # type: ignore[arg-type]
-        robot_nom=0,  # type: ignore[arg-type]
-        law=law_id(scenario.controller.name),
-        P=scenario.controller.gains.to_array(n),
-        ref_kind=REFERENCE_KINDS[ref.kind],
-        ref_offset=np.array(ref.offset, dtype=float),
-        ref_terms=np.array(ref.terms, dtype=float).reshape(n, -1, 3),
-        dist_terms=np.ascontiguousarray(dist),
-        q0=np.array(scenario.initial.q0, dtype=float),
-        dq0=np.array(scenario.initial.dq0, dtype=float),
-        dt=float(sim.dt),
-        n_steps=int(sim.n_steps),
-        control_every=int(sim.control_every),
-        noise_std=np.array([scenario.noise.q_std, scenario.noise.dq_std], dtype=float),
-        seed=int(scenario.noise.seed),
-        tau_max=tau_max,
-        filter_alpha=alpha,
-        bound=float(sim.state_bound),
-        first_scored=first_scored_index(sim.dt),
-    )
-
-
-def result_from_loop(scenario: Scenario, inp: KernelInputs, out: LoopOutput) -> SimResult:
-    """The :class:`SimResult` of a finished loop, or :class:`SimulationDiverged`."""
-    name = scenario.controller.name
-    if out.status != _loop.STATUS_OK:
-        reason = _loop.STATUS_REASONS[out.status]
-        if out.status == _loop.STATUS_BOUND:
-            reason += f" = {scenario.sim.state_bound:g}"
-        raise SimulationDiverged(
-            name, out.k_next * inp.dt, out.work[_loop.W_Q], out.work[_loop.W_DQ], reason
-        )
-    table = np.zeros((inp.n, N_METRICS))
-    metrics_finalize(out.acc, inp.dt, table)
-    q, dq, q_ref, dq_ref, ddq_ref, tau, w, s, d_hat, d = out.rec
-    return SimResult(
-        scenario=scenario,
-        t=np.arange(inp.n_steps + 1) * inp.dt,
-        q=q,
-        dq=dq,
-        q_ref=q_ref,
-        dq_ref=dq_ref,
-        ddq_ref=ddq_ref,
-        tau=tau,
-        w=w,
-        s=s if HAS_SLIDING_VARIABLE[name] else None,
-        d_hat=d_hat if HAS_ESTIMATE[name] else None,
-        d=d,
-        loop_metrics=table_to_dict(table, HAS_ESTIMATE[name]),
-    )
 
 
 def simulate_robot(
@@ -473,8 +467,8 @@ def simulate_robot(
     scenario : Scenario
         Law, reference, disturbance, noise, initial state and timing, all of size n.
     robot_true, robot_nom : PinocchioRobot, optional
-        The plant and the controller's model. Default: built from ``scenario.robot``, which
-        must then be a :class:`PinocchioRobotConfig` (see :func:`build_pinocchio_robots`).
+        The plant and the controller's model. Default: built from ``scenario.robot``
+        (:func:`robosmc.robots.build.build_robots`).
     backend : {"fast", "python"}
         ``"fast"``: the compiled loop, stopping at each Pinocchio call (default);
         ``"python"``: the same loop as plain Python (readable, ~50x slower).
@@ -490,15 +484,13 @@ def simulate_robot(
     SimulationDiverged
         If the state becomes non-finite or leaves ``scenario.sim.state_bound``.
     """
-    if robot_true is None or robot_nom is None:
-        built_true, built_nom = build_pinocchio_robots(scenario.robot)
-        robot_true = robot_true if robot_true is not None else built_true
-        robot_nom = robot_nom if robot_nom is not None else built_nom
-    inp = robot_kernel_inputs(scenario, robot_true.n)
+    inp = kernel_inputs(scenario)
+    robot_true = inp.robot_true if robot_true is None else robot_true
+    robot_nom = inp.robot_nom if robot_nom is None else robot_nom
+    _check_robots(inp, robot_true, robot_nom)
     if backend == "fast":
         out = run_loop_doors(inp, robot_true, robot_nom, timings=timings)
     elif backend == "python":
-        _check_robots(inp, robot_true, robot_nom)
         inp = dataclasses.replace(inp, robot_true=robot_true, robot_nom=robot_nom)
         out = run_loop(inp, backend="python")
     else:
@@ -506,265 +498,10 @@ def simulate_robot(
     return result_from_loop(scenario, inp, out)
 
 
-# --------------------------------------------------------------------------- scenarios
-
-NOMINAL_KINDS = ("scale", "random", "same")
-
-
-@dataclass(frozen=True)
-class PinocchioRobotConfig(RobotConfig):
-    """A URDF robot and its nominal model (prototype of the ``[robot]`` section's fields).
-
-    Exactly one of ``urdf`` and ``example`` names the robot. Inherited two-link fields are
-    ignored except ``g``. ``kind`` stays ``"two_link"`` only because
-    :data:`robosmc.config.ROBOT_KINDS` does not list URDF robots yet; the kind that matters
-    is :attr:`source_kind`.
-    """
-
-    urdf: str = ""  # path of a URDF file
-    example: str = ""  # a robot of example-robot-data, e.g. "panda"
-    lock_joints: tuple[str, ...] = ()  # joints held fixed at 0 (e.g. the Panda's fingers)
-    armature: tuple[float, ...] = ()  # [kg m²] rotor inertia per remaining joint; () = none
-    g: float = 9.81  # [m/s²] gravity, along -z of the world frame
-    nominal: str = "scale"  # "scale", "random" (seeded factors) or "same" (no uncertainty)
-    mass_scale_nominal: float = 0.8  # [-] nominal = true, every body's mass and inertia × this
-    perturbation_low: float = 0.8  # [-] nominal = "random": lowest factor
-    perturbation_high: float = 1.2  # [-] nominal = "random": highest factor
-    perturbation_seed: int = 0  # seed of the factors (nominal = "random")
-
-    @property
-    def source_kind(self) -> str:
-        return "example" if self.example else "urdf"
-
-    @property
-    def n(self) -> int:
-        return _true_robot(self).n
-
-
-_ROBOT_CACHE: dict[tuple, Any] = {}
-
-
-def _true_robot(cfg: PinocchioRobotConfig) -> Any:
-    from robosmc.robots.pinocchio_robot import PinocchioRobot
-
-    if bool(cfg.urdf) == bool(cfg.example):
-        raise ConfigError("robot", "give exactly one of robot.urdf and robot.example")
-    key = (cfg.urdf, cfg.example, cfg.lock_joints, cfg.armature, cfg.g)
-    if key not in _ROBOT_CACHE:
-        kwargs: dict[str, Any] = {
-            "lock_joints": cfg.lock_joints,
-            "gravity": (0.0, 0.0, -cfg.g),
-            "armature": cfg.armature or None,
-        }
-        try:
-            if cfg.example:
-                robot = PinocchioRobot.from_example(cfg.example, **kwargs)
-            else:
-                robot = PinocchioRobot.from_urdf(cfg.urdf, **kwargs)
-        except ConfigError as exc:
-            raise ConfigError(f"robot.{exc.field}", str(exc).split(": ", 1)[-1]) from None
-        _ROBOT_CACHE[key] = robot
-    return _ROBOT_CACHE[key]
-
-
-def build_pinocchio_robots(cfg: Any) -> tuple[Any, Any]:
-    """The true plant and the controller's nominal model of a robot section.
-
-    ``nominal = "scale"``: every body's mass and inertia × ``mass_scale_nominal``
-    (:func:`~robosmc.robots.uncertainty.scale_inertia`); ``"random"``: one factor per body
-    in ``[perturbation_low, perturbation_high]`` drawn with ``perturbation_seed``
-    (:func:`~robosmc.robots.uncertainty.random_perturbation`); ``"same"``: no uncertainty.
-    """
-    from robosmc.robots.uncertainty import random_perturbation, scale_inertia
-
-    if not isinstance(cfg, PinocchioRobotConfig):
-        raise TypeError(f"not a URDF robot section: {type(cfg).__name__}")
-    true = _true_robot(cfg)
-    if cfg.nominal == "scale":
-        nominal = scale_inertia(true, cfg.mass_scale_nominal)
-    elif cfg.nominal == "random":
-        nominal = random_perturbation(
-            true, cfg.perturbation_low, cfg.perturbation_high, seed=cfg.perturbation_seed
-        )
-    else:
-        nominal = true.__copy__()
-    return true, nominal
-
-
-def _validate_robot_section(cfg: PinocchioRobotConfig) -> int:
-    if cfg.nominal not in NOMINAL_KINDS:
-        raise ConfigError("robot.nominal", _config._choice_message(cfg.nominal, NOMINAL_KINDS))
-    if not (math.isfinite(cfg.mass_scale_nominal) and cfg.mass_scale_nominal > 0.0):
-        raise ConfigError("robot.mass_scale_nominal", f"must be > 0, got {cfg.mass_scale_nominal}")
-    lo, hi = cfg.perturbation_low, cfg.perturbation_high
-    if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 < lo <= hi):
-        raise ConfigError("robot.perturbation_low", f"need 0 < low <= high, got {lo}, {hi}")
-    if not isinstance(cfg.perturbation_seed, int) or cfg.perturbation_seed < 0:
-        raise ConfigError("robot.perturbation_seed", "must be an integer >= 0")
-    if not (math.isfinite(cfg.g) and cfg.g >= 0.0):
-        raise ConfigError("robot.g", f"must be finite and >= 0, got {cfg.g}")
-    return cfg.n
-
-
-def robot_scenario(robot: PinocchioRobotConfig, **sections: Any) -> Scenario:
-    """A :class:`Scenario` for an n-joint URDF robot, validated for its n (prototype).
-
-    :class:`Scenario` validates its sizes against the two-link arm; until the config knows
-    URDF robots this builds it field by field and runs the same checks with the robot's n:
-    every section shape, the gains and the timing.
-
-    Parameters
-    ----------
-    robot : PinocchioRobotConfig
-        The robot section.
-    **sections
-        ``name``, ``controller``, ``reference``, ``disturbance``, ``noise``, ``initial``,
-        ``sim`` as in :class:`Scenario` (defaults: the paper's, which fit n = 2 only).
-    """
-    n = _validate_robot_section(robot)
-    base = Scenario()
-    values = {f.name: sections.get(f.name, getattr(base, f.name)) for f in dataclasses.fields(base)}
-    unknown = set(sections) - set(values)
-    if unknown:
-        raise ConfigError(sorted(unknown)[0], "unknown scenario section")
-    values["robot"] = robot
-    scenario = object.__new__(Scenario)
-    for key, value in values.items():
-        object.__setattr__(scenario, key, value)
-    _validate_with_n_copy(scenario, n)
-    return scenario
-
-
-class _RobotOfSize(RobotConfig):
-    """A two-link section that reports another n, to reuse config.validate's checks."""
-
-    _n: int = 2
-
-    @property
-    def n(self) -> int:
-        return self._n
-
-
-def _validate_with_n(scenario: Scenario, n: int) -> None:
-    robot = _RobotOfSize()
-    object.__setattr__(robot, "_n", n)
-    object.__setattr__(scenario, "robot", robot)
-    _config.validate(scenario)
-
-
-def load_robot_scenario(path: str | os.PathLike[str]) -> Scenario:
-    """Read a scenario TOML whose ``[robot]`` is a URDF robot (prototype).
-
-    The ``[robot]`` table takes the fields of :class:`PinocchioRobotConfig`; a relative
-    ``urdf`` path is taken from the file's folder. ``[compare]`` (optional) is read by
-    :func:`robosmc.sim.pinocchio_sim.compare_controllers` callers, not here.
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise ConfigError("", f"scenario file not found: {path}")
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError("", f"{path}: not valid TOML ({exc})") from None
-    return robot_scenario_from_dict(data, base_dir=path.parent)
-
-
-def robot_scenario_from_dict(data: Mapping[str, Any], *, base_dir: Path | None = None) -> Scenario:
-    """:func:`load_robot_scenario` for an already parsed dict."""
-    data = dict(data)
-    robot_table = dict(data.pop("robot", {}))
-    data.pop("compare", None)
-    fields = {f.name: f for f in dataclasses.fields(PinocchioRobotConfig)}
-    kwargs: dict[str, Any] = {}
-    for key, value in robot_table.items():
-        if key not in fields or key in ("model", "l1", "l2", "m1", "m2", "J1", "J2"):
-            valid = [k for k in fields if k not in ("model", "l1", "l2", "m1", "m2", "J1", "J2")]
-            close = difflib.get_close_matches(key, valid, n=1)
-            hint = f"; did you mean {close[0]!r}?" if close else ""
-            raise ConfigError(f"robot.{key}", f"unknown key{hint} (valid: {', '.join(valid)})")
-        kwargs[key] = _coerce_robot_field(key, value)
-    if kwargs.get("kind", "two_link") not in ("two_link", "urdf", "example"):
-        raise ConfigError("robot.kind", "must be 'urdf' or 'example' for a URDF robot")
-    kwargs.pop("kind", None)
-    if kwargs.get("urdf") and base_dir is not None and not Path(kwargs["urdf"]).is_absolute():
-        kwargs["urdf"] = str(base_dir / kwargs["urdf"])
-    robot = PinocchioRobotConfig(**kwargs)
-    sections: dict[str, Any] = {}
-    for key, value in data.items():
-        if key == "name":
-            sections["name"] = _config._coerce("name", value, "str")
-        elif key == "controller":
-            sections["controller"] = _config._controller_from_dict(value)
-        elif key in _config.SECTIONS and key != "robot":
-            sections[key] = _config._section_from_dict(_config.SECTIONS[key], value, key)
-        else:
-            raise _config._unknown_key("", key, ["name", *_config.SECTIONS, "compare"])
-    return robot_scenario(robot, **sections)
-
-
-def _coerce_robot_field(key: str, value: Any) -> Any:
-    path = f"robot.{key}"
-    if key == "lock_joints":
-        if isinstance(value, str):
-            value = [value]
-        if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
-            raise ConfigError(path, f"must be a list of joint names, got {value!r}")
-        return tuple(value)
-    if key == "armature":
-        return _config._coerce(path, value, "tuple[float, ...]")
-    if key in ("kind", "urdf", "example", "nominal"):
-        return _config._coerce(path, value, "str")
-    if key == "perturbation_seed":
-        return _config._coerce(path, value, "int")
-    return _config._coerce(path, value, "float")
-
-
-def compare_controllers(
-    scenario: Scenario,
-    gains: Mapping[str, Any],
-    *,
-    robots: tuple[Any, Any] | None = None,
-    backend: PinocchioBackend = "fast",
-) -> dict[str, SimResult]:
-    """Run ``scenario`` under each law of ``gains`` (law name -> Gains); results by law."""
-    true, nominal = robots if robots is not None else build_pinocchio_robots(scenario.robot)
-    results = {}
-    for name, g in gains.items():
-        sc = _with_controller(scenario, name, g)
-        results[name] = simulate_robot(sc, true, nominal, backend=backend)
-    return results
-
-
-def _with_controller(scenario: Scenario, name: str, gains: Any) -> Scenario:
-    from robosmc.config import ControllerConfig
-
-    out = object.__new__(Scenario)
-    for f in dataclasses.fields(scenario):
-        object.__setattr__(out, f.name, getattr(scenario, f.name))
-    object.__setattr__(out, "controller", ControllerConfig(name=name, gains=gains))
-    _validate_with_n_copy(out, scenario.robot.n)
-    return out
-
-
-def _validate_with_n_copy(scenario: Scenario, n: int) -> None:
-    shim = object.__new__(Scenario)
-    for f in dataclasses.fields(scenario):
-        object.__setattr__(shim, f.name, getattr(scenario, f.name))
-    _validate_with_n(shim, n)
-
-
 __all__ = [
     "DoorTimings",
-    "PinocchioRobotConfig",
-    "build_pinocchio_robots",
-    "compare_controllers",
     "door_loop",
     "door_source",
-    "load_robot_scenario",
-    "result_from_loop",
-    "robot_kernel_inputs",
-    "robot_scenario",
     "run_loop_doors",
     "simulate_robot",
 ]
-

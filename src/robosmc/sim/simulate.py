@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
@@ -21,7 +21,7 @@ from robosmc.metrics import (
 from robosmc.references import REFERENCE_KINDS
 from robosmc.rng import rng_state
 from robosmc.robots.base import Array
-from robosmc.robots.two_link import TwoLinkArm, TwoLinkParams
+from robosmc.robots.build import build_robots as _build_robots
 from robosmc.sim.loop import (
     N_RECORDED,
     STATUS_BOUND,
@@ -38,14 +38,9 @@ from robosmc.sim.result import SimResult
 Backend = Literal["jit", "python"]
 
 
-def build_robots(scenario: Scenario) -> tuple[TwoLinkArm, TwoLinkArm]:
+def build_robots(scenario: Scenario) -> tuple[Any, Any]:
     """The true plant and the controller's nominal model of ``scenario``."""
-    r = scenario.robot
-    true = TwoLinkParams(l1=r.l1, l2=r.l2, m1=r.m1, m2=r.m2, J1=r.J1, J2=r.J2, g=r.g)
-    nominal = TwoLinkParams(
-        l1=r.l1, l2=r.l2, m1=r.m1_nominal, m2=r.m2_nominal, J1=r.J1, J2=r.J2, g=r.g
-    )
-    return TwoLinkArm(true, r.model), TwoLinkArm(nominal, r.model)
+    return _build_robots(scenario.robot)
 
 
 @dataclass(frozen=True)
@@ -101,9 +96,14 @@ class KernelInputs:
 
 
 def kernel_inputs(scenario: Scenario) -> KernelInputs:
-    """Pack ``scenario`` into the arrays and scalars of :func:`~robosmc.sim.loop.advance`."""
+    """Pack ``scenario`` into the arrays and scalars of :func:`~robosmc.sim.loop.advance`.
+
+    The analytic arm enters as its packed parameter vector (what the compiled loop takes);
+    a URDF robot as the robot object itself (what the Pinocchio driver takes).
+    """
     true, nominal = build_robots(scenario)
     n = true.n
+    packed = scenario.robot.kind == "two_link"
     sim = scenario.sim
     dist = np.array(scenario.disturbance.terms, dtype=float).reshape(n, -1, 3)
     dist[:, :, 0] *= scenario.disturbance.amplitude_scale
@@ -113,8 +113,8 @@ def kernel_inputs(scenario: Scenario) -> KernelInputs:
     t_control = sim.dt * sim.control_every
     alpha = 0.0 if sim.tau_filter_tc is None else math.exp(-t_control / sim.tau_filter_tc)
     return KernelInputs(
-        robot_true=true.packed.copy(),
-        robot_nom=nominal.packed.copy(),
+        robot_true=true.packed.copy() if packed else true,
+        robot_nom=nominal.packed.copy() if packed else nominal,
         law=law_id(scenario.controller.name),
         P=scenario.controller.gains.to_array(n),
         ref_kind=REFERENCE_KINDS[ref.kind],
@@ -212,22 +212,34 @@ def simulate(scenario: Scenario, *, backend: Backend = "jit") -> SimResult:
     >>> res.q.shape
     (101, 2)
     """
+    if scenario.robot.kind != "two_link":
+        from robosmc.sim.pinocchio_sim import simulate_robot
+
+        return simulate_robot(scenario, backend="fast" if backend == "jit" else "python")
     inp = kernel_inputs(scenario)
-    out = run_loop(inp, backend=backend)
-    status, work, rec, acc = out.status, out.work, out.rec, out.acc
-    n, n_steps, k_next = inp.n, inp.n_steps, out.k_next
+    return result_from_loop(scenario, inp, run_loop(inp, backend=backend))
+
+
+def result_from_loop(scenario: Scenario, inp: KernelInputs, out: LoopOutput) -> SimResult:
+    """The :class:`SimResult` of a finished loop.
+
+    Raises
+    ------
+    SimulationDiverged
+        If the loop stopped early; names the controller, the time and the state.
+    """
     name = scenario.controller.name
-    if status != STATUS_OK:
-        reason = STATUS_REASONS[status]
-        if status == STATUS_BOUND:
+    if out.status != STATUS_OK:
+        reason = STATUS_REASONS[out.status]
+        if out.status == STATUS_BOUND:
             reason += f" = {scenario.sim.state_bound:g}"
-        raise SimulationDiverged(name, k_next * inp.dt, work[W_Q], work[W_DQ], reason)
-    table = np.zeros((n, N_METRICS))
-    metrics_finalize(acc, inp.dt, table)
-    q, dq, q_ref, dq_ref, ddq_ref, tau, w, s, d_hat, d = rec
+        raise SimulationDiverged(name, out.k_next * inp.dt, out.work[W_Q], out.work[W_DQ], reason)
+    table = np.zeros((inp.n, N_METRICS))
+    metrics_finalize(out.acc, inp.dt, table)
+    q, dq, q_ref, dq_ref, ddq_ref, tau, w, s, d_hat, d = out.rec
     return SimResult(
         scenario=scenario,
-        t=np.arange(n_steps + 1) * inp.dt,
+        t=np.arange(inp.n_steps + 1) * inp.dt,
         q=q,
         dq=dq,
         q_ref=q_ref,

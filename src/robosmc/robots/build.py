@@ -1,0 +1,71 @@
+"""From a ``[robot]`` section to the two robots of a run: the true plant and the nominal model.
+
+* ``kind = "two_link"``: the paper's arm, :class:`~robosmc.robots.two_link.TwoLinkArm` with
+  the true masses and with the estimated ones (Table 1).
+* ``kind = "urdf"`` / ``"example"``: a :class:`~robosmc.robots.pinocchio_robot.PinocchioRobot`
+  loaded once per process (cached), and a nominal model derived from it
+  (:mod:`robosmc.robots.uncertainty`): ``nominal = "scale"`` multiplies every body's mass and
+  inertia by ``mass_scale_nominal`` (the paper's 0.8); ``"random"`` draws one factor per body
+  in ``[perturbation_low, perturbation_high]`` from ``perturbation_seed``; ``"same"`` is the
+  true model (no uncertainty).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from robosmc.errors import ConfigError
+from robosmc.robots.two_link import TwoLinkArm, TwoLinkParams
+
+_ROBOT_CACHE: dict[tuple, Any] = {}
+
+
+def load_true_robot(cfg: Any) -> Any:
+    """The true URDF robot of a robot section (loaded once per process).
+
+    Raises
+    ------
+    ConfigError
+        Naming ``robot.urdf``, ``robot.example``, ``robot.lock_joints`` … for a missing or
+        malformed URDF, an unknown robot or joint, or an unsupported model.
+    """
+    from robosmc.robots.pinocchio_robot import PinocchioRobot
+
+    key = (cfg.kind, cfg.urdf, cfg.example, cfg.lock_joints, cfg.armature, cfg.g)
+    if key not in _ROBOT_CACHE:
+        kwargs: dict[str, Any] = {
+            "lock_joints": cfg.lock_joints,
+            "gravity": (0.0, 0.0, -cfg.g),
+            "armature": cfg.armature or None,
+        }
+        try:
+            if cfg.kind == "example":
+                robot = PinocchioRobot.from_example(cfg.example, **kwargs)
+            else:
+                robot = PinocchioRobot.from_urdf(cfg.urdf, **kwargs)
+        except ConfigError as exc:
+            field = exc.field if exc.field.startswith("robot") else f"robot.{exc.field}"
+            raise ConfigError(field, str(exc).split(": ", 1)[-1]) from None
+        _ROBOT_CACHE[key] = robot
+    return _ROBOT_CACHE[key]
+
+
+def build_robots(cfg: Any) -> tuple[Any, Any]:
+    """``(true, nominal)`` robots of a :class:`~robosmc.config.RobotConfig`."""
+    if cfg.kind == "two_link":
+        common = {"l1": cfg.l1, "l2": cfg.l2, "J1": cfg.J1, "J2": cfg.J2, "g": cfg.g}
+        true = TwoLinkParams(m1=cfg.m1, m2=cfg.m2, **common)
+        nominal = TwoLinkParams(m1=cfg.m1_nominal, m2=cfg.m2_nominal, **common)
+        return TwoLinkArm(true, cfg.model), TwoLinkArm(nominal, cfg.model)
+    from robosmc.robots.uncertainty import random_perturbation, scale_inertia
+
+    true = load_true_robot(cfg)
+    if cfg.nominal == "scale":
+        nominal = scale_inertia(true, cfg.mass_scale_nominal)
+    elif cfg.nominal == "random":
+        nominal = random_perturbation(
+            true, cfg.perturbation_low, cfg.perturbation_high, seed=cfg.perturbation_seed
+        )
+    else:
+        nominal = true.__copy__()
+    return true, nominal
