@@ -26,6 +26,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from robosmc import metrics
 from robosmc.metrics import ESTIMATE_SETTLE_TIME
 from robosmc.robots.base import Array
 
@@ -197,7 +198,13 @@ def _label(controller: str) -> str:
 
 
 def _rms(x: Array) -> float:
-    return float(np.sqrt(np.mean(np.square(x))))
+    """RMS of one signal, by the library's metric (:func:`robosmc.metrics.rms`)."""
+    return float(metrics.rms(np.asarray(x)[:, None])[0])
+
+
+def _tv(x: Array) -> float:
+    """Total variation of one signal (the chattering index, :func:`robosmc.metrics`)."""
+    return float(metrics.total_variation(np.asarray(x)[:, None])[0])
 
 
 def _horizon(results: Sequence[SimResult]) -> float:
@@ -282,7 +289,7 @@ def _panel_error_log(ax: Axes, results, j: int) -> None:
 
 def _panel_torque(ax: Axes, results, j: int, t0: float, t1: float, every: bool) -> None:
     # The law with the widest chattering band goes at the bottom so it hides nothing.
-    order = sorted(results, key=lambda r: -float(np.sum(np.abs(np.diff(r.tau[:, j])))))
+    order = sorted(results, key=lambda r: -_tv(r.tau[:, j]))
     for z, r in enumerate(order):
         sl = _window(r.t, t0, t1)
         t, y = r.t[sl], r.tau[sl, j]
@@ -292,7 +299,7 @@ def _panel_torque(ax: Axes, results, j: int, t0: float, t1: float, every: bool) 
             t, y = minmax_decimate(t, y)
             ax.plot(t, y, color=_color(r.controller), lw=0.8, zorder=2 + z)
     for r in results:  # legend entries in the canonical order, with the torque figures
-        tv = float(np.sum(np.abs(np.diff(r.tau[:, j]))))
+        tv = _tv(r.tau[:, j])
         ax.plot(
             [],
             [],
