@@ -23,9 +23,6 @@ import numpy as np
 
 from robosmc.config import Scenario
 from robosmc.errors import SimulationDiverged
-from robosmc.metrics import ACC_WIDTH
-from robosmc.rng import rng_state
-from robosmc.sim import loop as _loop
 from robosmc.sim.pinocchio_sim import (
     DOOR_ABA_NOM,
     DOOR_ABA_TRUE,
@@ -36,10 +33,9 @@ from robosmc.sim.pinocchio_sim import (
 )
 from robosmc.sim.result import SimResult
 from robosmc.sim.simulate import (
-    EMPTY_DIST_TABLE,
-    EMPTY_TABLE,
     LoopOutput,
     kernel_inputs,
+    loop_args,
     result_from_loop,
 )
 
@@ -95,37 +91,20 @@ def simulate_batch(
     for inp in inputs:
         _check_robots(inp, robot_true, robot_nom)
     b_count = len(scenarios)
-    n, n_steps = robot_true.n, inputs[0].n_steps
+    n = robot_true.n
     threads = int(num_threads or os.cpu_count() or 1)
     pool_true = pin.ModelPool(robot_true.model, b_count)
     pool_nom = pin.ModelPool(robot_nom.model, b_count)
     # Column b is scenario b; Fortran order makes each column a contiguous vector.
     door_q, door_v, door_u = (np.zeros((n, b_count), order="F") for _ in range(3))
     out_tau, out_ddq = np.zeros((n, b_count), order="F"), np.zeros((n, b_count), order="F")
-    n_rec = 0 if record_every == 0 else n_steps // record_every + 1
     keep: list[tuple] = []  # every buffer a generator reads, alive until the end
     gens = []
     for b, inp in enumerate(inputs):
-        rec = np.empty((_loop.N_RECORDED, n_rec, n))
-        acc = np.zeros((n, ACC_WIDTH))
-        work, aux, z = _loop.new_workspace(n)
         outcome = np.zeros(2, dtype=np.int64)
+        args, (rec, acc, work) = loop_args(inp, record_every=record_every, robots=(0, 0))
         args = (
-            0,
-            0,
-            *inp.head_args()[2:],
-            rng_state(inp.seed),
-            *inp.tail_args(),
-            0,
-            n_steps + 1,
-            EMPTY_TABLE,
-            EMPTY_DIST_TABLE,
-            max(record_every, 1),
-            rec,
-            acc,
-            work,
-            aux,
-            z,
+            *args,
             door_q[:, b],
             door_v[:, b],
             door_u[:, b],
@@ -135,7 +114,7 @@ def simulate_batch(
             out_ddq[:, b],
             outcome,
         )
-        keep.append(args)
+        keep.append((args, rec, acc, work, outcome))
         gens.append(door_loop()(*args))
 
     active = list(gens)
@@ -159,8 +138,7 @@ def simulate_batch(
             pin.abaInParallel(threads, pool_nom, door_q, door_v, door_u, out_ddq)
 
     results: list[SimResult | SimulationDiverged] = []
-    for sc, inp, args in zip(scenarios, inputs, keep, strict=True):
-        rec, acc, work, outcome = args[-13], args[-12], args[-11], args[-1]
+    for sc, inp, (_, rec, acc, work, outcome) in zip(scenarios, inputs, keep, strict=True):
         out = LoopOutput(int(outcome[0]), int(outcome[1]), rec, acc, work)
         try:
             results.append(result_from_loop(sc, inp, out))

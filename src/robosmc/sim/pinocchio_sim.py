@@ -46,18 +46,13 @@ import numpy as np
 
 from robosmc._jit import jitable
 from robosmc.config import Scenario
-from robosmc.metrics import (
-    ACC_WIDTH,
-)
-from robosmc.rng import rng_state
 from robosmc.sim import loop as _loop
 from robosmc.sim.result import SimResult
 from robosmc.sim.simulate import (
-    EMPTY_DIST_TABLE,
-    EMPTY_TABLE,
     KernelInputs,
     LoopOutput,
     kernel_inputs,
+    loop_args,
     result_from_loop,
     run_loop,
 )
@@ -372,34 +367,16 @@ def run_loop_doors(
     import pinocchio as pin
 
     _check_robots(inp, robot_true, robot_nom)
-    n, n_steps = inp.n, inp.n_steps
-    n_rec = 0 if record_every == 0 else n_steps // record_every + 1
-    rec = np.empty((_loop.N_RECORDED, n_rec, n))
-    acc = np.zeros((n, ACC_WIDTH))
-    work, aux, z = _loop.new_workspace(n)
+    n = inp.n
     door_q, door_v, door_u = np.zeros(n), np.zeros(n), np.zeros(n)
     outcome = np.zeros(2, dtype=np.int64)
     m_true, d_true, true_tau, true_ddq = robot_true.dynamics_views()
     m_nom, d_nom, nom_tau, nom_ddq = robot_nom.dynamics_views()
-    head = inp.head_args()
     # Compiled without numba's runtime, the generator holds no references: ``args`` keeps
     # every buffer alive until the loop is done.
+    args, (rec, acc, work) = loop_args(inp, record_every=record_every, robots=(0, 0))
     args = (
-        0,
-        0,
-        *head[2:],
-        rng_state(inp.seed),
-        *inp.tail_args(),
-        0,
-        n_steps + 1,
-        EMPTY_TABLE,
-        EMPTY_DIST_TABLE,
-        max(record_every, 1),
-        rec,
-        acc,
-        work,
-        aux,
-        z,
+        *args,
         door_q,
         door_v,
         door_u,

@@ -150,23 +150,38 @@ class LoopOutput:
     work: Array  # (WORK_ROWS, n): the final (or offending) state in rows W_Q, W_DQ
 
 
-def run_loop(inp: KernelInputs, *, backend: Backend = "jit", record_every: int = 1) -> LoopOutput:
-    """Run the loop over a whole horizon for packed inputs ``inp``.
+def loop_args(
+    inp: KernelInputs, *, record_every: int = 1, robots: tuple[Any, Any] | None = None
+) -> tuple[tuple, tuple[Array, Array, Array]]:
+    """The arguments of :func:`~robosmc.sim.loop.advance` for the whole horizon of ``inp``.
 
-    ``backend="python"`` also accepts robot objects with ``inverse_dynamics_into`` and
-    ``forward_dynamics_into`` in place of the packed two-link parameters (any plant whose
-    dynamics are not compiled, e.g. a URDF robot).
+    Parameters
+    ----------
+    inp : KernelInputs
+        The packed run.
+    record_every : int
+        Keep every ``record_every``-th sample (0: keep none, metrics only).
+    robots : (robot_true, robot_nom), optional
+        Replace the robots of ``inp`` (e.g. placeholders for a driver that serves the
+        dynamics itself).
+
+    Returns
+    -------
+    args : tuple
+        Ready for ``advance(*args)``.
+    buffers : (rec, acc, work)
+        The record (N_RECORDED, R, n), the metric sums (n, ACC_WIDTH) and the state.
     """
-    if backend not in ("jit", "python"):
-        raise ValueError(f"backend must be 'jit' or 'python', got {backend!r}")
     n, n_steps = inp.n, inp.n_steps
     n_rec = 0 if record_every == 0 else n_steps // record_every + 1
     rec = np.empty((N_RECORDED, n_rec, n))
     acc = np.zeros((n, ACC_WIDTH))
     work, aux, z = new_workspace(n)
-    loop = advance_jit if backend == "jit" else advance
-    status, k_next = loop(
-        *inp.head_args(),
+    head = inp.head_args()
+    if robots is not None:
+        head = (*robots, *head[2:])
+    args = (
+        *head,
         rng_state(inp.seed),
         *inp.tail_args(),
         0,
@@ -180,6 +195,21 @@ def run_loop(inp: KernelInputs, *, backend: Backend = "jit", record_every: int =
         aux,
         z,
     )
+    return args, (rec, acc, work)
+
+
+def run_loop(inp: KernelInputs, *, backend: Backend = "jit", record_every: int = 1) -> LoopOutput:
+    """Run the loop over a whole horizon for packed inputs ``inp``.
+
+    ``backend="python"`` also accepts robot objects with ``inverse_dynamics_into`` and
+    ``forward_dynamics_into`` in place of the packed two-link parameters (any plant whose
+    dynamics are not compiled, e.g. a URDF robot).
+    """
+    if backend not in ("jit", "python"):
+        raise ValueError(f"backend must be 'jit' or 'python', got {backend!r}")
+    args, (rec, acc, work) = loop_args(inp, record_every=record_every)
+    loop = advance_jit if backend == "jit" else advance
+    status, k_next = loop(*args)
     return LoopOutput(int(status), int(k_next), rec, acc, work)
 
 
