@@ -112,8 +112,7 @@ def main(argv: list[str] | None = None) -> int:
         base = _with_horizon(scenario, args.batch_t_final)
         scale = np.linspace(0.5, 2.0, args.batch)
         sweep = [
-            with_controller(base, "stismc", STISMCGains(k1=2.1 * f, k2=40.0 * f))
-            for f in scale
+            with_controller(base, "stismc", STISMCGains(k1=2.1 * f, k2=40.0 * f)) for f in scale
         ]
         tic = time.perf_counter()
         one_by_one = [ps.simulate_robot(sc, true, nominal) for sc in sweep]

@@ -20,7 +20,7 @@ class ForcedOscillator:
         self.omega = omega
 
     def forward_dynamics_into(self, q, dq, tau, out):
-        out[0] = -self.omega**2 * q[0] + tau[0]
+        out[0] = -(self.omega**2) * q[0] + tau[0]
 
     def inverse_dynamics_into(self, q, dq, ddq, out):
         out[0] = 0.0  # the "controller" applies no torque

@@ -89,11 +89,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _add_study_commands(sub) -> None:
-    """Subcommands of robosmc.studies (sweeps and tuning on Dask)."""
-    try:
-        from robosmc.studies.cli import add_commands
-    except ImportError:  # pragma: no cover - the studies package is optional
-        return
+    """Subcommands of robosmc.studies (sweeps and tuning on Dask, imported lazily)."""
+    from robosmc.studies.cli import add_commands
+
     add_commands(sub)
 
 

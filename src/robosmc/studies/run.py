@@ -1,0 +1,607 @@
+"""``robosmc sweep``: a study's rows in chunks on Dask workers, each chunk stored when done.
+
+The driver (this process) validates the study, opens the store, finds the rows no valid
+chunk file holds yet, splits them into chunks (never across controllers, nor across grid
+points when the grid varies a field a batch must share) and submits one Dask task per chunk.
+A task rebuilds its scenarios from the chunk's base scenario and per-row overrides and runs
+them through :func:`robosmc.simulate_batch` on the worker. As tasks finish
+(:func:`distributed.as_completed`), their results are written to the store at once.
+
+Reliability:
+
+- a worker that dies mid-task (killed, out of memory, a crash in native code) loses
+  nothing that was stored; the scheduler reruns its task elsewhere, and if the scheduler
+  gives up on a task (:class:`distributed.KilledWorker`) the driver resubmits it, up to
+  ``max_attempts`` times;
+- an interrupted driver (Ctrl-C, a crash, a reboot) leaves every chunk stored so far;
+  the same command resumes and computes only what is missing;
+- results do not depend on the chunking or the number of workers, because the batched
+  engine's results do not depend on batch composition or threads.
+
+Where the work runs: a :class:`distributed.LocalCluster` of ``workers`` single-threaded
+worker processes that the driver starts when no scheduler address is given (the best
+throughput on one machine: one process per core, each running its chunk on one thread), or
+any running Dask scheduler (``tcp://host:8786``) with workers that can import robosmc.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import math
+import os
+import socket
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TextIO
+
+from robosmc._io import atomic_write_text
+from robosmc.config import dump_toml
+from robosmc.errors import RobosmcError
+from robosmc.studies.spec import StudySpec
+from robosmc.studies.store import ChunkStore
+
+MAX_AUTO_CHUNK = 250  # rows per task at most when the size is chosen automatically
+TASKS_PER_WORKER = 8  # automatic chunk size: about this many tasks per worker thread
+WAIT_FOR_WORKERS_S = 600  # --scheduler with --workers N: how long to wait for N workers
+
+_BATCH_LOCK = threading.Lock()  # numba's parallel kernels: one call at a time per process
+
+
+class StudyError(RobosmcError):
+    """A study that could not be completed (a task failed for good, no scheduler...)."""
+
+
+# --------------------------------------------------------------------------- the task
+
+
+@dataclass(frozen=True)
+class ChunkTask:
+    """One Dask task: rows ``start <= row < stop`` of one controller.
+
+    Attributes
+    ----------
+    start, stop : int
+        The rows.
+    base : dict
+        The controller's base scenario, as :func:`robosmc.config.scenario_to_dict` writes it.
+    overrides : tuple of dict
+        Dotted-path overrides of each row (``stop - start`` of them).
+    threads : int or None
+        Threads of the batched engine (None: the worker's thread count).
+    infos : tuple of dict
+        The rows' :meth:`~robosmc.studies.spec.StudySpec.row_info`, kept by the driver for
+        the store (not sent to the worker).
+    """
+
+    start: int
+    stop: int
+    base: dict[str, Any]
+    overrides: tuple[dict[str, Any], ...]
+    threads: int | None = None
+    infos: tuple[dict[str, Any], ...] = field(default=(), compare=False, repr=False)
+
+    def __reduce__(self):  # the worker needs no row infos
+        return (ChunkTask, (self.start, self.stop, self.base, self.overrides, self.threads))
+
+    @property
+    def size(self) -> int:
+        return self.stop - self.start
+
+
+def _worker_threads() -> int | None:
+    try:
+        from distributed import get_worker
+
+        nthreads = int(get_worker().state.nthreads)
+    except (ImportError, ValueError, AttributeError):
+        return None
+    import numba
+
+    return max(1, min(nthreads, numba.config.NUMBA_NUM_THREADS))
+
+
+def run_chunk(task: ChunkTask) -> dict[str, Any]:
+    """Run one chunk with the batched engine (called on a Dask worker).
+
+    Returns
+    -------
+    dict
+        ``start``, ``stop``, ``metrics`` (metric → array (B, n)), ``status`` (B,),
+        ``t_stop`` (B,), ``reasons`` (B,), ``wall_s`` and ``host`` (``hostname:pid``).
+    """
+    from robosmc.config import scenario_from_dict, with_overrides
+    from robosmc.sim.batch import simulate_batch
+
+    tic = time.perf_counter()
+    base = scenario_from_dict(task.base)
+    scenarios = [with_overrides(base, over) for over in task.overrides]
+    threads = task.threads if task.threads is not None else _worker_threads()
+    with _BATCH_LOCK:  # several tasks of one multi-threaded worker take turns
+        res = simulate_batch(scenarios, threads=threads)
+    return {
+        "start": task.start,
+        "stop": task.stop,
+        "metrics": res.metrics,
+        "status": res.status,
+        "t_stop": res.t_stop,
+        "reasons": list(res.reasons),
+        "wall_s": time.perf_counter() - tic,
+        "host": f"{socket.gethostname()}:{os.getpid()}",
+    }
+
+
+def make_tasks(
+    spec: StudySpec, ranges: Sequence[tuple[int, int]], chunk_size: int
+) -> list[ChunkTask]:
+    """Chunk tasks of at most ``chunk_size`` rows covering ``ranges``."""
+    bases: dict[str, dict[str, Any]] = {}
+    tasks = []
+    for a, b in ranges:
+        for start in range(a, b, chunk_size):
+            stop = min(start + chunk_size, b)
+            infos = [spec.row_info(r) for r in range(start, stop)]
+            controller = infos[0]["controller"]
+            if controller not in bases:
+                bases[controller] = spec.controller_base(controller).to_dict()
+            overrides = tuple(i["overrides"] for i in infos)
+            tasks.append(ChunkTask(start, stop, bases[controller], overrides, infos=tuple(infos)))
+    return tasks
+
+
+def auto_chunk_size(n_rows: int, n_threads: int) -> int:
+    """About :data:`TASKS_PER_WORKER` tasks per worker thread, at most MAX_AUTO_CHUNK rows."""
+    return max(1, min(MAX_AUTO_CHUNK, math.ceil(n_rows / (TASKS_PER_WORKER * max(n_threads, 1)))))
+
+
+# --------------------------------------------------------------------------- the cluster
+
+
+@contextlib.contextmanager
+def dask_client(
+    scheduler: str | None = None,
+    workers: int | None = None,
+    *,
+    quiet: bool = True,
+) -> Iterator[Any]:
+    """A :class:`distributed.Client`: to ``scheduler``, or to a LocalCluster started here.
+
+    Parameters
+    ----------
+    scheduler : str, optional
+        Address of a running scheduler (``tcp://host:8786``). None starts a LocalCluster of
+        ``workers`` single-threaded worker processes on loopback, closed on exit.
+    workers : int, optional
+        LocalCluster: its number of worker processes (default: the CPU count). With a
+        scheduler: wait until at least this many workers are connected.
+    quiet : bool
+        Silence Dask's logging below errors.
+
+    Raises
+    ------
+    StudyError
+        If the scheduler cannot be reached.
+    """
+    try:
+        from distributed import Client, LocalCluster
+    except ImportError as exc:  # pragma: no cover - depends on the environment
+        raise StudyError(
+            "robosmc sweep needs Dask distributed: pip install 'robosmc[studies]'"
+        ) from exc
+    level = logging.ERROR if quiet else logging.WARNING
+    if scheduler:
+        try:
+            client = Client(scheduler, timeout="20s")
+        except (OSError, TimeoutError) as exc:
+            raise StudyError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
+        try:
+            if workers:
+                try:
+                    client.wait_for_workers(workers, timeout=WAIT_FOR_WORKERS_S)
+                except TimeoutError:
+                    have = len(client.nthreads())
+                    raise StudyError(
+                        f"{scheduler}: {have} of the {workers} workers asked for connected "
+                        f"within {WAIT_FOR_WORKERS_S} s"
+                    ) from None
+            yield client
+        finally:
+            client.close()
+        return
+    n = workers or os.cpu_count() or 1
+    cluster = LocalCluster(
+        n_workers=n,
+        threads_per_worker=1,
+        processes=True,
+        host="127.0.0.1",
+        dashboard_address=":0",
+        silence_logs=level,
+    )
+    try:
+        client = Client(cluster)
+        try:
+            yield client
+        finally:
+            client.close()
+    finally:
+        cluster.close()
+
+
+def _n_threads(client: Any) -> int:
+    return max(1, sum(client.nthreads().values()))
+
+
+@dataclass(frozen=True)
+class TaskDone:
+    """A finished task, as the driver's callbacks see it."""
+
+    task: ChunkTask
+    result: dict[str, Any]
+    attempt: int
+
+
+def run_tasks(
+    client: Any,
+    tasks: Sequence[ChunkTask],
+    on_done: Callable[[TaskDone], None],
+    *,
+    evaluate: Callable[[ChunkTask], dict[str, Any]] = run_chunk,
+    max_attempts: int = 3,
+    tag: str = "robosmc",
+) -> dict[str, int]:
+    """Run ``tasks`` on the cluster; call ``on_done`` in this process as each finishes.
+
+    A task whose worker died is rerun by the scheduler (so is a finished one whose result
+    was lost with its worker before it was fetched); one the scheduler gave up on
+    (:class:`distributed.KilledWorker`) or cancelled is resubmitted, at most
+    ``max_attempts`` times in all. Any other error in a task stops everything and raises
+    :class:`StudyError`.
+
+    Returns
+    -------
+    dict
+        ``resubmitted``: how many resubmissions were needed.
+    """
+    from distributed import as_completed
+    from distributed.scheduler import KilledWorker
+
+    def submit(task: ChunkTask, attempt: int):
+        key = f"{tag}-rows-{task.start}-{task.stop}-try{attempt}"
+        return client.submit(evaluate, task, key=key, pure=False)
+
+    pending = {}
+    for task in tasks:
+        pending[submit(task, 1)] = (task, 1)
+    resubmitted = 0
+    ac = as_completed(list(pending))
+
+    def retry(fut, task: ChunkTask, attempt: int, why: BaseException | None) -> None:
+        nonlocal resubmitted
+        pending.pop(fut, None)
+        fut.release()
+        if attempt >= max_attempts:
+            raise StudyError(
+                f"rows {task.start}-{task.stop - 1} failed {attempt} times; last: "
+                f"{type(why).__name__}: {why}"
+            ) from why
+        resubmitted += 1
+        new = submit(task, attempt + 1)
+        pending[new] = (task, attempt + 1)
+        ac.add(new)
+
+    try:
+        for fut in ac:
+            task, attempt = pending[fut]
+            if fut.status == "finished":
+                try:
+                    result = fut.result()
+                except Exception:  # its result was lost with its worker while fetched
+                    if fut.status != "error":
+                        ac.add(fut)  # the scheduler computes it again
+                        continue
+                else:
+                    pending.pop(fut)
+                    fut.release()
+                    on_done(TaskDone(task, result, attempt))
+                    continue
+            if fut.status == "error":
+                exc = fut.exception()
+                if isinstance(exc, KilledWorker):
+                    retry(fut, task, attempt, exc)
+                    continue
+                pending.pop(fut)
+                fut.release()
+                raise StudyError(
+                    f"rows {task.start}-{task.stop - 1} failed (attempt {attempt}): "
+                    f"{type(exc).__name__}: {exc}"
+                ) from exc
+            if fut.status == "cancelled":
+                retry(fut, task, attempt, None)
+                continue
+            ac.add(fut)  # finished, then lost with its worker: it is being recomputed
+    finally:
+        if pending:
+            client.cancel(list(pending), force=True)
+    return {"resubmitted": resubmitted}
+
+
+# --------------------------------------------------------------------------- progress
+
+
+class ProgressBar:
+    """A one-line text progress bar on stderr (a line per 10 % when not a terminal)."""
+
+    def __init__(
+        self, total: int, done: int = 0, *, label: str = "rows", stream: TextIO | None = None
+    ):
+        self.total, self.done, self.label = total, done, label
+        self.stream = stream if stream is not None else sys.stderr
+        self.start_done = done
+        self.t0 = time.perf_counter()
+        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        self._last_decile = -1
+        self.chunks = 0
+
+    def update(self, rows: int) -> None:
+        self.done += rows
+        self.chunks += 1
+        frac = self.done / self.total if self.total else 1.0
+        decile = int(10 * frac)
+        if not self.tty and decile == self._last_decile and self.done < self.total:
+            return
+        self._last_decile = decile
+        elapsed = time.perf_counter() - self.t0
+        rate = (self.done - self.start_done) / elapsed if elapsed > 0 else 0.0
+        eta = (self.total - self.done) / rate if rate > 0 else math.inf
+        width = 30
+        bar = "#" * int(width * frac) + "." * (width - int(width * frac))
+        text = (
+            f"[{bar}] {100 * frac:5.1f} % {self.done}/{self.total} {self.label}, "
+            f"{_duration(elapsed)} elapsed, ETA {_duration(eta)}"
+        )
+        end = "" if self.tty and self.done < self.total else "\n"
+        print(("\r" if self.tty else "") + text, end=end, file=self.stream, flush=True)
+
+    def close(self) -> None:
+        if self.tty and self.done < self.total:
+            print(file=self.stream, flush=True)
+
+
+def _duration(seconds: float) -> str:
+    if not math.isfinite(seconds):
+        return "?"
+    m, s = divmod(round(seconds), 60)
+    h, m = divmod(m, 60)
+    return f"{h}h{m:02d}m{s:02d}s" if h else (f"{m}m{s:02d}s" if m else f"{s}s")
+
+
+# --------------------------------------------------------------------------- the driver
+
+
+@dataclass(frozen=True)
+class ChunkRecord:
+    """A chunk just stored (what ``on_chunk`` callbacks receive)."""
+
+    start: int
+    stop: int
+    path: Path
+    attempt: int
+    wall_s: float
+    host: str
+
+
+@dataclass(frozen=True)
+class SweepResult:
+    """What :func:`run_study` did.
+
+    Attributes
+    ----------
+    out : Path
+        The study folder.
+    n_rows : int
+        Rows of the study.
+    rows_reused : int
+        Rows already stored (valid chunk files) when it started.
+    rows_computed : int
+        Rows computed and stored by this call.
+    chunks_computed : int
+        Chunk files written by this call.
+    bad_chunks : tuple of (str, str)
+        Chunk files found invalid (quarantined and recomputed) and why.
+    resubmitted : int
+        Tasks resubmitted after the scheduler gave up on them.
+    wall_s : float
+        Wall time of the whole call [s].
+    compute_s : float
+        Wall time from the first submission to the last chunk stored [s].
+    chunk_size : int
+        Rows per task.
+    report : Path or None
+        ``report.md``, when written.
+    """
+
+    out: Path
+    n_rows: int
+    rows_reused: int
+    rows_computed: int
+    chunks_computed: int
+    bad_chunks: tuple[tuple[str, str], ...]
+    resubmitted: int
+    wall_s: float
+    compute_s: float
+    chunk_size: int
+    report: Path | None = None
+    hosts: tuple[str, ...] = field(default=())
+
+
+def run_study(
+    spec: StudySpec,
+    out: str | Path,
+    *,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    chunk_size: int | None = None,
+    progress: bool = True,
+    report: bool = True,
+    evaluate: Callable[[ChunkTask], dict[str, Any]] = run_chunk,
+    on_chunk: Callable[[ChunkRecord], None] | None = None,
+    max_attempts: int = 3,
+) -> SweepResult:
+    """Run (or resume) a study on Dask and store its results in ``out``.
+
+    Parameters
+    ----------
+    spec : StudySpec
+        The validated study (:func:`robosmc.studies.load_study`).
+    out : str or Path
+        The study folder: ``study.json``, ``chunks/``, and the summary.
+    scheduler : str, optional
+        Address of a running Dask scheduler; None starts a LocalCluster here.
+    workers : int, optional
+        Worker processes of the LocalCluster (default: CPU count); with ``scheduler``, the
+        number of workers to wait for.
+    chunk_size : int, optional
+        Rows per task (default: the study file's ``chunk_size``, else about
+        :data:`TASKS_PER_WORKER` tasks per worker thread). Results do not depend on it.
+    progress : bool
+        A progress bar on stderr.
+    report : bool
+        Write the summary (tables, figures, ``report.md``) when all rows are stored.
+    evaluate : callable
+        The function a worker calls on a :class:`ChunkTask` (default :func:`run_chunk`).
+    on_chunk : callable, optional
+        Called in this process after each chunk is stored, with a :class:`ChunkRecord`.
+    max_attempts : int
+        Submissions of one task at most when workers keep dying under it.
+
+    Returns
+    -------
+    SweepResult
+
+    Raises
+    ------
+    StoreError
+        If ``out`` holds another study's results.
+    StudyError
+        If a task fails for good or the scheduler cannot be reached.
+    """
+    tic = time.perf_counter()
+    out = Path(out)
+    store = ChunkStore(out, spec)
+    store.open()
+    scan = store.scan()
+    if progress and scan.bad:
+        for name, why in scan.bad:
+            print(f"robosmc sweep: recomputing {name}: {why}", file=sys.stderr)
+    ranges = scan.missing_ranges(spec.groups())
+    n_missing = sum(b - a for a, b in ranges)
+    rows_computed = chunks = resubmitted = 0
+    hosts: set[str] = set()
+    compute_s = 0.0
+    size = chunk_size or spec.chunk_size or 0
+    if progress:
+        print(
+            f"robosmc sweep: {spec.name}: {spec.n_rows} rows "
+            f"({', '.join(spec.controllers)}; {spec.n_grid} grid points × {spec.n_samples} "
+            f"samples); {scan.n_done} stored, {n_missing} to run",
+            file=sys.stderr,
+            flush=True,
+        )
+    if n_missing:
+        with dask_client(scheduler, workers) as client:
+            size = size or auto_chunk_size(n_missing, _n_threads(client))
+            tasks = make_tasks(spec, ranges, size)
+            bar = ProgressBar(spec.n_rows, scan.n_done) if progress else None
+            t_submit = time.perf_counter()
+
+            def store_chunk(done: TaskDone) -> None:
+                nonlocal rows_computed, chunks
+                res, task = done.result, done.task
+                path = store.write_chunk(task.start, task.stop, res, infos=task.infos or None)
+                rows_computed += task.size
+                chunks += 1
+                hosts.add(res.get("host", "?"))
+                if bar is not None:
+                    bar.update(task.size)
+                if on_chunk is not None:
+                    on_chunk(
+                        ChunkRecord(
+                            task.start,
+                            task.stop,
+                            path,
+                            done.attempt,
+                            float(res.get("wall_s", math.nan)),
+                            res.get("host", "?"),
+                        )
+                    )
+
+            try:
+                stats = run_tasks(
+                    client,
+                    tasks,
+                    store_chunk,
+                    evaluate=evaluate,
+                    max_attempts=max_attempts,
+                    tag=f"robosmc-{spec.fingerprint[:10]}",
+                )
+            finally:
+                if bar is not None:
+                    bar.close()
+            resubmitted = stats["resubmitted"]
+            compute_s = time.perf_counter() - t_submit
+    report_path = None
+    if report:
+        from robosmc.studies.summary import write_report
+
+        report_path = write_report(spec, out, progress=progress)
+    wall = time.perf_counter() - tic
+    if progress:
+        print(
+            f"robosmc sweep: done in {_duration(wall)}: {rows_computed} rows computed, "
+            f"{scan.n_done} reused; results in {out}",
+            file=sys.stderr,
+            flush=True,
+        )
+    return SweepResult(
+        out=out,
+        n_rows=spec.n_rows,
+        rows_reused=scan.n_done,
+        rows_computed=rows_computed,
+        chunks_computed=chunks,
+        bad_chunks=scan.bad,
+        resubmitted=resubmitted,
+        wall_s=wall,
+        compute_s=compute_s,
+        chunk_size=size,
+        report=report_path,
+        hosts=tuple(sorted(hosts)),
+    )
+
+
+def export_sample(spec: StudySpec, out: str | Path, row: int) -> Path:
+    """Write the complete scenario of ``row`` to ``out/samples/<row>.toml``.
+
+    ``robosmc run out/samples/<row>.toml --out DIR`` reruns that sample alone and gives
+    the very numbers stored for it.
+    """
+    info = spec.row_info(row)
+    scenario = spec.sample_scenario(row)
+    folder = Path(out) / "samples"
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / f"{row}.toml"
+    head = [
+        f"# Row {row} of study {spec.name!r}: controller {info['controller']}, grid point "
+        f"{info['grid']}, random sample {info['sample']}.",
+    ]
+    if spec.samples:
+        head.append(
+            f"# Its seed: numpy.random.SeedSequence({spec.seed}, spawn_key=({info['sample']},))"
+            f" (noise.seed = {info['overrides']['noise.seed']})."
+        )
+    head.append(f"# Rerun it alone: robosmc run {path} --out DIR")
+    atomic_write_text(path, "\n".join(head) + "\n" + dump_toml(scenario.to_dict()))
+    return path

@@ -1,0 +1,1006 @@
+"""Study files: TOML mapped onto frozen, validated dataclasses, and the rows they expand to.
+
+A study is a set of *rows*, one closed-loop run each::
+
+    rows = controllers × grid points × random samples
+
+ordered controller-major (row ``i`` is controller ``i // (G R)``, grid point
+``(i // R) % G``, random sample ``i % R``). Every controller sees the same grid points and
+the same random samples (common random numbers), so that their distributions compare
+sample by sample.
+
+Study file
+----------
+.. code-block:: toml
+
+    [study]
+    name = "mc-paper"
+    base = "paper"                 # "paper" (the shipped paper.toml) or a scenario file,
+                                   # relative to this file; default "paper"
+    controllers = ["smc", "stismc"]  # default: the base scenario's controller
+    seed = 2024                    # entropy of numpy.random.SeedSequence
+    chunk_size = 250               # rows per Dask task (default: from the worker count)
+
+    [base]                         # optional overrides of the base scenario, by section
+    sim.t_final = 20.0
+
+    [gains.smc]                    # optional gains per controller (default: the paper's)
+    k1 = 4.3
+
+    [grid]                         # full factorial over dotted parameter paths
+    "controller.k1" = [1.0, 2.1, 4.0]
+    robot.m2 = [1.2, 1.5, 1.8]     # a TOML dotted key means the same
+
+    [random]
+    samples = 1000                 # random samples per grid point
+    mass_scale = { low = 0.8, high = 1.2 }          # true m1, m2 times one factor
+    "disturbance.amplitude_scale" = { low = 0.5, high = 2.0 }
+    "disturbance.frequency_scale" = { low = 0.8, high = 1.25, log = true }
+    "noise.q_std" = { low = 0.0, high = 1e-4 }
+    q0_offset = { std = 0.1 }      # initial q0 plus N(0, 0.1²) per joint
+
+    [summary]
+    metrics = ["rms", "iae", "tau_rms", "chattering"]
+    primary = "rms"                # ranks samples; the worst case is replayed and plotted
+
+A random entry is a *distribution*: ``{low, high}`` uniform (``log = true``: log-uniform),
+``{mean, std}`` normal (``mean`` defaults to 0), or ``{values = [...]}`` a uniform choice;
+``low``, ``high``, ``mean``, ``std`` may be arrays (one value per entry of a vector field
+such as ``initial.q0``). Besides dotted paths two named factors exist: ``mass_scale``
+multiplies the *true* link masses ``robot.m1`` and ``robot.m2`` (the controller's nominal
+model stays; ``per_link = true`` draws one factor per link), and ``q0_offset`` is added to
+``initial.q0``. Named factors act on the grid point's value where the grid sets the field.
+
+Seeds
+-----
+Random sample ``r`` draws from ``numpy.random.SeedSequence(seed, spawn_key=(r,))`` — the
+``r``-th child of ``SeedSequence(seed).spawn(N)``, whatever ``N`` is. Its child ``(r, 0)``
+draws the parameters (in the order of the file), its child ``(r, 1)`` gives the run's
+``noise.seed``. Every stored row carries ``seed``, ``spawn_key`` and ``noise.seed`` besides
+its parameters, so any sample can be rerun alone (:meth:`StudySpec.sample_scenario`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import functools
+import hashlib
+import json
+import math
+import tomllib
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from robosmc.config import (
+    SECTIONS,
+    Scenario,
+    load_scenario,
+    scenario_from_dict,
+    scenario_to_dict,
+    with_overrides,
+)
+from robosmc.control.laws import HAS_ESTIMATE, LAW_NAMES, gains_class
+from robosmc.errors import ConfigError
+from robosmc.metrics import ALL_METRICS
+
+FORMAT_VERSION = 1
+# Fields every scenario of one batch must share: a grid over them splits chunks per grid
+# point; they cannot be random.
+SHARED_PREFIXES = (
+    "sim.dt",
+    "sim.t_final",
+    "sim.control_every",
+    "reference.",
+    "robot.kind",
+    "robot.urdf",
+    "robot.example",
+    "robot.lock_joints",
+)
+NAMED_FACTORS = ("mass_scale", "q0_offset")
+DERIVED_FROM = {"robot.m1": "mass_scale", "robot.m2": "mass_scale", "initial.q0": "q0_offset"}
+DIST_KEYS = ("dist", "low", "high", "mean", "std", "values", "log", "per_link")
+DIST_KINDS = ("uniform", "normal", "choice")
+DEFAULT_SUMMARY_METRICS = ("rms", "iae", "tau_rms", "chattering")
+STUDY_KEYS = ("name", "base", "controllers", "seed", "chunk_size")
+TOP_KEYS = ("study", "base", "gains", "grid", "random", "summary", "tune")
+MAX_SEED = 2**63 - 1
+
+
+def _is_shared(path: str) -> bool:
+    return any(path == p or (p.endswith(".") and path.startswith(p)) for p in SHARED_PREFIXES)
+
+
+def _unknown(where: str, key: str, valid: Sequence[str]) -> ConfigError:
+    close = difflib.get_close_matches(key, list(valid), n=1, cutoff=0.5)
+    hint = f"; did you mean {close[0]!r}?" if close else ""
+    return ConfigError(f"{where}.{key}" if where else key, f"unknown key{hint}")
+
+
+def _rewrap(prefix: str, exc: ConfigError) -> ConfigError:
+    """The same error with its field under ``prefix`` (``base.robot.m2``)."""
+    msg = str(exc)
+    if exc.field and msg.startswith(exc.field + ": "):
+        msg = msg[len(exc.field) + 2 :]
+    return ConfigError(f"{prefix}.{exc.field}" if exc.field else prefix, msg)
+
+
+def _plain(value: Any) -> Any:
+    """TOML-ready Python values (tuples → lists, numpy scalars → Python)."""
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, tuple | list):
+        return [_plain(v) for v in value]
+    return value
+
+
+# --------------------------------------------------------------------------- distributions
+
+
+@dataclass(frozen=True)
+class Distribution:
+    """A distribution of one random factor.
+
+    Attributes
+    ----------
+    kind : {"uniform", "normal", "choice"}
+        Uniform on ``[low, high]`` (log-uniform when ``log``), normal ``N(mean, std²)``, or a
+        uniform choice among ``values``.
+    low, high, mean, std : tuple of float
+        Parameters, one entry per component (length 1 for a scalar field).
+    values : tuple
+        The choices of ``"choice"``.
+    log : bool
+        Log-uniform (``low > 0``).
+    size : int or None
+        Components drawn per sample; None for a scalar.
+    """
+
+    kind: str
+    low: tuple[float, ...] = ()
+    high: tuple[float, ...] = ()
+    mean: tuple[float, ...] = ()
+    std: tuple[float, ...] = ()
+    values: tuple[Any, ...] = ()
+    log: bool = False
+    size: int | None = None
+
+    def sample(self, rng: np.random.Generator) -> Any:
+        """One draw (a float, a tuple of ``size`` floats, or one of ``values``)."""
+        shape = () if self.size is None else (self.size,)
+        if self.kind == "choice":
+            return self.values[int(rng.integers(len(self.values)))]
+        if self.kind == "uniform":
+            low = np.broadcast_to(np.asarray(self.low), shape or (1,))
+            high = np.broadcast_to(np.asarray(self.high), shape or (1,))
+            if self.log:
+                x = np.exp(rng.uniform(np.log(low), np.log(high)))
+            else:
+                x = rng.uniform(low, high)
+        else:
+            mean = np.broadcast_to(np.asarray(self.mean), shape or (1,))
+            std = np.broadcast_to(np.asarray(self.std), shape or (1,))
+            x = rng.normal(mean, std)
+        return float(x[0]) if self.size is None else tuple(float(v) for v in x)
+
+    def to_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"dist": self.kind}
+        for key in ("low", "high", "mean", "std", "values"):
+            if getattr(self, key):
+                out[key] = _plain(getattr(self, key))
+        if self.log:
+            out["log"] = True
+        return out
+
+
+def _vector(where: str, value: Any) -> tuple[float, ...]:
+    arr = value if isinstance(value, list) else [value]
+    out = []
+    for v in arr:
+        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+            raise ConfigError(where, f"must be a finite number or an array of them, got {value!r}")
+        out.append(float(v))
+    if not out:
+        raise ConfigError(where, "must not be empty")
+    return tuple(out)
+
+
+def _distribution(where: str, data: Mapping[str, Any], size: int | None) -> Distribution:
+    for key in data:
+        if key not in DIST_KEYS:
+            raise _unknown(where, key, DIST_KEYS)
+    keys = set(data) - {"dist", "log", "per_link"}
+    kind = data.get("dist")
+    if kind is None:
+        if "values" in keys:
+            kind = "choice"
+        elif keys & {"mean", "std"}:
+            kind = "normal"
+        else:
+            kind = "uniform"
+    if kind not in DIST_KINDS:
+        expected = ", ".join(DIST_KINDS)
+        raise ConfigError(f"{where}.dist", f"unknown distribution {kind!r}, expected {expected}")
+    allowed = {"uniform": {"low", "high"}, "normal": {"mean", "std"}, "choice": {"values"}}[kind]
+    extra = keys - allowed
+    if extra:
+        raise ConfigError(
+            f"{where}.{sorted(extra)[0]}", f"not a parameter of a {kind} distribution"
+        )
+    log = data.get("log", False)
+    if not isinstance(log, bool) or (log and kind != "uniform"):
+        raise ConfigError(f"{where}.log", "must be true or false, and only for low/high")
+    if kind == "choice":
+        values = data["values"]
+        if not isinstance(values, list) or not values:
+            raise ConfigError(f"{where}.values", "must be a non-empty array")
+        values = tuple(_normalize(where.removeprefix("random."), v) for v in values)
+        return Distribution("choice", values=values, size=size)
+    params = {}
+    for key in sorted(allowed):
+        if key not in data:
+            if key == "mean":
+                params[key] = (0.0,)
+                continue
+            raise ConfigError(f"{where}.{key}", f"is required for a {kind} distribution")
+        params[key] = _vector(f"{where}.{key}", data[key])
+    lengths = {len(v) for v in params.values()} - {1}
+    if len(lengths) > 1:
+        raise ConfigError(where, f"parameters of different lengths {sorted(lengths)}")
+    if lengths:
+        length = lengths.pop()
+        if size is not None and length != size:
+            raise ConfigError(where, f"parameters must have {size} entries, got {length}")
+        size = length if size is None else size
+    if kind == "uniform":
+        low, high = np.asarray(params["low"]), np.asarray(params["high"])
+        if np.any(low > high):
+            raise ConfigError(where, f"bad bounds: low {params['low']} > high {params['high']}")
+        if log and np.any(low <= 0.0):
+            raise ConfigError(f"{where}.low", "must be > 0 for a log-uniform distribution")
+        return Distribution("uniform", low=params["low"], high=params["high"], log=log, size=size)
+    if np.any(np.asarray(params["std"]) < 0.0):
+        raise ConfigError(f"{where}.std", f"must be >= 0, got {params['std']}")
+    return Distribution("normal", mean=params["mean"], std=params["std"], size=size)
+
+
+@dataclass(frozen=True)
+class RandomFactor:
+    """One random input: a dotted scenario path or a named factor, and its distribution."""
+
+    name: str  # dotted path ("disturbance.amplitude_scale") or "mass_scale" / "q0_offset"
+    dist: Distribution
+    per_link: bool = False  # mass_scale only: one factor per link
+
+    def to_dict(self) -> dict[str, Any]:
+        out = self.dist.to_dict()
+        if self.per_link:
+            out["per_link"] = True
+        return out
+
+
+# --------------------------------------------------------------------------- the study
+
+
+@dataclass(frozen=True)
+class SummarySpec:
+    """What the summary shows: its metrics and the metric that ranks samples."""
+
+    metrics: tuple[str, ...] = DEFAULT_SUMMARY_METRICS
+    primary: str = "rms"
+
+
+@dataclass(frozen=True)
+class TuneSpec:
+    """CMA-ES over one controller's gains (``[tune]``); see :mod:`robosmc.studies.tune`.
+
+    The cost of a gain set is ``tracking * stat(sum_j tracking_metric_j) + effort *
+    stat(sum_j effort_metric_j)`` over the Monte Carlo population, ``stat`` being
+    ``statistic`` (mean, p95 or max); a diverged sample costs ``diverged_cost``.
+    """
+
+    controller: str
+    bounds: tuple[tuple[str, float, float], ...]  # (gain, low, high) searched
+    start: tuple[float, ...]  # the start (the base's or the paper's gains)
+    generations: int = 20
+    population: int | None = None  # CMA-ES population (default 4 + 3 ln d)
+    sigma: float = 0.3  # initial step, in log-gain units (or fractions of the box)
+    log: bool = True  # search log-gains
+    held_out: int = 64  # held-out random samples (after the tuning samples)
+    tracking: float = 1.0  # weight of the tracking term
+    effort: float = 0.0  # weight of the effort term
+    tracking_metric: str = "rms"
+    effort_metric: str = "tau_rms"
+    statistic: str = "mean"
+    diverged_cost: float = 1e6
+
+
+@dataclass(frozen=True)
+class StudySpec:
+    """A validated study: what to run and how its rows are generated.
+
+    Attributes
+    ----------
+    name : str
+        The study's name.
+    base : Scenario
+        The base scenario (``[study] base`` with ``[base]`` applied).
+    controllers : tuple of str
+        The controllers; one batch per controller.
+    gains : tuple of (str, tuple of (str, value))
+        Gain overrides per controller.
+    grid : tuple of (str, tuple)
+        Dotted path and its values, in file order (full factorial, last fastest).
+    samples : int
+        Random samples per grid point (0: none).
+    random : tuple of RandomFactor
+        The random factors, in file order.
+    seed : int
+        Entropy of the samples' ``SeedSequence``.
+    chunk_size : int or None
+        Rows per Dask task (None: chosen from the worker count).
+    summary : SummarySpec
+    tune : TuneSpec or None
+    source : Path or None
+        The study file.
+    """
+
+    name: str
+    base: Scenario
+    controllers: tuple[str, ...]
+    gains: tuple[tuple[str, tuple[tuple[str, Any], ...]], ...] = ()
+    grid: tuple[tuple[str, tuple[Any, ...]], ...] = ()
+    samples: int = 0
+    random: tuple[RandomFactor, ...] = ()
+    seed: int = 0
+    chunk_size: int | None = None
+    summary: SummarySpec = field(default_factory=SummarySpec)
+    tune: TuneSpec | None = None
+    source: Path | None = None
+
+    # ------------------------------------------------------------------ sizes
+
+    @property
+    def n_grid(self) -> int:
+        """Grid points G (1 without a grid)."""
+        return math.prod(len(v) for _, v in self.grid) if self.grid else 1
+
+    @property
+    def n_samples(self) -> int:
+        """Random samples R per grid point (1 without random sampling)."""
+        return max(self.samples, 1)
+
+    @property
+    def rows_per_controller(self) -> int:
+        return self.n_grid * self.n_samples
+
+    @property
+    def n_rows(self) -> int:
+        return len(self.controllers) * self.rows_per_controller
+
+    @property
+    def grid_paths(self) -> tuple[str, ...]:
+        return tuple(p for p, _ in self.grid)
+
+    @property
+    def shared_grid(self) -> bool:
+        """Whether the grid varies a field every scenario of a batch must share."""
+        return any(_is_shared(p) for p in self.grid_paths)
+
+    def locate(self, row: int) -> tuple[int, int, int]:
+        """``(controller index, grid point, random sample)`` of ``row``."""
+        if not 0 <= row < self.n_rows:
+            raise ConfigError("row", f"must be in [0, {self.n_rows}), got {row}")
+        c, rest = divmod(row, self.rows_per_controller)
+        g, r = divmod(rest, self.n_samples)
+        return c, g, r
+
+    def groups(self) -> list[tuple[int, int]]:
+        """Row ranges ``[start, stop)`` that one batch may run together."""
+        step = self.n_samples if self.shared_grid else self.rows_per_controller
+        return [(s, s + step) for s in range(0, self.n_rows, step)]
+
+    # ------------------------------------------------------------------ scenarios
+
+    def controller_base(self, controller: str) -> Scenario:
+        """The base scenario with ``controller`` and its study gains."""
+        over: dict[str, Any] = {"controller.name": controller}
+        for name, items in self.gains:
+            if name == controller:
+                over.update({f"controller.{k}": v for k, v in items})
+        over["name"] = f"{self.name}-{controller}"
+        return with_overrides(self.base, over)
+
+    def grid_point(self, g: int) -> dict[str, Any]:
+        """The overrides of grid point ``g`` (last path varies fastest)."""
+        out = {}
+        for path, values in reversed(self.grid):
+            g, i = divmod(g, len(values))
+            out[path] = values[i]
+        return dict(reversed(list(out.items())))
+
+    def sample_seed(self, r: int) -> np.random.SeedSequence:
+        """The seed of random sample ``r``: the ``r``-th child of ``SeedSequence(seed)``."""
+        return np.random.SeedSequence(self.seed, spawn_key=(r,))
+
+    def draw(self, r: int) -> dict[str, Any]:
+        """The factors of random sample ``r``: ``{factor: value, "noise.seed": int}``."""
+        rng = np.random.default_rng(np.random.SeedSequence(self.seed, spawn_key=(r, 0)))
+        out: dict[str, Any] = {}
+        for factor in self.random:
+            out[factor.name] = factor.dist.sample(rng)
+        noise = np.random.SeedSequence(self.seed, spawn_key=(r, 1))
+        out["noise.seed"] = int(noise.generate_state(1, np.uint64)[0] >> np.uint64(1))
+        return out
+
+    def overrides(self, g: int, draw: Mapping[str, Any] | None) -> dict[str, Any]:
+        """The dotted-path overrides of grid point ``g`` with the factors ``draw``."""
+        over = self.grid_point(g)
+        if draw is None:
+            return over
+        base = self.base
+        for name, value in draw.items():
+            if name == "mass_scale":
+                scale = value if isinstance(value, tuple) else (value, value)
+                for i, key in enumerate(("robot.m1", "robot.m2")):
+                    over[key] = float(over.get(key, getattr(base.robot, key[6:])) * scale[i])
+            elif name == "q0_offset":
+                q0 = over.get("initial.q0", base.initial.q0)
+                off = np.broadcast_to(np.asarray(value, dtype=float), (len(q0),))
+                over["initial.q0"] = tuple(float(a + b) for a, b in zip(q0, off, strict=True))
+            else:
+                over[name] = value
+        return over
+
+    def row_info(self, row: int) -> dict[str, Any]:
+        """Everything stored about ``row`` besides its results.
+
+        Returns
+        -------
+        dict
+            ``row``, ``controller``, ``grid``, ``sample``, ``seed``, ``spawn_key`` (the
+            sample's ``SeedSequence`` is ``SeedSequence(seed, spawn_key=(spawn_key,))``,
+            -1 without random sampling), the named factors, and ``overrides`` (dotted
+            path → value, including ``noise.seed``).
+        """
+        c, g, r = self.locate(row)
+        draw = self.draw(r) if self.samples else None
+        info = {
+            "row": row,
+            "controller": self.controllers[c],
+            "grid": g,
+            "sample": r,
+            "seed": self.seed,
+            "spawn_key": r if self.samples else -1,
+            "factors": {k: v for k, v in (draw or {}).items() if k in NAMED_FACTORS},
+            "overrides": self.overrides(g, draw),
+        }
+        return info
+
+    def sample_scenario(self, row: int) -> Scenario:
+        """The complete scenario of ``row``, for ``robosmc run`` to rerun it alone."""
+        info = self.row_info(row)
+        over = dict(info["overrides"])
+        over["name"] = f"{self.name}-row{row}"
+        return with_overrides(self.controller_base(info["controller"]), over)
+
+    # ------------------------------------------------------------------ identity
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-ready description; :attr:`fingerprint` hashes what decides the results."""
+        return {
+            "format": FORMAT_VERSION,
+            "name": self.name,
+            "controllers": {
+                c: scenario_to_dict(self.controller_base(c)) for c in self.controllers
+            },
+            "grid": [[p, _plain(v)] for p, v in self.grid],
+            "samples": self.samples,
+            "random": [[f.name, f.to_dict()] for f in self.random],
+            "seed": self.seed,
+        }
+
+    @functools.cached_property
+    def fingerprint(self) -> str:
+        """SHA-256 of :meth:`to_dict` minus the name: equal studies give equal rows."""
+        data = self.to_dict()
+        data.pop("name")
+        for scen in data["controllers"].values():
+            scen.pop("name", None)
+        text = json.dumps(data, sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(text.encode()).hexdigest()
+
+    def metric_names(self) -> tuple[str, ...]:
+        """Every metric the rows carry (NaN where a law has none, e.g. d_hat_error_rms)."""
+        return ALL_METRICS
+
+    def with_changes(self, **changes: Any) -> StudySpec:
+        """A copy with fields replaced (re-validated)."""
+        return validate_study(dataclasses.replace(self, **changes))
+
+
+# --------------------------------------------------------------------------- parsing
+
+
+def _flatten(where: str, data: Mapping[str, Any], leaf) -> list[tuple[str, Any]]:
+    """(dotted path, value) pairs of nested tables; ``leaf(value)`` says where to stop."""
+    out = []
+    for key, value in data.items():
+        path = f"{where}.{key}" if where else key
+        if isinstance(value, Mapping) and not leaf(value):
+            out += _flatten(path, value, leaf)
+        else:
+            out.append((path, value))
+    return out
+
+
+def _valid_paths(base: Scenario, controllers: Sequence[str]) -> list[str]:
+    paths = []
+    for section, cls in SECTIONS.items():
+        if section == "controller":
+            continue
+        paths += [f"{section}.{f.name}" for f in dataclasses.fields(cls)]
+    names: list[str] = []
+    for c in controllers:
+        names += [n for n in gains_class(c).names() if n not in names]
+    return paths + [f"controller.{n}" for n in names]
+
+
+def _check_path(where: str, path: str, valid: Sequence[str], controllers: Sequence[str]) -> None:
+    if path == "controller.name":
+        raise ConfigError(
+            f"{where}.{path}", "the controllers are set by [study] controllers, not here"
+        )
+    if path in valid:
+        if path.startswith("controller."):
+            lacking = [c for c in controllers if path[11:] not in gains_class(c).names()]
+            if lacking:
+                raise ConfigError(
+                    f"{where}.{path}", f"controller {lacking[0]!r} has no gain {path[11:]!r}"
+                )
+        return
+    close = difflib.get_close_matches(path, list(valid), n=1, cutoff=0.6)
+    hint = f"; did you mean {close[0]!r}?" if close else ""
+    raise ConfigError(f"{where}.{path}", f"unknown parameter path{hint}")
+
+
+def _table(where: str, value: Any) -> Mapping[str, Any]:
+    if not isinstance(value, Mapping):
+        raise ConfigError(where, f"must be a table, got {value!r}")
+    return value
+
+
+def _base_scenario(study: Mapping[str, Any], base_table: Any, root: Path | None) -> Scenario:
+    from robosmc.experiments.paper import paper_scenario
+
+    ref = study.get("base", "paper")
+    if not isinstance(ref, str):
+        raise ConfigError("study.base", f"must be 'paper' or a scenario file, got {ref!r}")
+    if ref == "paper":
+        base = paper_scenario("stismc")
+    else:
+        path = Path(ref)
+        if not path.is_absolute() and root is not None:
+            path = root / path
+        try:
+            base = load_scenario(path)
+        except ConfigError as exc:
+            raise _rewrap("study.base", exc) from None
+    if base_table is None:
+        return base
+    data = scenario_to_dict(base)
+    for section, table in _table("base", base_table).items():
+        if section == "name":
+            data["name"] = table
+            continue
+        if section not in data:
+            raise _unknown("base", section, list(data))
+        table = _table(f"base.{section}", table)
+        if (
+            section == "controller"
+            and table.get("name", data["controller"]["name"]) != data["controller"]["name"]
+        ):
+            data["controller"] = {}
+        data[section].update(table)
+    try:
+        return scenario_from_dict(data)
+    except ConfigError as exc:
+        raise _rewrap("base", exc) from None
+
+
+def _int(where: str, value: Any, low: int = 0) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+        raise ConfigError(where, f"must be an integer >= {low}, got {value!r}")
+    return value
+
+
+def _number(where: str, value: Any, low: float = -math.inf, strict: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise ConfigError(where, f"must be a finite number, got {value!r}")
+    if value < low or (strict and value == low):
+        raise ConfigError(where, f"must be {'>' if strict else '>='} {low}, got {value!r}")
+    return float(value)
+
+
+def _field_size(base: Scenario, path: str) -> int | None:
+    section, key = path.split(".", 1)
+    if section == "controller":
+        value = base.controller.gains.as_dict().get(key)
+    else:
+        value = getattr(getattr(base, section), key, None)
+    return len(value) if isinstance(value, tuple) else None
+
+
+def _parse_random(data: Mapping[str, Any], base: Scenario, valid, controllers):
+    data = dict(data)
+    samples = _int("random.samples", data.pop("samples", 0))
+    factors = []
+    is_dist = lambda v: any(k in v for k in DIST_KEYS)  # noqa: E731
+    for path, value in _flatten("", data, is_dist):
+        where = f"random.{path}"
+        if not isinstance(value, Mapping):
+            example = "{ low = 0.8, high = 1.2 }"
+            raise ConfigError(where, f"must be a distribution table like {example}, got {value!r}")
+        per_link = value.get("per_link", False)
+        if path == "mass_scale" and base.robot.kind != "two_link":
+            raise ConfigError(where, "scales the two-link arm's masses; this robot has none")
+        if path in NAMED_FACTORS:
+            size = 2 if (path == "mass_scale" and per_link) else None
+            if path == "q0_offset":
+                size = base.robot.n
+        else:
+            _check_path("random", path, valid, controllers)
+            if _is_shared(path):
+                raise ConfigError(
+                    where, "is shared by every scenario of a batch and cannot be random; grid it"
+                )
+            if not _annotation(path).startswith(("float", "tuple[float")):
+                raise ConfigError(where, "is not a real-valued field and cannot be random")
+            size = _field_size(base, path)
+        if not isinstance(per_link, bool) or (per_link and path != "mass_scale"):
+            raise ConfigError(f"{where}.per_link", "only mass_scale takes per_link = true/false")
+        dist = _distribution(where, value, size)
+        factors.append(RandomFactor(path, dist, per_link))
+    names = [f.name for f in factors]
+    for a, b in (
+        ("mass_scale", "robot.m1"),
+        ("mass_scale", "robot.m2"),
+        ("q0_offset", "initial.q0"),
+    ):
+        if a in names and b in names:
+            raise ConfigError(f"random.{b}", f"is already set by random.{a}")
+    if factors and samples == 0:
+        raise ConfigError("random.samples", "must be >= 1 when random factors are given")
+    return samples, tuple(factors)
+
+
+def _annotation(path: str) -> str:
+    """The annotated type of a scenario field (``"float"`` for gains), or ``""``."""
+    section, _, key = path.partition(".")
+    if section == "controller":
+        return "float"
+    cls = SECTIONS.get(section)
+    if cls is None:
+        return ""
+    return next((str(f.type) for f in dataclasses.fields(cls) if f.name == key), "")
+
+
+def _normalize(path: str, value: Any) -> Any:
+    """One stable type per field (so every chunk's columns agree): ints of float fields
+    become floats, arrays become tuples of floats."""
+    ann = _annotation(path)
+    if ann.startswith(("int", "str")) or "str" in ann or isinstance(value, bool | str):
+        return value
+    if isinstance(value, list | tuple):
+        return tuple(_normalize(path, v) for v in value)
+    if isinstance(value, int):
+        return float(value)
+    return value
+
+
+def _parse_grid(data: Mapping[str, Any], valid, controllers) -> tuple:
+    grid = []
+    for path, values in _flatten("", data, lambda v: False):
+        where = f"grid.{path}"
+        _check_path("grid", path, valid, controllers)
+        if not isinstance(values, list):
+            raise ConfigError(where, f"must be an array of values, got {values!r}")
+        if not values:
+            raise ConfigError(where, "empty grid: give at least one value")
+        grid.append((path, tuple(_normalize(path, v) for v in values)))
+    return tuple(grid)
+
+
+def _parse_summary(data: Any, controllers) -> SummarySpec:
+    data = dict(_table("summary", data))
+    for key in data:
+        if key not in ("metrics", "primary"):
+            raise _unknown("summary", key, ("metrics", "primary"))
+    metrics = data.get("metrics", list(DEFAULT_SUMMARY_METRICS))
+    if not isinstance(metrics, list) or not metrics:
+        raise ConfigError("summary.metrics", "must be a non-empty array of metric names")
+    for m in [*metrics, data.get("primary", "rms")]:
+        if m not in ALL_METRICS:
+            close = difflib.get_close_matches(str(m), ALL_METRICS, n=1)
+            hint = f"; did you mean {close[0]!r}?" if close else ""
+            raise ConfigError("summary.metrics", f"unknown metric {m!r}{hint}")
+    primary = data.get("primary", "rms")
+    if primary == "d_hat_error_rms" and not all(HAS_ESTIMATE[c] for c in controllers):
+        raise ConfigError("summary.primary", "d_hat_error_rms exists for stismc only")
+    return SummarySpec(tuple(metrics), primary)
+
+
+TUNE_KEYS = (
+    "controller",
+    "gains",
+    "generations",
+    "population",
+    "sigma",
+    "log",
+    "held_out",
+    "cost",
+)
+COST_KEYS = (
+    "tracking",
+    "effort",
+    "tracking_metric",
+    "effort_metric",
+    "statistic",
+    "diverged_cost",
+)
+
+
+def _parse_tune(data: Any, base: Scenario, controllers: Sequence[str]) -> TuneSpec:
+    data = _table("tune", data)
+    for key in data:
+        if key not in TUNE_KEYS:
+            raise _unknown("tune", key, TUNE_KEYS)
+    controller = data.get("controller", controllers[0])
+    if controller not in LAW_NAMES:
+        raise ConfigError("tune.controller", f"unknown controller {controller!r}")
+    cls = gains_class(controller)
+    start_gains = (
+        base.controller.gains if base.controller.name == controller else cls()
+    ).as_dict()
+    gains = _table("tune.gains", data.get("gains", {}))
+    if not gains:
+        raise ConfigError("tune.gains", "name at least one gain and its bounds, k1 = [0.5, 10]")
+    bounds, start = [], []
+    log = data.get("log", True)
+    if not isinstance(log, bool):
+        raise ConfigError("tune.log", f"must be true or false, got {log!r}")
+    for name, b in gains.items():
+        where = f"tune.gains.{name}"
+        if name not in cls.names():
+            raise _unknown("tune.gains", name, cls.names())
+        if not (isinstance(b, list) and len(b) == 2):
+            raise ConfigError(where, f"must be [low, high], got {b!r}")
+        low, high = _number(where, b[0]), _number(where, b[1])
+        if not low < high:
+            raise ConfigError(where, f"bad bounds: low {low} must be < high {high}")
+        if log and low <= 0.0:
+            raise ConfigError(where, "bounds must be > 0 for a log-gain search (or log = false)")
+        x0 = start_gains[name]
+        if isinstance(x0, tuple):
+            raise ConfigError(where, "the start gain is per joint; tune scalar gains only")
+        if not low <= x0 <= high:
+            raise ConfigError(where, f"the start gain {x0} lies outside [{low}, {high}]")
+        for v in (low, high):
+            try:
+                cls(**{**start_gains, name: v})
+            except ValueError as exc:
+                raise ConfigError(where, str(exc)) from None
+        bounds.append((name, low, high))
+        start.append(float(x0))
+    cost = dict(_table("tune.cost", data.get("cost", {})))
+    for key in cost:
+        if key not in COST_KEYS:
+            raise _unknown("tune.cost", key, COST_KEYS)
+    for key in ("tracking_metric", "effort_metric"):
+        m = cost.get(key)
+        if m is not None and m not in ALL_METRICS:
+            raise ConfigError(f"tune.cost.{key}", f"unknown metric {m!r}")
+    statistic = cost.get("statistic", "mean")
+    if statistic not in ("mean", "p95", "max"):
+        raise ConfigError("tune.cost.statistic", f"must be mean, p95 or max, got {statistic!r}")
+    tracking = _number("tune.cost.tracking", cost.get("tracking", 1.0), 0.0)
+    effort = _number("tune.cost.effort", cost.get("effort", 0.0), 0.0)
+    if tracking == 0.0 and effort == 0.0:
+        raise ConfigError("tune.cost", "tracking and effort weights are both 0")
+    population = data.get("population")
+    if population is not None:
+        population = _int("tune.population", population, 2)
+    return TuneSpec(
+        controller=controller,
+        bounds=tuple(bounds),
+        start=tuple(start),
+        generations=_int("tune.generations", data.get("generations", 20), 1),
+        population=population,
+        sigma=_number("tune.sigma", data.get("sigma", 0.3), 0.0, strict=True),
+        log=log,
+        held_out=_int("tune.held_out", data.get("held_out", 64), 1),
+        tracking=tracking,
+        effort=effort,
+        tracking_metric=cost.get("tracking_metric", "rms"),
+        effort_metric=cost.get("effort_metric", "tau_rms"),
+        statistic=statistic,
+        diverged_cost=_number("tune.cost.diverged_cost", cost.get("diverged_cost", 1e6), 0.0),
+    )
+
+
+def study_from_dict(data: Mapping[str, Any], root: str | Path | None = None) -> StudySpec:
+    """Build and validate a :class:`StudySpec` from a parsed study file.
+
+    Parameters
+    ----------
+    data : mapping
+        The study file as :mod:`tomllib` parses it.
+    root : str or Path, optional
+        Folder that relative paths (``[study] base``) are relative to.
+
+    Raises
+    ------
+    ConfigError
+        Naming the field (dotted path) for anything invalid: an unknown key or parameter
+        path (with the closest valid one), an empty grid, bad bounds, a grid value or a
+        sampled range the scenario rejects.
+    """
+    data = _table("", data)
+    for key in data:
+        if key not in TOP_KEYS:
+            raise _unknown("", key, TOP_KEYS)
+    study = _table("study", data.get("study", {}))
+    for key in study:
+        if key not in STUDY_KEYS:
+            raise _unknown("study", key, STUDY_KEYS)
+    root = Path(root) if root is not None else None
+    base = _base_scenario(study, data.get("base"), root)
+    name = study.get("name", "study")
+    if not isinstance(name, str) or not name:
+        raise ConfigError("study.name", f"must be a non-empty string, got {name!r}")
+
+    controllers = study.get("controllers", [base.controller.name])
+    if isinstance(controllers, str):
+        controllers = [controllers]
+    if not isinstance(controllers, list) or not controllers:
+        raise ConfigError("study.controllers", "must be a non-empty array of controller names")
+    for c in controllers:
+        if c not in LAW_NAMES:
+            close = difflib.get_close_matches(str(c), LAW_NAMES, n=1)
+            hint = f"; did you mean {close[0]!r}?" if close else ""
+            raise ConfigError("study.controllers", f"unknown controller {c!r}{hint}")
+    if len(set(controllers)) != len(controllers):
+        raise ConfigError("study.controllers", "names a controller twice")
+
+    gains = []
+    for c, table in _table("gains", data.get("gains", {})).items():
+        if c not in controllers:
+            raise ConfigError(f"gains.{c}", f"{c!r} is not one of the study's controllers")
+        items = tuple(_table(f"gains.{c}", table).items())
+        gains.append((c, tuple((k, _plain(v)) for k, v in items)))
+
+    valid = _valid_paths(base, controllers)
+    grid = _parse_grid(_table("grid", data.get("grid", {})), valid, controllers)
+    samples, factors = _parse_random(
+        _table("random", data.get("random", {})), base, valid, controllers
+    )
+    seed = _int("study.seed", study.get("seed", 0))
+    if seed > MAX_SEED:
+        raise ConfigError("study.seed", f"must be < 2**63, got {seed}")
+    chunk = study.get("chunk_size")
+    if chunk is not None:
+        chunk = _int("study.chunk_size", chunk, 1)
+    summary = _parse_summary(data.get("summary", {}), controllers)
+    tune = None
+    if "tune" in data:
+        if grid:
+            raise ConfigError("grid", "a tune study has no [grid]: its population is [random]")
+        tune = _parse_tune(data["tune"], base, controllers)
+        controllers = [tune.controller]
+    spec = StudySpec(
+        name=name,
+        base=base,
+        controllers=tuple(controllers),
+        gains=tuple(gains),
+        grid=grid,
+        samples=samples,
+        random=factors,
+        seed=seed,
+        chunk_size=chunk,
+        summary=summary,
+        tune=tune,
+        source=None,
+    )
+    return validate_study(spec)
+
+
+def validate_study(spec: StudySpec) -> StudySpec:
+    """Check that every row the study expands to is a valid scenario, before any work.
+
+    Each controller's base, every grid point, and the range (elementwise minimum and
+    maximum) of every sampled field over all samples are passed through
+    :func:`~robosmc.config.with_overrides`; the scenario's own checks apply (masses > 0,
+    noise std >= 0, gamma in (1, 2), ...). Returns ``spec``.
+    """
+    if spec.n_rows == 0:  # pragma: no cover - every size is >= 1
+        raise ConfigError("study", "expands to no rows")
+    bases = {}
+    for c in spec.controllers:
+        try:
+            bases[c] = spec.controller_base(c)
+        except ConfigError as exc:
+            raise _rewrap(f"gains.{c}", exc) from None
+    for g in range(spec.n_grid):
+        point = spec.grid_point(g)
+        for c, base in bases.items():
+            try:
+                with_overrides(base, point)
+            except ConfigError as exc:
+                raise ConfigError(
+                    f"grid.{exc.field}" if exc.field else "grid",
+                    f"value {point.get(exc.field)!r} rejected for {c}: "
+                    + str(exc).removeprefix(f"{exc.field}: "),
+                ) from None
+    if spec.samples:
+        n_check = spec.samples + (spec.tune.held_out if spec.tune else 0)
+        columns: dict[str, list] = {}
+        # Named factors act on the grid's value of their field: check every grid point then.
+        scaled = {"robot.m1", "robot.m2", "initial.q0"} & set(spec.grid_paths)
+        grid_points = range(spec.n_grid) if scaled else (0,)
+        for r in range(n_check):
+            draw = spec.draw(r)
+            for g in grid_points:
+                for path, value in spec.overrides(g, draw).items():
+                    if path in spec.grid_paths or path == "noise.seed":
+                        continue
+                    columns.setdefault(path, []).append(value)
+        for path, values in columns.items():
+            if isinstance(values[0], str | bool) or not all(
+                isinstance(v, int | float | tuple) for v in values
+            ):
+                extremes = list(dict.fromkeys(values))
+            else:
+                arr = np.asarray(values, dtype=float)
+                extremes = [_plain(arr.min(axis=0)), _plain(arr.max(axis=0))]
+            for value in extremes:
+                for c, base in bases.items():
+                    try:
+                        with_overrides(base, {path: value})
+                    except ConfigError as exc:
+                        names = {f.name for f in spec.random}
+                        origin = DERIVED_FROM.get(path)
+                        where = origin if origin in names else path
+                        raise ConfigError(
+                            f"random.{where}",
+                            f"gives {path} = {value!r}, rejected for {c}: "
+                            + str(exc).removeprefix(f"{exc.field}: "),
+                        ) from None
+    return spec
+
+
+def load_study(path: str | Path) -> StudySpec:
+    """Read and validate a study TOML file (see the module docstring for its format).
+
+    Raises
+    ------
+    ConfigError
+        For a missing file, TOML that does not parse, or anything invalid — before any
+        work starts.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError("", f"study file not found: {path}")
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError("", f"{path}: not valid TOML ({exc})") from None
+    except UnicodeDecodeError:
+        raise ConfigError("", f"{path}: not a UTF-8 text file") from None
+    spec = study_from_dict(data, root=path.parent)
+    return dataclasses.replace(spec, source=path)

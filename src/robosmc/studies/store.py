@@ -1,0 +1,438 @@
+"""The result store of a study: one Parquet file per finished chunk, written atomically.
+
+Layout of a study folder ``DIR``::
+
+    DIR/study.json                      the study (its rows' fingerprint, sizes, settings)
+    DIR/chunks/rows-<start>-<stop>.parquet   rows start <= row < stop, one per chunk
+    DIR/quarantine/                     chunk files found corrupt, kept for a post-mortem
+
+A chunk file is written to a hidden temporary file in ``chunks/``, flushed to disk and
+renamed over its final name (:func:`os.replace`, atomic on POSIX and Windows), so a chunk
+file either exists complete or not at all — whatever kills the process. On reading, each
+file is checked: it must parse (Parquet footer, page CRCs), carry this study's fingerprint
+and its own row range in its metadata, hold exactly those rows, the expected columns, and
+a SHA-256 of its content that matches. A file that fails is moved to ``quarantine/`` and its
+rows are computed again.
+
+``pyarrow.parquet.read_table("DIR/chunks")`` (or pandas' ``read_parquet``) reads every row
+at once; :meth:`ChunkStore.load` does so after validating each file.
+
+Columns (one row per closed-loop run): ``row``, ``controller``, ``grid``, ``sample``,
+``seed``, ``spawn_key`` (the sample's ``SeedSequence(seed, spawn_key=(spawn_key,))``),
+``noise.seed``, the named random factors (``mass_scale``, ``q0_offset``), one column per
+overridden dotted path (``robot.m2``, ``initial.q0`` …; arrays as lists), then the results:
+``status`` (0 = completed), ``t_stop``, ``reason`` and ``<metric>_j<joint>`` for every
+metric of :data:`robosmc.metrics.ALL_METRICS` (NaN where a run diverged or a law has no such
+metric).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import math
+import os
+import re
+import tempfile
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from robosmc._io import atomic_write_text
+from robosmc.errors import RobosmcError
+from robosmc.metrics import ALL_METRICS
+from robosmc.studies.spec import NAMED_FACTORS, StudySpec
+
+if TYPE_CHECKING:  # pragma: no cover
+    import pyarrow as pa
+
+CHUNK_RE = re.compile(r"^rows-(\d{10})-(\d{10})\.parquet$")
+META_STUDY = b"robosmc.study"
+META_ROWS = b"robosmc.rows"
+META_SHA = b"robosmc.sha256"
+META_FORMAT = b"robosmc.format"
+STORE_FORMAT = "1"
+
+
+class StoreError(RobosmcError):
+    """A study folder that cannot be used (another study's results, unreadable files)."""
+
+
+def chunk_name(start: int, stop: int) -> str:
+    """File name of the chunk holding rows ``start <= row < stop``."""
+    return f"rows-{start:010d}-{stop:010d}.parquet"
+
+
+def metric_columns(n: int) -> list[str]:
+    """``<metric>_j<joint>`` for every metric and joint (1-based)."""
+    return [f"{m}_j{j + 1}" for m in ALL_METRICS for j in range(n)]
+
+
+def _content_sha256(table: pa.Table) -> str:
+    """SHA-256 of a table's values (column names and values in order), layout-independent."""
+    data = table.replace_schema_metadata(None).to_pydict()
+    text = json.dumps(data, separators=(",", ":"), allow_nan=True)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+@dataclass(frozen=True)
+class ScanResult:
+    """What a study folder holds.
+
+    Attributes
+    ----------
+    done : array (n_rows,) of bool
+        Rows held by a valid chunk file.
+    chunks : tuple of (int, int)
+        Row ranges of the valid chunk files.
+    bad : tuple of (str, str)
+        ``(file name, reason)`` of each chunk file found invalid (now in quarantine).
+    """
+
+    done: np.ndarray
+    chunks: tuple[tuple[int, int], ...]
+    bad: tuple[tuple[str, str], ...] = ()
+
+    @property
+    def n_done(self) -> int:
+        return int(self.done.sum())
+
+    def missing_ranges(self, groups: Sequence[tuple[int, int]]) -> list[tuple[int, int]]:
+        """Maximal runs of missing rows, split at the group boundaries."""
+        out = []
+        for g0, g1 in groups:
+            missing = ~self.done[g0:g1]
+            if not missing.any():
+                continue
+            edges = np.flatnonzero(np.diff(np.concatenate(([0], missing.astype(np.int8), [0]))))
+            out += [
+                (g0 + int(a), g0 + int(b)) for a, b in zip(edges[::2], edges[1::2], strict=True)
+            ]
+        return out
+
+
+@dataclass
+class ChunkStore:
+    """The Parquet chunk store of one study in folder ``root``.
+
+    Parameters
+    ----------
+    root : Path
+        The study folder (``--out``).
+    spec : StudySpec
+        The study; its fingerprint marks every file, so results of another study are never
+        mixed in.
+    """
+
+    root: Path
+    spec: StudySpec
+    _n: int = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.root = Path(self.root)
+        self._n = self.spec.base.robot.n
+
+    @property
+    def chunk_dir(self) -> Path:
+        return self.root / "chunks"
+
+    @property
+    def quarantine_dir(self) -> Path:
+        return self.root / "quarantine"
+
+    # ------------------------------------------------------------------ study.json
+
+    def open(self) -> None:
+        """Create the folder or check that it holds this study.
+
+        Raises
+        ------
+        StoreError
+            If ``root`` holds the results of a different study.
+        """
+        meta = self.root / "study.json"
+        if meta.exists():
+            try:
+                held = json.loads(meta.read_text(encoding="utf-8"))
+            except (OSError, ValueError) as exc:
+                raise StoreError(f"{meta}: unreadable ({exc}); remove it to start over") from None
+            if held.get("fingerprint") != self.spec.fingerprint:
+                raise StoreError(
+                    f"{self.root} holds the results of another study "
+                    f"({held.get('name')!r}, {held.get('n_rows')} rows): its rows differ from "
+                    "this study file's; choose another --out or delete that folder"
+                )
+            self.chunk_dir.mkdir(exist_ok=True)
+            return
+        self.root.mkdir(parents=True, exist_ok=True)
+        self.chunk_dir.mkdir(exist_ok=True)
+        from robosmc import __version__
+
+        data = {
+            "name": self.spec.name,
+            "fingerprint": self.spec.fingerprint,
+            "n_rows": self.spec.n_rows,
+            "robosmc": __version__,
+            "store_format": STORE_FORMAT,
+            "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+            "source": str(self.spec.source) if self.spec.source else None,
+            "study": self.spec.to_dict(),
+        }
+        atomic_write_text(meta, json.dumps(data, indent=1) + "\n")
+
+    # ------------------------------------------------------------------ writing
+
+    def chunk_table(
+        self,
+        start: int,
+        stop: int,
+        result: Mapping[str, Any],
+        infos: Sequence[Mapping[str, Any]] | None = None,
+    ) -> pa.Table:
+        """The Arrow table of rows ``start <= row < stop`` and their results.
+
+        Parameters
+        ----------
+        start, stop : int
+            The row range.
+        result : mapping
+            ``metrics`` (metric → array (B, n)), ``status`` (B,), ``t_stop`` (B,),
+            ``reasons`` (B,) as :func:`robosmc.studies.run.run_chunk` returns them.
+        infos : sequence of dict, optional
+            The rows' :meth:`~robosmc.studies.spec.StudySpec.row_info` (computed if absent).
+        """
+        import pyarrow as pa
+
+        if infos is None:
+            infos = [self.spec.row_info(r) for r in range(start, stop)]
+        elif [i["row"] for i in infos] != list(range(start, stop)):
+            raise StoreError(f"chunk {start}-{stop}: row infos of other rows")
+        cols: dict[str, Any] = {
+            "row": pa.array([i["row"] for i in infos], pa.int64()),
+            "controller": pa.array([i["controller"] for i in infos], pa.string()),
+            "grid": pa.array([i["grid"] for i in infos], pa.int64()),
+            "sample": pa.array([i["sample"] for i in infos], pa.int64()),
+            "seed": pa.array([i["seed"] for i in infos], pa.int64()),
+            "spawn_key": pa.array([i["spawn_key"] for i in infos], pa.int64()),
+        }
+        for name in self.factor_names():
+            cols[name] = _column([i["factors"][name] for i in infos])
+        for path in self.override_paths():
+            cols[path] = _column([i["overrides"].get(path) for i in infos])
+        B = stop - start
+        status = np.asarray(result["status"], dtype=np.int64)
+        if status.shape != (B,):
+            raise StoreError(f"chunk {start}-{stop}: {status.shape[0]} results for {B} rows")
+        cols["status"] = pa.array(status, pa.int64())
+        cols["t_stop"] = pa.array(np.asarray(result["t_stop"], dtype=float), pa.float64())
+        cols["reason"] = pa.array(list(result["reasons"]), pa.string())
+        metrics = result["metrics"]
+        for m in ALL_METRICS:
+            values = np.asarray(metrics.get(m, np.full((B, self._n), np.nan)), dtype=float)
+            for j in range(self._n):
+                cols[f"{m}_j{j + 1}"] = pa.array(values[:, j], pa.float64())
+        table = pa.table(cols)
+        meta = {
+            META_STUDY: self.spec.fingerprint.encode(),
+            META_ROWS: f"{start},{stop}".encode(),
+            META_FORMAT: STORE_FORMAT.encode(),
+        }
+        meta[META_SHA] = _content_sha256(table).encode()
+        return table.replace_schema_metadata(meta)
+
+    def write_chunk(
+        self,
+        start: int,
+        stop: int,
+        result: Mapping[str, Any],
+        infos: Sequence[Mapping[str, Any]] | None = None,
+    ) -> Path:
+        """Write rows ``[start, stop)`` atomically; returns the chunk file's path."""
+        import pyarrow.parquet as pq
+
+        table = self.chunk_table(start, stop, result, infos)
+        target = self.chunk_dir / chunk_name(start, stop)
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=self.chunk_dir)
+        try:
+            with os.fdopen(fd, "wb") as fh:
+                pq.write_table(table, fh, compression="zstd", write_page_checksum=True)
+                fh.flush()
+                os.fsync(fh.fileno())
+            os.replace(tmp, target)
+        except BaseException:
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(tmp)
+            raise
+        return target
+
+    def factor_names(self) -> list[str]:
+        """The named random factors of the study, in file order."""
+        return [f.name for f in self.spec.random if f.name in NAMED_FACTORS]
+
+    def override_paths(self) -> list[str]:
+        """Every dotted path a row may override, in a fixed order."""
+        paths = list(self.spec.grid_paths)
+        for f in self.spec.random:
+            if f.name == "mass_scale":
+                paths += ["robot.m1", "robot.m2"]
+            elif f.name == "q0_offset":
+                paths.append("initial.q0")
+            else:
+                paths.append(f.name)
+        if self.spec.samples:
+            paths.append("noise.seed")
+        return list(dict.fromkeys(paths))
+
+    # ------------------------------------------------------------------ reading
+
+    def check_file(self, path: Path) -> tuple[int, int]:
+        """Validate one chunk file; returns its row range.
+
+        Raises
+        ------
+        StoreError
+            With the reason, if the file is unreadable, partial, corrupt, or another study's.
+        """
+        import pyarrow.parquet as pq
+
+        m = CHUNK_RE.match(path.name)
+        if not m:
+            raise StoreError(f"{path.name}: not a chunk file name")
+        start, stop = int(m.group(1)), int(m.group(2))
+        if not 0 <= start < stop <= self.spec.n_rows:
+            raise StoreError(f"{path.name}: rows outside [0, {self.spec.n_rows})")
+        try:
+            pf = pq.ParquetFile(path, page_checksum_verification=True)
+            table = pf.read()
+        except Exception as exc:  # pyarrow raises ArrowInvalid, OSError, ...
+            raise StoreError(f"{path.name}: unreadable Parquet ({exc})") from None
+        meta = table.schema.metadata or {}
+        if meta.get(META_STUDY) != self.spec.fingerprint.encode():
+            raise StoreError(f"{path.name}: written for another study")
+        if meta.get(META_ROWS) != f"{start},{stop}".encode():
+            raise StoreError(f"{path.name}: its metadata names other rows")
+        if table.num_rows != stop - start:
+            raise StoreError(f"{path.name}: {table.num_rows} rows, expected {stop - start}")
+        expected = self.expected_columns()
+        if table.column_names != expected:
+            raise StoreError(f"{path.name}: unexpected columns")
+        rows = table.column("row").to_numpy()
+        if not np.array_equal(rows, np.arange(start, stop)):
+            raise StoreError(f"{path.name}: rows are not {start} … {stop - 1}")
+        if meta.get(META_SHA) != _content_sha256(table).encode():
+            raise StoreError(f"{path.name}: checksum mismatch (content corrupt)")
+        return start, stop
+
+    def expected_columns(self) -> list[str]:
+        """The column names of every chunk file, in order."""
+        return [
+            "row",
+            "controller",
+            "grid",
+            "sample",
+            "seed",
+            "spawn_key",
+            *self.factor_names(),
+            *self.override_paths(),
+            "status",
+            "t_stop",
+            "reason",
+            *metric_columns(self._n),
+        ]
+
+    def scan(self, *, quarantine: bool = True) -> ScanResult:
+        """Find the valid chunk files; move invalid ones to ``quarantine/``.
+
+        Leftover temporary files of an interrupted write are removed. Overlapping chunk
+        files (which this package never writes) keep the first and quarantine the rest.
+        """
+        done = np.zeros(self.spec.n_rows, dtype=bool)
+        chunks, bad = [], []
+        if not self.chunk_dir.is_dir():
+            return ScanResult(done, ())
+        for path in sorted(self.chunk_dir.iterdir()):
+            if path.is_dir():
+                continue
+            if path.name.startswith(".") and path.name.endswith(".tmp"):
+                with contextlib.suppress(FileNotFoundError):
+                    path.unlink()
+                continue
+            if not path.name.endswith(".parquet"):
+                continue
+            try:
+                start, stop = self.check_file(path)
+                if done[start:stop].any():
+                    raise StoreError(f"{path.name}: overlaps another chunk file")
+            except StoreError as exc:
+                bad.append((path.name, str(exc)))
+                if quarantine:
+                    self._quarantine(path)
+                continue
+            done[start:stop] = True
+            chunks.append((start, stop))
+        return ScanResult(done, tuple(chunks), tuple(bad))
+
+    def _quarantine(self, path: Path) -> None:
+        self.quarantine_dir.mkdir(exist_ok=True)
+        stamp = time.strftime("%Y%m%dT%H%M%S")
+        os.replace(path, self.quarantine_dir / f"{path.name}.{stamp}.{os.getpid()}")
+
+    def load(self, *, allow_partial: bool = False) -> pa.Table:
+        """Every stored row, sorted by ``row``, as one Arrow table.
+
+        Raises
+        ------
+        StoreError
+            If rows are missing (unless ``allow_partial``).
+        """
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        scan = self.scan()
+        if not allow_partial and scan.n_done != self.spec.n_rows:
+            raise StoreError(
+                f"{self.root}: {self.spec.n_rows - scan.n_done} of {self.spec.n_rows} rows "
+                "missing; run the sweep again to finish it"
+            )
+        tables = [
+            pq.read_table(self.chunk_dir / chunk_name(a, b)).replace_schema_metadata(None)
+            for a, b in sorted(scan.chunks)
+        ]
+        if not tables:
+            return pa.table({c: pa.array([], pa.float64()) for c in self.expected_columns()})
+        return pa.concat_tables(tables)
+
+
+def _column(values: list[Any]) -> pa.Array:
+    """An Arrow column of one field's values (floats, ints, strings or float lists)."""
+    import pyarrow as pa
+
+    first = next((v for v in values if v is not None), None)
+    if isinstance(first, tuple | list):
+        lists = [None if v is None else [float(x) for x in v] for v in values]
+        return pa.array(lists, pa.list_(pa.float64()))
+    if isinstance(first, bool):
+        return pa.array(values, pa.bool_())
+    if isinstance(first, int):
+        return pa.array(values, pa.int64())
+    if isinstance(first, str):
+        return pa.array(values, pa.string())
+    return pa.array([None if v is None else float(v) for v in values], pa.float64())
+
+
+def column_array(table: pa.Table, name: str) -> np.ndarray:
+    """A column as numpy: float lists become a 2-D array, strings an object array."""
+    import pyarrow as pa
+
+    col = table.column(name)
+    if pa.types.is_list(col.type):
+        values = col.to_pylist()
+        return np.array([[math.nan] if v is None else v for v in values], dtype=float)
+    if pa.types.is_string(col.type) or pa.types.is_large_string(col.type):
+        return np.array(col.to_pylist(), dtype=object)
+    return col.to_numpy(zero_copy_only=False)
