@@ -15,7 +15,7 @@ from collections.abc import Callable
 from typing import TypeVar
 
 from numba import njit
-from numba.extending import register_jitable
+from numba.extending import overload, register_jitable
 
 F = TypeVar("F", bound=Callable)
 
@@ -36,6 +36,22 @@ def jitable(func: F) -> F:
         (LLVM inlines the small kernels).
     """
     return register_jitable(func)
+
+
+def jitable_literal(func: F) -> F:
+    """:func:`jitable`, but typed with literal arguments where the caller has them.
+
+    Called from a kernel that holds an argument as a compile-time literal (see
+    ``numba.literally``), numba compiles a version of ``func`` for that value and prunes the
+    branches on it: the batched engine compiles one loop per law this way, without the
+    dispatch over the four laws in its per-step work. From Python it is ``func`` itself.
+    """
+
+    @overload(func, prefer_literal=True, strict=False)
+    def _typed_with_literals(*args, **kwargs):
+        return func
+
+    return func
 
 
 def compile_kernel(func: F) -> F:

@@ -12,7 +12,7 @@ Every law is a pair of pure kernels on the tracking error, robot-free (DESIGN.md
 
 from __future__ import annotations
 
-from robosmc._jit import jitable
+from robosmc._jit import jitable_literal
 from robosmc.control.ctc import CTCGains, ctc_init, ctc_step
 from robosmc.control.gains import Gains
 from robosmc.control.ntsmc import NTSMCGains, ntsmc_init, ntsmc_step
@@ -50,7 +50,7 @@ def default_gains(name: str) -> Gains:
     return LAWS[name][1]()
 
 
-@jitable
+@jitable_literal
 def law_init(law, P, e, de, z):
     """Initialise the state ``z`` of law ``law`` from the first measured error."""
     if law == LAW_CTC:
@@ -63,7 +63,7 @@ def law_init(law, P, e, de, z):
         stismc_init(P, e, de, z)
 
 
-@jitable
+@jitable_literal
 def law_step(law, P, z, e, de, dt, w, z_next, aux):
     """One control sample of law ``law``: the outer command ``w`` and the next state."""
     if law == LAW_CTC:

@@ -33,7 +33,7 @@ import dataclasses
 from robosmc._jit import jitable
 from robosmc.control._math import inv_norm_pow
 from robosmc.control.gains import Gains, GainValue
-from robosmc.control.supertwisting import supertwisting_into
+from robosmc.control.supertwisting import supertwisting_component, supertwisting_norms
 
 ST_ETA1, ST_ETA2, ST_K1, ST_K2, ST_K3, ST_K4 = 0, 1, 2, 3, 4, 5
 Z_INT_UNOM, Z_V, Z_DE0 = 0, 1, 2
@@ -73,30 +73,23 @@ def stismc_init(P, e, de, z):
 
 @jitable
 def stismc_step(P, z, e, de, dt, w, z_next, aux):
-    """One sample of ST-ISMC; ``aux`` gets s and d_hat = -v; ``w`` is used as scratch."""
+    """One sample of ST-ISMC; ``aux`` gets s and d_hat = -v."""
     n = e.shape[0]
     r_e = inv_norm_pow(e, E_POWER)
     r_de = inv_norm_pow(de, DE_POWER)
-    # s = de - de(0) - ∫u_nom, stored in aux[:, 0]; v in aux[:, 1] for the kernel call.
+    # s = de - de(0) - ∫u_nom (eq. 11 with Gs = [0, I]), kept in aux[:, 0].
     for i in range(n):
         aux[i, 0] = de[i] - z[i, Z_DE0] - z[i, Z_INT_UNOM]
-        aux[i, 1] = z[i, Z_V]
-    # u_c into w, v̇ into z_next[:, Z_V] (both overwritten below).
-    supertwisting_into(
-        P[:, ST_K1],
-        P[:, ST_K2],
-        P[:, ST_K3],
-        P[:, ST_K4],
-        aux[:, 0],
-        aux[:, 1],
-        w,
-        z_next[:, Z_V],
-    )
+    r_half, r_one = supertwisting_norms(aux[:, 0])
     for i in range(n):
+        s_i = aux[i, 0]
+        v_i = z[i, Z_V]
         u_nom = -P[i, ST_ETA1] * e[i] * r_e - P[i, ST_ETA2] * de[i] * r_de
-        dv = z_next[i, Z_V]
-        w[i] += u_nom
+        u_c, dv = supertwisting_component(
+            P[i, ST_K1], P[i, ST_K2], P[i, ST_K3], P[i, ST_K4], s_i, v_i, r_half, r_one
+        )
+        w[i] = u_nom + u_c
         z_next[i, Z_INT_UNOM] = z[i, Z_INT_UNOM] + dt * u_nom
-        z_next[i, Z_V] = z[i, Z_V] + dt * dv
+        z_next[i, Z_V] = v_i + dt * dv
         z_next[i, Z_DE0] = z[i, Z_DE0]
-        aux[i, 1] = -z[i, Z_V]
+        aux[i, 1] = -v_i

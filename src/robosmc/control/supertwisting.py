@@ -25,16 +25,35 @@ from robosmc.robots.base import Array
 
 
 @jitable
+def supertwisting_component(k1, k2, k3, k4, x_i, v_i, r_half, r_one):
+    """Eq. 6 (without ``B^-1``) for component i: ``(u_i, v̇_i)``.
+
+    ``r_half = 1/‖x‖^(1/2)`` and ``r_one = 1/‖x‖`` (0 at x = 0) couple the components
+    through the norm of the whole vector x; :func:`supertwisting_into` computes them.
+    """
+    u_i = -k1 * x_i * r_half - k2 * x_i + v_i
+    dv_i = -k3 * x_i * r_one - k4 * x_i
+    return u_i, dv_i
+
+
+@jitable
+def supertwisting_norms(x):
+    """``(1/‖x‖^(1/2), 1/‖x‖)`` of eq. 6, both 0 at x = 0."""
+    r_one = inv_norm_pow(x, 1.0)
+    return math.sqrt(r_one), r_one
+
+
+@jitable
 def supertwisting_into(k1, k2, k3, k4, x, v, u, dv):
     """Eq. 6 without ``B^-1``: ``u`` and ``dv = v̇`` into the outputs (size n).
 
     ``k1`` … ``k4`` are per-component gain vectors (size n).
     """
-    r_one = inv_norm_pow(x, 1.0)
-    r_half = math.sqrt(r_one)
+    r_half, r_one = supertwisting_norms(x)
     for i in range(x.shape[0]):
-        u[i] = -k1[i] * x[i] * r_half - k2[i] * x[i] + v[i]
-        dv[i] = -k3[i] * x[i] * r_one - k4[i] * x[i]
+        u[i], dv[i] = supertwisting_component(
+            k1[i], k2[i], k3[i], k4[i], x[i], v[i], r_half, r_one
+        )
 
 
 @dataclasses.dataclass(frozen=True)

@@ -26,9 +26,9 @@ import numba
 import numpy as np
 from numba import njit, prange
 
-from robosmc._jit import compile_kernel
+from robosmc._jit import compile_kernel, jitable_literal
 from robosmc.config import Scenario, with_overrides
-from robosmc.control.laws import HAS_ESTIMATE
+from robosmc.control.laws import HAS_ESTIMATE, LAW_CTC, LAW_NTSMC, LAW_SMC, LAW_STISMC
 from robosmc.disturbances import sinusoid_sum_into
 from robosmc.errors import ConfigError
 from robosmc.metrics import ACC_WIDTH, ALL_METRICS, N_METRICS, TABLE_METRICS, metrics_finalize
@@ -66,74 +66,43 @@ def _fill_tables(ref_kind, ref_offset, ref_terms, dist_terms, dt, k0, k1, ref_ta
 _fill_tables_jit = compile_kernel(_fill_tables)
 
 
-def _batch_block(
-    robot_true,
-    robot_nom,
-    law,
-    P,
-    ref_kind,
-    ref_offset,
-    ref_terms,
-    dist_terms,
-    q0,
-    dq0,
-    dt,
-    n_steps,
-    control_every,
-    noise_std,
-    rng,
-    tau_max,
-    filter_alpha,
-    bound,
-    first_scored,
-    k0,
-    k1,
-    ref_tab,
-    dist_tab,
-    record_every,
-    rec,
-    acc,
-    work,
-    aux,
-    z,
-    status,
-    k_next,
-):
-    """Advance every live scenario b of the batch over samples k0 <= k < k1."""
-    for b in prange(q0.shape[0]):
+@jitable_literal
+def _advance_scenario(law, b, per_scenario, shared):
+    """``advance`` for scenario ``b`` of a batch; ``law`` a compile-time constant."""
+    (
+        robot_true, robot_nom, P, dist_terms, q0, dq0, noise_std, rng, tau_max, filter_alpha,
+        bound, rec, acc, work, aux, z,
+    ) = per_scenario  # fmt: skip
+    (
+        ref_kind, ref_offset, ref_terms, dt, n_steps, control_every, first_scored, k0, k1,
+        ref_tab, dist_tab, record_every,
+    ) = shared  # fmt: skip
+    return advance(
+        robot_true[b], robot_nom[b], law, P[b], ref_kind, ref_offset, ref_terms,
+        dist_terms[b], q0[b], dq0[b], dt, n_steps, control_every, noise_std[b], rng[b],
+        tau_max[b], filter_alpha[b], bound[b], first_scored, k0, k1, ref_tab, dist_tab,
+        record_every, rec[b], acc[b], work[b], aux[b], z[b],
+    )  # fmt: skip
+
+
+def _batch_block(law, per_scenario, shared, status, k_next):
+    """Advance every live scenario b of the batch over the samples of ``shared``'s block.
+
+    Each branch calls the loop with its law's id as a compile-time constant, so that the
+    compiled loop is specialised per law (:func:`robosmc._jit.jitable_literal`): no law
+    dispatch in the per-step work.
+    """
+    for b in prange(status.shape[0]):
         if status[b] != 0:
             continue
-        st, kn = advance(
-            robot_true[b],
-            robot_nom[b],
-            law,
-            P[b],
-            ref_kind,
-            ref_offset,
-            ref_terms,
-            dist_terms[b],
-            q0[b],
-            dq0[b],
-            dt,
-            n_steps,
-            control_every,
-            noise_std[b],
-            rng[b],
-            tau_max[b],
-            filter_alpha[b],
-            bound[b],
-            first_scored,
-            k0,
-            k1,
-            ref_tab,
-            dist_tab,
-            record_every,
-            rec[b],
-            acc[b],
-            work[b],
-            aux[b],
-            z[b],
-        )
+        if law == LAW_STISMC:
+            st, kn = _advance_scenario(LAW_STISMC, b, per_scenario, shared)
+        elif law == LAW_SMC:
+            st, kn = _advance_scenario(LAW_SMC, b, per_scenario, shared)
+        elif law == LAW_NTSMC:
+            st, kn = _advance_scenario(LAW_NTSMC, b, per_scenario, shared)
+        else:
+            st, kn = _advance_scenario(LAW_CTC, b, per_scenario, shared)
         status[b] = st
         k_next[b] = kn
 
@@ -345,12 +314,15 @@ def simulate_batch(
                 rt,
                 dtab,
             )
-            _batch_block_jit(
-                robot_true, robot_nom, first.law, P, first.ref_kind, first.ref_offset,
-                first.ref_terms, dist_terms, q0, dq0, dt, n_steps, first.control_every,
-                noise_std, rng, tau_max, filter_alpha, bound, first.first_scored, k0, k1,
-                rt, dtab, max(record_every, 1), rec, acc, work, aux, z, status, k_next,
+            per_scenario = (
+                robot_true, robot_nom, P, dist_terms, q0, dq0, noise_std, rng, tau_max,
+                filter_alpha, bound, rec, acc, work, aux, z,
             )  # fmt: skip
+            shared = (
+                first.ref_kind, first.ref_offset, first.ref_terms, dt, n_steps,
+                first.control_every, first.first_scored, k0, k1, rt, dtab, max(record_every, 1),
+            )  # fmt: skip
+            _batch_block_jit(first.law, per_scenario, shared, status, k_next)
             if progress:
                 done = k1 / (n_steps + 1)
                 print(f"\r  batch of {B}: {100 * done:5.1f} %", end="", file=sys.stderr)

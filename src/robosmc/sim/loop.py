@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from robosmc._jit import compile_kernel, jitable
+from robosmc._jit import compile_kernel, jitable, jitable_literal
 from robosmc.control.laws import law_init, law_step
 from robosmc.disturbances import sinusoid_sum_into
 from robosmc.metrics import metrics_update
@@ -101,7 +101,7 @@ def check_state(q, dq, bound):
     return status
 
 
-@jitable
+@jitable_literal
 def advance(
     robot_true,
     robot_nom,

@@ -1,0 +1,109 @@
+"""The batched engine beside a scalar C implementation of the same loop with OpenMP.
+
+Run: ``python benchmarks/c_baseline.py [--batch 1024] [--t-final 20] [--threads 2]``
+
+Compiles ``benchmarks/c_baseline/stismc_batch.c`` with the system C compiler
+(``cc -O3 -march=native -ffp-contract=off -fopenmp``), runs the paper's 20 s run of the
+proposed law for B scenarios with true masses within ±20 % through both, in this process,
+and prints scenario-steps per second side by side. The C loop does the same work per step
+(shared reference and disturbance tables, the law, the nominal inverse dynamics, RK4 on the
+true model, the metric sums, the divergence check); both give the same RMS errors (checked).
+"""
+
+from __future__ import annotations
+
+import argparse
+import ctypes
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from robosmc.bench import _mc_scenarios
+from robosmc.sim.batch import _fill_tables_jit, simulate_batch
+from robosmc.sim.simulate import kernel_inputs
+
+SOURCE = Path(__file__).resolve().parent / "c_baseline" / "stismc_batch.c"
+
+
+def build(tmp: Path) -> ctypes.CDLL:
+    cc = shutil.which("cc") or shutil.which("gcc")
+    if cc is None:
+        raise SystemExit("no C compiler (cc/gcc) on PATH")
+    lib = tmp / "stismc_batch.so"
+    cmd = [cc, "-O3", "-march=native", "-ffp-contract=off", "-fopenmp", "-shared", "-fPIC"]
+    subprocess.run([*cmd, str(SOURCE), "-o", str(lib), "-lm"], check=True)
+    return ctypes.CDLL(str(lib))
+
+
+def run_c(lib: ctypes.CDLL, scenarios, threads: int) -> tuple[np.ndarray, float]:
+    inputs = [kernel_inputs(s) for s in scenarios]
+    first = inputs[0]
+    n_steps, dt = first.n_steps, first.dt
+    ref_tab = np.zeros((n_steps + 1, 3, 2))
+    dist_tab = np.zeros((n_steps + 1, 2, 2))
+    _fill_tables_jit(
+        first.ref_kind, first.ref_offset, first.ref_terms, first.dist_terms, dt, 0,
+        n_steps + 1, ref_tab, dist_tab,
+    )  # fmt: skip
+    tau_ext0 = first.dist_terms[:, :, 0] @ np.zeros(first.dist_terms.shape[1])
+    tau_ext0 = np.sum(first.dist_terms[:, :, 0] * np.sin(first.dist_terms[:, :, 2]), axis=1)
+    p_true = np.ascontiguousarray([i.robot_true[:7] for i in inputs])
+    p_nom = np.ascontiguousarray(first.robot_nom[:7])
+    gains = np.ascontiguousarray(first.P[0, :6])
+    q0 = np.ascontiguousarray([i.q0 for i in inputs])
+    B = len(inputs)
+    rms = np.zeros((B, 2))
+    acc = np.zeros((B, 6, 2))
+    status = np.zeros(B, dtype=np.int32)
+    dbl = ctypes.POINTER(ctypes.c_double)
+
+    def ptr(a):
+        return a.ctypes.data_as(dbl)
+
+    lib.run_batch.restype = None
+    t0 = time.perf_counter()
+    lib.run_batch(
+        ctypes.c_int(B), ptr(p_true), ptr(p_nom), ptr(gains), ptr(q0), ctypes.c_double(dt),
+        ctypes.c_long(n_steps), ptr(ref_tab), ptr(dist_tab), ptr(tau_ext0),
+        ctypes.c_double(first.bound), ctypes.c_int(threads), ptr(rms), ptr(acc),
+        status.ctypes.data_as(ctypes.POINTER(ctypes.c_int)),
+    )  # fmt: skip
+    return rms, time.perf_counter() - t0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--batch", type=int, default=1024)
+    parser.add_argument("--t-final", type=float, default=20.0)
+    parser.add_argument("--threads", type=int, default=2)
+    args = parser.parse_args(argv)
+    scenarios = _mc_scenarios(args.batch, args.t_final)
+    n_steps = scenarios[0].sim.n_steps
+    with tempfile.TemporaryDirectory() as tmp:
+        lib = build(Path(tmp))
+        run_c(lib, scenarios[:2], args.threads)
+        c_rms, c_s = run_c(lib, scenarios, args.threads)
+    simulate_batch(scenarios[:2], threads=args.threads)
+    t0 = time.perf_counter()
+    res = simulate_batch(scenarios, threads=args.threads)
+    engine_s = time.perf_counter() - t0
+    agree = np.max(np.abs(c_rms - res.metrics["rms"]) / np.abs(res.metrics["rms"]))
+    work = args.batch * n_steps
+    print(
+        f"B = {args.batch} paper runs of the proposed law, T = {args.t_final:g} s, "
+        f"{args.threads} thread(s):"
+    )
+    print(f"{'path':<34} {'scenario-steps/s':>17} {'wall [s]':>9}")
+    print(f"{'robosmc batched engine (numba)':<34} {work / engine_s:>17.3e} {engine_s:>9.2f}")
+    print(f"{'scalar C + OpenMP, same loop':<34} {work / c_s:>17.3e} {c_s:>9.2f}")
+    print(f"engine / C speed: {c_s / engine_s:.2f}; max relative RMS difference {agree:.1e}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

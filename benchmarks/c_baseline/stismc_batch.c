@@ -1,0 +1,134 @@
+/* A scalar C implementation of the batched engine's loop, for the proposed law on the
+ * paper's two-link arm: a speed baseline only (robosmc's maths lives in src/robosmc).
+ *
+ * The same work per scenario-step as robosmc.sim.loop.advance in a batch: the shared
+ * reference and external torque read from precomputed tables, the ST-ISMC law (SPEC §3),
+ * the nominal inverse dynamics, RK4 with the true forward dynamics, the metric running
+ * sums, the divergence check. One OpenMP thread team over the scenarios.
+ *
+ * Built by benchmarks/c_baseline.py with: cc -O3 -march=native -ffp-contract=off -fopenmp
+ */
+#include <math.h>
+
+typedef struct {
+    double m11, m12, m22, b1, b2;
+} terms_t;
+
+static inline terms_t terms(const double *p, const double *q, double dq1, double dq2) {
+    /* p = [l1, l2, m1, m2, J1, J2, g] */
+    double l1 = p[0], l2 = p[1], m1 = p[2], m2 = p[3], g = p[6];
+    double s1 = sin(q[0]), c1 = cos(q[0]), s2 = sin(q[1]), c2 = cos(q[1]);
+    double c12 = c1 * c2 - s1 * s2;
+    terms_t t;
+    t.m12 = m2 * l2 * l2 + m2 * l1 * l2 * c2;
+    t.m11 = (m1 + m2) * l1 * l1 + m2 * l2 * l2 + 2.0 * m2 * l1 * l2 * c2 + p[4];
+    t.m22 = m2 * l2 * l2 + p[5];
+    double h = m2 * l1 * l2 * s2;
+    double g2 = g * m2 * l2 * c12;
+    t.b1 = g * (m1 + m2) * l1 * c1 + g2 - h * (2.0 * dq1 * dq2 + dq2 * dq2);
+    t.b2 = g2 + h * dq1 * dq1;
+    return t;
+}
+
+static inline void forward(const double *p, const double *q, const double *dq,
+                           const double *tau, double *out) {
+    terms_t t = terms(p, q, dq[0], dq[1]);
+    double r1 = tau[0] - t.b1, r2 = tau[1] - t.b2;
+    double inv_det = 1.0 / (t.m11 * t.m22 - t.m12 * t.m12);
+    out[0] = (t.m22 * r1 - t.m12 * r2) * inv_det;
+    out[1] = (t.m11 * r2 - t.m12 * r1) * inv_det;
+}
+
+/* ref_tab: (N+1, 3, 2) q_ref, dq_ref, ddq_ref at t_k; dist_tab: (N+1, 2, 2) tau_ext at
+ * t_k + dt/2 and t_k+1; tau_ext0: tau_ext(0). p_true: (B, 7); p_nom: (7,); gains: eta1,
+ * eta2, k1, k2, k3, k4. Outputs: rms (B, 2); the metric sums acc (B, 6, 2): sum e²,
+ * sum |e|, sum k |e|, sum tau², max |tau|, total variation of tau; status (B,). */
+void run_batch(int B, const double *p_true, const double *p_nom, const double *gains,
+               const double *q0, double dt, long n_steps, const double *ref_tab,
+               const double *dist_tab, const double *tau_ext0, double bound, int threads,
+               double *rms, double *acc, int *status) {
+    const double eta1 = gains[0], eta2 = gains[1], k1 = gains[2], k2 = gains[3],
+                 k3 = gains[4], k4 = gains[5];
+#pragma omp parallel for schedule(static) num_threads(threads)
+    for (int b = 0; b < B; b++) {
+        const double *pt = p_true + 7 * b;
+        double q[2] = {q0[2 * b], q0[2 * b + 1]}, dq[2] = {0.0, 0.0};
+        double iu[2] = {0.0, 0.0}, v[2] = {0.0, 0.0}, de0[2] = {0.0, 0.0};
+        double tau[2], tex[2] = {tau_ext0[0], tau_ext0[1]};
+        double se2[2] = {0, 0}, sae[2] = {0, 0}, skae[2] = {0, 0}, st2[2] = {0, 0};
+        double mt[2] = {0, 0}, tv[2] = {0, 0}, tl[2] = {0, 0};
+        int st = 0;
+        for (long k = 0; k <= n_steps; k++) {
+            const double *r = ref_tab + 6 * k;
+            double e[2] = {q[0] - r[0], q[1] - r[1]}, de[2] = {dq[0] - r[2], dq[1] - r[3]};
+            if (k == 0) { de0[0] = de[0]; de0[1] = de[1]; }
+            double ne = e[0] * e[0] + e[1] * e[1], nde = de[0] * de[0] + de[1] * de[1];
+            double re = ne == 0.0 ? 0.0 : 1.0 / cbrt(ne);
+            double rde = nde == 0.0 ? 0.0 : 1.0 / sqrt(sqrt(nde));
+            double s[2] = {de[0] - de0[0] - iu[0], de[1] - de0[1] - iu[1]};
+            double ns = s[0] * s[0] + s[1] * s[1];
+            double r1 = ns == 0.0 ? 0.0 : 1.0 / sqrt(ns), rh = sqrt(r1);
+            double w[2], ddc[2];
+            for (int i = 0; i < 2; i++) {
+                double un = -eta1 * e[i] * re - eta2 * de[i] * rde;
+                double uc = -k1 * s[i] * rh - k2 * s[i] + v[i];
+                double dv = -k3 * s[i] * r1 - k4 * s[i];
+                w[i] = un + uc;
+                iu[i] += dt * un;
+                v[i] += dt * dv;
+                ddc[i] = r[4 + i] + w[i];
+            }
+            terms_t tn = terms(p_nom, q, dq[0], dq[1]);
+            tau[0] = tn.m11 * ddc[0] + tn.m12 * ddc[1] + tn.b1;
+            tau[1] = tn.m12 * ddc[0] + tn.m22 * ddc[1] + tn.b2;
+            double ts[2] = {tau[0] + tex[0], tau[1] + tex[1]}, a1[2], a2[2], a3[2], a4[2];
+            forward(pt, q, dq, ts, a1);
+            for (int i = 0; i < 2; i++) {
+                double ae = fabs(e[i]);
+                se2[i] += e[i] * e[i];
+                sae[i] += ae;
+                skae[i] += (double)k * ae;
+                if (k > 0) tv[i] += fabs(tau[i] - tl[i]);
+                st2[i] += tau[i] * tau[i];
+                if (fabs(tau[i]) > mt[i]) mt[i] = fabs(tau[i]);
+                tl[i] = tau[i];
+            }
+            if (k == n_steps) break;
+            const double *dh = dist_tab + 4 * k;
+            double h = 0.5 * dt, qs[2], d2[2], d3[2], d4[2];
+            for (int i = 0; i < 2; i++) {
+                qs[i] = q[i] + h * dq[i];
+                d2[i] = dq[i] + h * a1[i];
+                ts[i] = tau[i] + dh[i];
+            }
+            forward(pt, qs, d2, ts, a2);
+            for (int i = 0; i < 2; i++) { qs[i] = q[i] + h * d2[i]; d3[i] = dq[i] + h * a2[i]; }
+            forward(pt, qs, d3, ts, a3);
+            for (int i = 0; i < 2; i++) {
+                qs[i] = q[i] + dt * d3[i];
+                d4[i] = dq[i] + dt * a3[i];
+                ts[i] = tau[i] + dh[2 + i];
+            }
+            forward(pt, qs, d4, ts, a4);
+            for (int i = 0; i < 2; i++) {
+                q[i] += dt / 6.0 * (dq[i] + 2.0 * d2[i] + 2.0 * d3[i] + d4[i]);
+                dq[i] += dt / 6.0 * (a1[i] + 2.0 * a2[i] + 2.0 * a3[i] + a4[i]);
+                tex[i] = dh[2 + i];
+                if (!isfinite(q[i]) || !isfinite(dq[i])) st = 1;
+                else if (fabs(q[i]) > bound || fabs(dq[i]) > bound) st = 2;
+            }
+            if (st) break;
+        }
+        status[b] = st;
+        for (int i = 0; i < 2; i++) rms[2 * b + i] = sqrt(se2[i] / (double)(n_steps + 1));
+        double *a = acc + 12 * b;
+        for (int i = 0; i < 2; i++) {
+            a[i] = se2[i];
+            a[2 + i] = sae[i];
+            a[4 + i] = skae[i];
+            a[6 + i] = st2[i];
+            a[8 + i] = mt[i];
+            a[10 + i] = tv[i];
+        }
+    }
+}
