@@ -468,16 +468,22 @@ def scenario_to_dict(s: Scenario) -> dict[str, Any]:
     return out
 
 
-def _read_toml(path: str | Path) -> dict[str, Any]:
+def read_toml(path: str | Path, what: str = "scenario") -> dict[str, Any]:
+    """Parse a TOML file; a missing, unreadable or invalid file is a :class:`ConfigError`."""
     path = Path(path)
     if not path.is_file():
-        raise ConfigError("", f"scenario file not found: {path}")
+        raise ConfigError("", f"{what} file not found: {path}")
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
+        return tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError("", f"{path}: not valid TOML ({exc})") from None
     except UnicodeDecodeError:
         raise ConfigError("", f"{path}: not a UTF-8 text file") from None
+
+
+def _read_toml(path: str | Path) -> dict[str, Any]:
+    path = Path(path)
+    data = read_toml(path)
     robot = data.get("robot")
     if isinstance(robot, dict) and isinstance(robot.get("urdf"), str) and robot["urdf"]:
         urdf = Path(robot["urdf"]).expanduser()

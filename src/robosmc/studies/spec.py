@@ -68,7 +68,6 @@ import functools
 import hashlib
 import json
 import math
-import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -80,6 +79,7 @@ from robosmc.config import (
     SECTIONS,
     Scenario,
     load_scenario,
+    read_toml,
     scenario_from_dict,
     scenario_to_dict,
     with_overrides,
@@ -994,13 +994,6 @@ def load_study(path: str | Path) -> StudySpec:
         work starts.
     """
     path = Path(path)
-    if not path.is_file():
-        raise ConfigError("", f"study file not found: {path}")
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError("", f"{path}: not valid TOML ({exc})") from None
-    except UnicodeDecodeError:
-        raise ConfigError("", f"{path}: not a UTF-8 text file") from None
+    data = read_toml(path, "study")
     spec = study_from_dict(data, root=path.parent)
     return dataclasses.replace(spec, source=path)
