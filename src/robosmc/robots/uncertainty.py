@@ -82,7 +82,8 @@ def scale_inertia(robot: R, factor: float | Sequence[float] | Array) -> R:
     if isinstance(robot, TwoLinkArm):
         f = _factors(factor, 2)
         p = robot.params
-        return TwoLinkArm(replace(p, m1=p.m1 * f[0], m2=p.m2 * f[1]), robot.variant)  # type: ignore[return-value]
+        scaled = replace(p, m1=float(p.m1 * f[0]), m2=float(p.m2 * f[1]))
+        return TwoLinkArm(scaled, robot.variant)  # type: ignore[return-value]
 
     from robosmc.robots.pinocchio_robot import PinocchioRobot, _pinocchio
 
