@@ -48,7 +48,11 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``robosmc`` command."""
-    parser = _Parser(prog="robosmc", description=__doc__.splitlines()[0])
+    parser = _Parser(
+        prog="robosmc",
+        description="Robust tracking control of robot manipulators: the paper reproduced, "
+        "any scenario, batches, URDF robots and studies on Dask.",
+    )
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     p = sub.add_parser("paper", help="reproduce the paper's experiment (Table 2, Figs 2-9)")
@@ -58,7 +62,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.set_defaults(func=_cmd_paper)
 
-    p = sub.add_parser("run", help="run one scenario TOML file")
+    p = sub.add_parser("run", help="run one scenario TOML file (or its [compare.<law>] laws)")
     p.add_argument("scenario", type=Path, help="scenario file (.toml)")
     p.add_argument("--out", type=Path, required=True, help="output folder")
     p.add_argument("--quiet", action="store_true", help="no progress output")
