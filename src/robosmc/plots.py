@@ -163,7 +163,8 @@ def _window(t: Array, t0: float, t1: float) -> slice:
 # --------------------------------------------------------------------------- infrastructure
 
 
-def _new_figure(width: float, height: float) -> Figure:
+def new_figure(width: float, height: float) -> Figure:
+    """An empty Figure (width x height inches) on an Agg canvas, without ``pyplot``."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -189,11 +190,13 @@ def save_figure(fig: Figure, path: str | Path, *, dpi: int = 100) -> Path:
     return path
 
 
-def _color(controller: str) -> str:
+def color_of(controller: str) -> str:
+    """The fixed colour of a law in every figure (grey for an unknown name)."""
     return CONTROLLER_COLORS.get(controller, "#7f7f7f")
 
 
-def _label(controller: str) -> str:
+def label_of(controller: str) -> str:
+    """The display name of a law (e.g. "ST-ISMC (proposed)")."""
     return CONTROLLER_LABELS.get(controller, controller)
 
 
@@ -251,9 +254,9 @@ def _panel_position(ax: Axes, results, j: int, t0: float, t1: float, every: bool
         ax.plot(
             t,
             y,
-            color=_color(r.controller),
+            color=color_of(r.controller),
             lw=1.2,
-            label=f"{_label(r.controller)}  (RMS e{j + 1} = {rms:.3g} rad)",
+            label=f"{label_of(r.controller)}  (RMS e{j + 1} = {rms:.3g} rad)",
         )
     ref = results[0]
     sl = _window(ref.t, t0, t1)
@@ -268,7 +271,7 @@ def _panel_error_linear(ax: Axes, results, j: int, t0: float, t1: float) -> None
     for r in results:
         sl = _window(r.t, t0, t1)
         t, y = minmax_decimate(r.t[sl], r.e[sl, j])
-        ax.plot(t, y, color=_color(r.controller), lw=1.2, label=_label(r.controller))
+        ax.plot(t, y, color=color_of(r.controller), lw=1.2, label=label_of(r.controller))
     ax.axhline(0.0, color="black", lw=0.6)
     ax.set_xlim(t0, t1)
 
@@ -280,7 +283,7 @@ def _panel_error_log(ax: Axes, results, j: int) -> None:
         y = np.where(y > 0.0, y, np.nan)
         if np.any(np.isfinite(y)):
             floor = min(floor, float(np.nanmin(y)))
-        ax.plot(t, y, color=_color(r.controller), lw=1.2, label=_label(r.controller))
+        ax.plot(t, y, color=color_of(r.controller), lw=1.2, label=label_of(r.controller))
     ax.set_yscale("log")
     if np.isfinite(floor):
         ax.set_ylim(bottom=max(floor * 0.5, 1e-14))
@@ -294,18 +297,18 @@ def _panel_torque(ax: Axes, results, j: int, t0: float, t1: float, every: bool) 
         sl = _window(r.t, t0, t1)
         t, y = r.t[sl], r.tau[sl, j]
         if every:
-            ax.step(t, y, where="post", color=_color(r.controller), lw=1.0, zorder=2 + z)
+            ax.step(t, y, where="post", color=color_of(r.controller), lw=1.0, zorder=2 + z)
         else:
             t, y = minmax_decimate(t, y)
-            ax.plot(t, y, color=_color(r.controller), lw=0.8, zorder=2 + z)
+            ax.plot(t, y, color=color_of(r.controller), lw=0.8, zorder=2 + z)
     for r in results:  # legend entries in the canonical order, with the torque figures
         tv = _tv(r.tau[:, j])
         ax.plot(
             [],
             [],
-            color=_color(r.controller),
+            color=color_of(r.controller),
             label=(
-                f"{_label(r.controller)}  (max|τ{j + 1}| = {np.max(np.abs(r.tau[:, j])):.3g}"
+                f"{label_of(r.controller)}  (max|τ{j + 1}| = {np.max(np.abs(r.tau[:, j])):.3g}"
                 f" N m, RMS {_rms(r.tau[:, j]):.3g} N m, TV {tv:.3g} N m)"
             ),
         )
@@ -325,7 +328,9 @@ def _panel_estimate(ax: Axes, r: SimResult, j: int, t0: float, t1: float, every:
     )
     if every:
         ax.plot(t, d, color=TRUTH_COLOR, lw=1.6, label=f"true lumped disturbance d{j + 1}")
-        ax.plot(t, d_hat, color=_color(r.controller), lw=1.2, label=f"estimate d̂{j + 1} = −v{err}")
+        ax.plot(
+            t, d_hat, color=color_of(r.controller), lw=1.2, label=f"estimate d̂{j + 1} = −v{err}"
+        )
     else:
         ax.plot(
             *minmax_decimate(t, d),
@@ -335,7 +340,7 @@ def _panel_estimate(ax: Axes, r: SimResult, j: int, t0: float, t1: float, every:
         )
         ax.plot(
             *minmax_decimate(t, d_hat),
-            color=_color(r.controller),
+            color=color_of(r.controller),
             lw=0.8,
             alpha=0.9,
             label=f"estimate d̂{j + 1} = −v{err}",
@@ -360,7 +365,7 @@ def _check(results: Sequence[SimResult], joints: Sequence[int]) -> list[SimResul
 def _suptitle(fig: Figure, kind: str, joints: Sequence[int], results, title: str | None) -> None:
     if title is None:
         q0 = tuple(float(x) for x in results[0].scenario.initial.q0)
-        names = ", ".join(_label(r.controller) for r in results)
+        names = ", ".join(label_of(r.controller) for r in results)
         what = {
             "tracking": "position tracking",
             "errors": "tracking error",
@@ -395,7 +400,7 @@ def tracking_figure(
     results = _check(results, joints)
     t_final = _horizon(results)
     t_zoom = min(TRANSIENT_TRACKING, t_final)
-    fig = _new_figure(12.0, 1.2 + 3.4 * len(joints))
+    fig = new_figure(12.0, 1.2 + 3.4 * len(joints))
     axes = fig.subplots(len(joints), 2, squeeze=False, width_ratios=[1.6, 1.0])
     for row, j in enumerate(joints):
         a, b = axes[row]
@@ -433,7 +438,7 @@ def error_figure(
     results = _check(results, joints)
     t_final = _horizon(results)
     t_zoom = min(TRANSIENT_TRACKING, t_final)
-    fig = _new_figure(12.0, 1.2 + 3.4 * len(joints))
+    fig = new_figure(12.0, 1.2 + 3.4 * len(joints))
     axes = fig.subplots(len(joints), 2, squeeze=False)
     for row, j in enumerate(joints):
         a, b = axes[row]
@@ -477,7 +482,7 @@ def torque_figure(
     t_final = _horizon(results)
     t_zoom = min(TRANSIENT_TORQUE, t_final)
     c0, c1 = _close_up_window(t_final)
-    fig = _new_figure(14.0, 1.6 + 3.4 * len(joints))
+    fig = new_figure(14.0, 1.6 + 3.4 * len(joints))
     axes = fig.subplots(len(joints), 3, squeeze=False, width_ratios=[1.5, 1.0, 1.0])
     for row, j in enumerate(joints):
         a, b, c = axes[row]
@@ -531,7 +536,7 @@ def estimate_figure(
     t_final = float(result.t[-1])
     t_zoom = min(ESTIMATE_SETTLE_TIME, t_final)
     c0, c1 = _close_up_window(t_final)
-    fig = _new_figure(14.0, 1.4 + 3.4 * len(joints))
+    fig = new_figure(14.0, 1.4 + 3.4 * len(joints))
     axes = fig.subplots(len(joints), 3, squeeze=False, width_ratios=[1.5, 1.0, 1.0])
     for row, j in enumerate(joints):
         a, b, c = axes[row]
@@ -603,7 +608,7 @@ def plot_run(result: SimResult | Sequence[SimResult]) -> dict[str, Figure]:
     first = results[0]
     joints = tuple(range(1, first.q.shape[1] + 1))
     name = first.scenario.name
-    label = _label(first.controller) if len(results) == 1 else "four laws"
+    label = label_of(first.controller) if len(results) == 1 else "four laws"
     if 1 < len(results) != 4:
         label = f"{len(results)} laws"
     figures = {
@@ -617,6 +622,6 @@ def plot_run(result: SimResult | Sequence[SimResult]) -> dict[str, Figure]:
             estimating[0],
             joints,
             title=f"{name}: disturbance estimate d̂ = −v vs true d [rad/s²] — "
-            f"{_label(estimating[0].controller)}",
+            f"{label_of(estimating[0].controller)}",
         )
     return figures

@@ -12,30 +12,13 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from robosmc.plots import CONTROLLER_COLORS, CONTROLLER_LABELS, minmax_decimate
+from robosmc.plots import color_of, label_of, minmax_decimate, new_figure
 from robosmc.robots.base import Array
 
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.figure import Figure
 
 MAX_SCATTER = 2000  # points per controller in a sensitivity panel
-
-
-def _figure(width: float, height: float) -> Figure:
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(width, height), layout="constrained")
-    FigureCanvasAgg(fig)
-    return fig
-
-
-def _color(c: str) -> str:
-    return CONTROLLER_COLORS.get(c, "#7f7f7f")
-
-
-def _label(c: str) -> str:
-    return CONTROLLER_LABELS.get(c, c)
 
 
 def _wide(values: Array) -> bool:
@@ -76,7 +59,7 @@ def distribution_figure(
     """
     controllers = list(data)
     cols = sorted({k.rsplit("_j", 1)[1] for c in controllers for k in data[c]}, key=int)
-    fig = _figure(3.2 * len(cols) + 0.6, 2.4 * len(metrics) + 0.6)
+    fig = new_figure(3.2 * len(cols) + 0.6, 2.4 * len(metrics) + 0.6)
     axes = fig.subplots(len(metrics), len(cols), squeeze=False)
     for i, m in enumerate(metrics):
         for j, joint in enumerate(cols):
@@ -97,7 +80,7 @@ def distribution_figure(
                 flierprops={"marker": ".", "markersize": 2, "alpha": 0.4},
             )
             for patch, (c, _) in zip(box["boxes"], shown, strict=True):
-                patch.set_facecolor((colors or {}).get(c, _color(c)))
+                patch.set_facecolor((colors or {}).get(c, color_of(c)))
             ax.set_xticks(range(1, len(shown) + 1), [c for c, _ in shown])
             if _wide(np.concatenate([f for _, f in shown])):
                 ax.set_yscale("log")
@@ -152,7 +135,7 @@ def grid_heatmap(
         norm = Normalize(0, 1)
     ncols = min(len(controllers), 2)
     nrows = -(-len(controllers) // ncols)
-    fig = _figure(4.6 * ncols + 1.0, 3.8 * nrows + 0.6)
+    fig = new_figure(4.6 * ncols + 1.0, 3.8 * nrows + 0.6)
     axes = np.atleast_2d(fig.subplots(nrows, ncols, squeeze=False))
     image = None
     annotate = len(x_values) * len(y_values) <= 144
@@ -171,7 +154,7 @@ def grid_heatmap(
         ax.set_yticks(range(len(y_values)), [f"{v:.3g}" for v in y_values])
         ax.set_xlabel(x_path)
         ax.set_ylabel(y_path)
-        ax.set_title(_label(c), fontsize="medium")
+        ax.set_title(label_of(c), fontsize="medium")
         if annotate:
             div = np.asarray(diverged[c])
             for iy in range(z.shape[0]):
@@ -202,12 +185,12 @@ def grid_lines(
     title: str = "",
 ) -> Figure:
     """The median (line) and 95th percentile (dashed) of a score along a 1-D grid."""
-    fig = _figure(6.4, 4.0)
+    fig = new_figure(6.4, 4.0)
     ax = fig.subplots()
     x = np.asarray(values, dtype=float)
     for c in median:
-        ax.plot(x, median[c], "o-", color=_color(c), label=f"{_label(c)} median")
-        ax.plot(x, p95[c], "--", color=_color(c), alpha=0.7, label=f"{_label(c)} p95")
+        ax.plot(x, median[c], "o-", color=color_of(c), label=f"{label_of(c)} median")
+        ax.plot(x, p95[c], "--", color=color_of(c), alpha=0.7, label=f"{label_of(c)} p95")
     if _wide(np.concatenate([np.asarray(v, dtype=float) for v in median.values()])):
         ax.set_yscale("log")
     if x.size > 1 and np.all(x > 0) and x.max() / x.min() > 20:
@@ -245,7 +228,7 @@ def sensitivity_figure(
     names = list(factors)
     ncols = min(len(names), 3)
     nrows = -(-len(names) // ncols)
-    fig = _figure(4.2 * ncols, 3.2 * nrows + 0.4)
+    fig = new_figure(4.2 * ncols, 3.2 * nrows + 0.4)
     axes = fig.subplots(nrows, ncols, squeeze=False).ravel()
     rng = np.random.default_rng(0)  # only thins the points drawn
     for k, ax in enumerate(axes):
@@ -257,7 +240,7 @@ def sensitivity_figure(
             if x.size > MAX_SCATTER:
                 keep = rng.choice(x.size, MAX_SCATTER, replace=False)
                 x, y = x[keep], y[keep]
-            ax.scatter(x, y, s=4, alpha=0.5, color=_color(c), label=_label(c))
+            ax.scatter(x, y, s=4, alpha=0.5, color=color_of(c), label=label_of(c))
         if _wide(np.concatenate([np.asarray(v, dtype=float) for v in scores.values()])):
             ax.set_yscale("log")
         ax.set_xlabel(names[k])
@@ -281,7 +264,7 @@ def worst_case_figure(cases: Sequence[Mapping[str, object]], *, title: str = "")
         Figure title.
     """
     n = int(np.asarray(cases[0]["e"]).shape[1])
-    fig = _figure(5.2 * n, 6.0)
+    fig = new_figure(5.2 * n, 6.0)
     axes = fig.subplots(2, n, squeeze=False, sharex=True)
     for case in cases:
         c = str(case["controller"])
@@ -290,13 +273,13 @@ def worst_case_figure(cases: Sequence[Mapping[str, object]], *, title: str = "")
         tau = np.asarray(case["tau"], dtype=float)
         stop = float(case.get("t_stop", np.nan))  # type: ignore[arg-type]
         keep = t <= stop if np.isfinite(stop) else slice(None)
-        label = f"{_label(c)}, row {case['row']}" + (
+        label = f"{label_of(c)}, row {case['row']}" + (
             f" (diverged at {stop:.3g} s)" if np.isfinite(stop) else ""
         )
         for j in range(n):
             te, ej = minmax_decimate(t[keep], e[keep, j])
-            axes[0][j].plot(te, ej, color=_color(c), lw=0.8, label=label)
-            axes[1][j].plot(*minmax_decimate(t[keep], tau[keep, j]), color=_color(c), lw=0.6)
+            axes[0][j].plot(te, ej, color=color_of(c), lw=0.8, label=label)
+            axes[1][j].plot(*minmax_decimate(t[keep], tau[keep, j]), color=color_of(c), lw=0.6)
     for j in range(n):
         axes[0][j].set_ylabel(f"e{j + 1} [rad]")
         axes[0][j].set_title(f"joint {j + 1}: tracking error", fontsize="medium")

@@ -415,13 +415,13 @@ def _write_outputs(
 
 
 def _convergence_figure(log_rows):
-    from robosmc.studies.plots import _figure
+    from robosmc.plots import new_figure
 
     gens = sorted({r["generation"] for r in log_rows})
     best = [min(r["cost"] for r in log_rows if r["generation"] == g) for g in gens]
     med = [float(np.median([r["cost"] for r in log_rows if r["generation"] == g])) for g in gens]
     running = np.minimum.accumulate(best)
-    fig = _figure(6.4, 4.0)
+    fig = new_figure(6.4, 4.0)
     ax = fig.subplots()
     ax.plot(gens, med, "o-", color="0.5", label="generation median")
     ax.plot(gens, best, "o-", color="#1f77b4", label="generation best")
