@@ -32,10 +32,18 @@ def jitable(func: F) -> F:
     Returns
     -------
     callable
-        ``func`` itself, registered with numba so that compiled kernels compile it in
-        (LLVM inlines the small kernels).
+        ``func`` itself, registered with numba so that compiled kernels compile it in.
+
+    Notes
+    -----
+    The compiled function is marked ``alwaysinline`` for LLVM (numba's ``forceinline``),
+    so a kernel becomes one function: LLVM's own heuristics leave the sampled-data loop,
+    the laws and the metric updates as calls that pass every array as a dozen scalars,
+    which costs about a tenth of a batched run (measured in ``benchmarks/bench_batch.py``).
+    Inlining happens in LLVM, after numba's typing, so it changes neither typing nor
+    floating-point results.
     """
-    return register_jitable(func)
+    return register_jitable(forceinline=True)(func)
 
 
 def jitable_literal(func: F) -> F:
@@ -47,7 +55,7 @@ def jitable_literal(func: F) -> F:
     dispatch over the four laws in its per-step work. From Python it is ``func`` itself.
     """
 
-    @overload(func, prefer_literal=True, strict=False)
+    @overload(func, prefer_literal=True, strict=False, jit_options={"forceinline": True})
     def _typed_with_literals(*args, **kwargs):
         return func
 
