@@ -11,11 +11,17 @@ inside the per-step work, so that the compiled loop runs at near-C speed.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from typing import TypeVar
 
-from numba import njit
-from numba.extending import overload, register_jitable
+import llvmlite.binding as llvm
+import llvmlite.ir as llvmir
+import numpy as np
+from numba import njit, types
+from numba.core import cgutils
+from numba.extending import intrinsic, overload, register_jitable
+from numba.np.arrayobj import make_array, populate_array
 
 F = TypeVar("F", bound=Callable)
 
@@ -73,3 +79,76 @@ def compile_kernel(func: F) -> F:
     reference path, and tests hold the two together.
     """
     return njit(cache=True, nogil=True, _nrt=False)(func)
+
+
+# --------------------------------------------------------------------------- stack arrays
+
+
+@intrinsic
+def stack_array(typingctx, like, shape):
+    """A zeroed C-contiguous array of ``shape`` with the dtype of ``like``, on the stack.
+
+    For compiled kernels only (a numba intrinsic), called inline in the kernel that uses the
+    array: ``shape`` must be a tuple of literal integers. The array lives in the kernel's
+    stack frame, needs no runtime (kernels compile with ``_nrt=False``) and, once LLVM sees
+    only constant indices into it, is promoted to registers. The batched engine copies a
+    scenario's state into such arrays for each block, so that the loop runs on registers
+    instead of on strided views of the batch's buffers, which LLVM must assume may alias
+    every other array.
+    """
+    if not isinstance(like, types.Array):
+        return None
+    if isinstance(shape, types.IntegerLiteral):
+        dims: tuple[int, ...] = (shape.literal_value,)
+    elif isinstance(shape, types.BaseTuple) and all(
+        isinstance(t, types.IntegerLiteral) for t in shape.types
+    ):
+        dims = tuple(t.literal_value for t in shape.types)
+    else:
+        return None
+    array_type = types.Array(like.dtype, len(dims), "C")
+
+    def codegen(context, builder, signature, args):
+        ary = make_array(array_type)(context, builder)
+        dtype = context.get_data_type(like.dtype)
+        itemsize = context.get_abi_sizeof(dtype)
+        count = max(int(np.prod(dims)), 1)
+        block = cgutils.alloca_once(builder, llvmir.ArrayType(dtype, count), zfill=True)
+        data = builder.bitcast(block, dtype.as_pointer())
+        strides, step = [], itemsize
+        for d in reversed(dims):
+            strides.insert(0, step)
+            step *= d
+        intp = types.intp
+        populate_array(
+            ary,
+            data=data,
+            shape=[context.get_constant(intp, d) for d in dims],
+            strides=[context.get_constant(intp, s) for s in strides],
+            itemsize=context.get_constant(intp, itemsize),
+            meminfo=None,
+        )
+        return ary._getvalue()
+
+    return array_type(like, shape), codegen
+
+
+# --------------------------------------------------------------------------- LLVM options
+
+
+@contextmanager
+def kernel_codegen() -> Iterator[None]:
+    """LLVM options under which the loop kernels are compiled (on a cache miss).
+
+    Runtime loop unrolling is turned off: LLVM would otherwise unroll each small kernel's
+    loop over the joints for an unknown length before inlining it, leaving remainder loops
+    that it never unrolls again, even where the length is a constant (the batched engine's
+    two-link loop); with them, the loop's vectors cannot be promoted to registers. The
+    option is process-wide in LLVM, so it is set only around robosmc's kernel calls and
+    reset afterwards to the value LLVM uses on x86 at -O3 (on).
+    """
+    llvm.set_option("robosmc", "-unroll-runtime=false")
+    try:
+        yield
+    finally:
+        llvm.set_option("robosmc", "-unroll-runtime=true")

@@ -21,7 +21,7 @@ from robosmc.robots.base import Array
 @jitable
 def sinusoid_sum_into(terms, t, out):
     """tau_ext(t) = Σ_j A_ij sin(ω_ij t + φ_ij) into ``out`` (size n)."""
-    for i in range(terms.shape[0]):
+    for i in range(out.shape[0]):
         acc = 0.0
         for j in range(terms.shape[1]):
             acc += terms[i, j, 0] * math.sin(terms[i, j, 1] * t + terms[i, j, 2])

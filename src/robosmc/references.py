@@ -29,8 +29,7 @@ REFERENCE_KINDS = {"exponential": REF_EXPONENTIAL, "sinusoid": REF_SINUSOID}
 @jitable
 def reference_into(kind, offset, terms, t, q_ref, dq_ref, ddq_ref):
     """Evaluate the reference at time ``t`` into ``q_ref``, ``dq_ref``, ``ddq_ref`` (size n)."""
-    n = offset.shape[0]
-    for i in range(n):
+    for i in range(q_ref.shape[0]):
         q = offset[i]
         dq = 0.0
         ddq = 0.0

@@ -24,11 +24,11 @@ from typing import Any
 
 import numba
 import numpy as np
-from numba import njit, prange
+from numba import literally, njit, prange
 
-from robosmc._jit import compile_kernel, jitable_literal
+from robosmc._jit import compile_kernel, jitable, jitable_literal, kernel_codegen, stack_array
 from robosmc.config import Scenario, with_overrides
-from robosmc.control.laws import HAS_ESTIMATE, LAW_CTC, LAW_NTSMC, LAW_SMC, LAW_STISMC
+from robosmc.control.laws import HAS_ESTIMATE, STATE_WIDTH
 from robosmc.disturbances import sinusoid_sum_into
 from robosmc.errors import ConfigError
 from robosmc.metrics import ACC_WIDTH, ALL_METRICS, N_METRICS, TABLE_METRICS, metrics_finalize
@@ -66,9 +66,46 @@ def _fill_tables(ref_kind, ref_offset, ref_terms, dist_terms, dt, k0, k1, ref_ta
 _fill_tables_jit = compile_kernel(_fill_tables)
 
 
+# Features of the loop that a batch compiles in only when one of its scenarios uses them;
+# without them the loop's branches on the noise, the torque limits and the filter fold away.
+F_NOISE, F_LIMITS, F_FILTER = 1, 2, 4
+N_TWO_LINK = 2  # the batched engine runs the analytic two-link arm
+
+
+@jitable
+def _copy1(dst, src, like):
+    """``dst[:] = src`` over the shape of ``like`` (the stack array: constant bounds)."""
+    for i in range(like.shape[0]):
+        dst[i] = src[i]
+
+
+@jitable
+def _copy2(dst, src, like):
+    """``dst[:, :] = src`` over the shape of ``like``."""
+    for i in range(like.shape[0]):
+        for j in range(like.shape[1]):
+            dst[i, j] = src[i, j]
+
+
+@jitable
+def _copy3(dst, src, like):
+    """``dst[:, :, :] = src`` over the shape of ``like``."""
+    for i in range(like.shape[0]):
+        for j in range(like.shape[1]):
+            for c in range(like.shape[2]):
+                dst[i, j, c] = src[i, j, c]
+
+
 @jitable_literal
-def _advance_scenario(law, b, per_scenario, shared):
-    """``advance`` for scenario ``b`` of a batch; ``law`` a compile-time constant."""
+def _advance_scenario(law, features, b, per_scenario, shared):
+    """``advance`` for scenario ``b`` of a batch, on stack copies of its state.
+
+    ``law`` and ``features`` are compile-time constants. The scenario's per-run state (work
+    rows, law state, metric sums, noise generator) is copied into fixed-size stack arrays
+    for the block and back after it: the loop then has constant sizes and private memory,
+    which LLVM keeps in registers. Features the batch does not use enter as constants (zero
+    noise, infinite torque limits, no filter), so their branches compile away.
+    """
     (
         robot_true, robot_nom, P, dist_terms, q0, dq0, noise_std, rng, tau_max, filter_alpha,
         bound, rec, acc, work, aux, z,
@@ -77,32 +114,55 @@ def _advance_scenario(law, b, per_scenario, shared):
         ref_kind, ref_offset, ref_terms, dt, n_steps, control_every, first_scored, k0, k1,
         ref_tab, dist_tab, record_every,
     ) = shared  # fmt: skip
-    return advance(
+    w_s = stack_array(work, (WORK_ROWS, N_TWO_LINK))
+    aux_s = stack_array(aux, (N_TWO_LINK, 2))
+    z_s = stack_array(z, (2, N_TWO_LINK, STATE_WIDTH))
+    acc_s = stack_array(acc, (N_TWO_LINK, ACC_WIDTH))
+    rng_s = stack_array(rng, (RNG_STATE_SIZE,))
+    noise_s = stack_array(noise_std, (2,))
+    limits_s = stack_array(tau_max, (N_TWO_LINK,))
+    _copy2(w_s, work[b], w_s)
+    _copy2(aux_s, aux[b], aux_s)
+    _copy3(z_s, z[b], z_s)
+    _copy2(acc_s, acc[b], acc_s)
+    if features & F_NOISE:
+        _copy1(rng_s, rng[b], rng_s)
+        _copy1(noise_s, noise_std[b], noise_s)
+    if features & F_LIMITS:
+        _copy1(limits_s, tau_max[b], limits_s)
+    else:
+        for i in range(N_TWO_LINK):
+            limits_s[i] = np.inf
+    alpha = filter_alpha[b] if features & F_FILTER else 0.0
+    status, k_next = advance(
         robot_true[b], robot_nom[b], law, P[b], ref_kind, ref_offset, ref_terms,
-        dist_terms[b], q0[b], dq0[b], dt, n_steps, control_every, noise_std[b], rng[b],
-        tau_max[b], filter_alpha[b], bound[b], first_scored, k0, k1, ref_tab, dist_tab,
-        record_every, rec[b], acc[b], work[b], aux[b], z[b],
+        dist_terms[b], q0[b], dq0[b], dt, n_steps, control_every, noise_s, rng_s,
+        limits_s, alpha, bound[b], first_scored, k0, k1, ref_tab, dist_tab,
+        record_every, rec[b], acc_s, w_s, aux_s, z_s,
     )  # fmt: skip
+    _copy2(work[b], w_s, w_s)
+    _copy2(aux[b], aux_s, aux_s)
+    _copy3(z[b], z_s, z_s)
+    _copy2(acc[b], acc_s, acc_s)
+    if features & F_NOISE:
+        _copy1(rng[b], rng_s, rng_s)
+    return status, k_next
 
 
-def _batch_block(law, per_scenario, shared, status, k_next):
+def _batch_block(law, features, per_scenario, shared, status, k_next):
     """Advance every live scenario b of the batch over the samples of ``shared``'s block.
 
-    Each branch calls the loop with its law's id as a compile-time constant, so that the
-    compiled loop is specialised per law (:func:`robosmc._jit.jitable_literal`): no law
+    ``law`` and ``features`` are compile-time constants (``numba.literally``): the kernel is
+    compiled, and cached, once per law and set of features on first use, and the loop
+    inside is specialised to them (:func:`robosmc._jit.jitable_literal`), with no law
     dispatch in the per-step work.
     """
+    literally(law)
+    literally(features)
     for b in prange(status.shape[0]):
         if status[b] != 0:
             continue
-        if law == LAW_STISMC:
-            st, kn = _advance_scenario(LAW_STISMC, b, per_scenario, shared)
-        elif law == LAW_SMC:
-            st, kn = _advance_scenario(LAW_SMC, b, per_scenario, shared)
-        elif law == LAW_NTSMC:
-            st, kn = _advance_scenario(LAW_NTSMC, b, per_scenario, shared)
-        else:
-            st, kn = _advance_scenario(LAW_CTC, b, per_scenario, shared)
+        st, kn = _advance_scenario(law, features, b, per_scenario, shared)
         status[b] = st
         k_next[b] = kn
 
@@ -268,6 +328,8 @@ def simulate_batch(
     _common(inputs, scenarios)
     first = inputs[0]
     B, n, n_steps, dt = len(inputs), first.n, first.n_steps, first.dt
+    if n != N_TWO_LINK:  # pragma: no cover - only the two-link arm is packed
+        raise ConfigError("robot", f"the batched engine runs {N_TWO_LINK}-joint arms, got n = {n}")
     name = scenarios[0].controller.name
 
     stack = lambda attr: np.ascontiguousarray(np.stack([getattr(i, attr) for i in inputs]))  # noqa: E731
@@ -278,6 +340,12 @@ def simulate_batch(
     rng = np.stack([rng_state(i.seed) for i in inputs]).reshape(B, RNG_STATE_SIZE)
     dist_terms = _stack_dist(inputs)
     shared_dist = all(np.array_equal(d, dist_terms[0]) for d in dist_terms[1:])
+
+    features = (
+        (F_NOISE if np.any(noise_std != 0.0) else 0)
+        | (F_LIMITS if np.any(np.isfinite(tau_max)) else 0)
+        | (F_FILTER if np.any(filter_alpha > 0.0) else 0)
+    )
 
     n_rec = n_steps // record_every + 1 if record_every else 0
     rec = np.zeros((B, N_RECORDED, n_rec, n))
@@ -322,7 +390,8 @@ def simulate_batch(
                 first.ref_kind, first.ref_offset, first.ref_terms, dt, n_steps,
                 first.control_every, first.first_scored, k0, k1, rt, dtab, max(record_every, 1),
             )  # fmt: skip
-            _batch_block_jit(first.law, per_scenario, shared, status, k_next)
+            with kernel_codegen():
+                _batch_block_jit(first.law, features, per_scenario, shared, status, k_next)
             if progress:
                 done = k1 / (n_steps + 1)
                 print(f"\r  batch of {B}: {100 * done:5.1f} %", end="", file=sys.stderr)

@@ -161,7 +161,7 @@ def advance(
     k_next : int
         The next sample to process (``k_stop`` unless the run stopped).
     """
-    n = q0.shape[0]
+    n = work.shape[1]  # a constant where work is a stack array (the batched engine)
     q = work[W_Q]
     dq = work[W_DQ]
     w = work[W_W]
