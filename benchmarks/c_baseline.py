@@ -1,13 +1,14 @@
 """The batched engine beside a scalar C implementation of the same loop with OpenMP.
 
-Run: ``python benchmarks/c_baseline.py [--batch 1024] [--t-final 20] [--threads 2]``
+Run: ``python benchmarks/c_baseline.py [--batch 1024] [--t-final 20] [--threads 2] [--repeat 1]``
 
 Compiles ``benchmarks/c_baseline/stismc_batch.c`` with the system C compiler
 (``cc -O3 -march=native -ffp-contract=off -fopenmp``), runs the paper's 20 s run of the
 proposed law for B scenarios with true masses within ±20 % through both, in this process,
 and prints scenario-steps per second side by side. The C loop does the same work per step
 (shared reference and disturbance tables, the law, the nominal inverse dynamics, RK4 on the
-true model, the metric sums, the divergence check); both give the same RMS errors (checked).
+true model, every metric sum including the disturbance-estimate error, the divergence
+check); both give the same RMS errors and estimate errors (checked and printed).
 """
 
 from __future__ import annotations
@@ -40,7 +41,8 @@ def build(tmp: Path) -> ctypes.CDLL:
     return ctypes.CDLL(str(lib))
 
 
-def run_c(lib: ctypes.CDLL, scenarios, threads: int) -> tuple[np.ndarray, float]:
+def run_c(lib: ctypes.CDLL, scenarios, threads: int) -> tuple[np.ndarray, np.ndarray, float]:
+    """Run the C loop: (RMS error (B, 2), RMS of d_hat - d (B, 2), wall seconds)."""
     inputs = [kernel_inputs(s) for s in scenarios]
     first = inputs[0]
     n_steps, dt = first.n_steps, first.dt
@@ -58,7 +60,7 @@ def run_c(lib: ctypes.CDLL, scenarios, threads: int) -> tuple[np.ndarray, float]
     q0 = np.ascontiguousarray([i.q0 for i in inputs])
     B = len(inputs)
     rms = np.zeros((B, 2))
-    acc = np.zeros((B, 6, 2))
+    acc = np.zeros((B, 10, 2))
     status = np.zeros(B, dtype=np.int32)
     dbl = ctypes.POINTER(ctypes.c_double)
 
@@ -69,11 +71,13 @@ def run_c(lib: ctypes.CDLL, scenarios, threads: int) -> tuple[np.ndarray, float]
     t0 = time.perf_counter()
     lib.run_batch(
         ctypes.c_int(B), ptr(p_true), ptr(p_nom), ptr(gains), ptr(q0), ctypes.c_double(dt),
-        ctypes.c_long(n_steps), ptr(ref_tab), ptr(dist_tab), ptr(tau_ext0),
+        ctypes.c_long(n_steps), ctypes.c_long(first.first_scored), ptr(ref_tab),
+        ptr(dist_tab), ptr(tau_ext0),
         ctypes.c_double(first.bound), ctypes.c_int(threads), ptr(rms), ptr(acc),
         status.ctypes.data_as(ctypes.POINTER(ctypes.c_int)),
     )  # fmt: skip
-    return rms, time.perf_counter() - t0
+    seconds = time.perf_counter() - t0
+    return rms, np.sqrt(acc[:, 8] / acc[:, 9]), seconds
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -81,27 +85,39 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--batch", type=int, default=1024)
     parser.add_argument("--t-final", type=float, default=20.0)
     parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument(
+        "--repeat", type=int, default=1, help="timed runs of each, interleaved (best is kept)"
+    )
     args = parser.parse_args(argv)
     scenarios = _mc_scenarios(args.batch, args.t_final)
     n_steps = scenarios[0].sim.n_steps
+    c_times, engine_times = [], []
     with tempfile.TemporaryDirectory() as tmp:
         lib = build(Path(tmp))
         run_c(lib, scenarios[:2], args.threads)
-        c_rms, c_s = run_c(lib, scenarios, args.threads)
-    simulate_batch(scenarios[:2], threads=args.threads)
-    t0 = time.perf_counter()
-    res = simulate_batch(scenarios, threads=args.threads)
-    engine_s = time.perf_counter() - t0
-    agree = np.max(np.abs(c_rms - res.metrics["rms"]) / np.abs(res.metrics["rms"]))
+        simulate_batch(scenarios[:2], threads=args.threads)
+        for _ in range(max(args.repeat, 1)):
+            c_rms, c_est, c_s = run_c(lib, scenarios, args.threads)
+            c_times.append(c_s)
+            t0 = time.perf_counter()
+            res = simulate_batch(scenarios, threads=args.threads)
+            engine_times.append(time.perf_counter() - t0)
+    c_s, engine_s = min(c_times), min(engine_times)
+    rel = lambda a, b: float(np.max(np.abs(a - b) / np.abs(b)))  # noqa: E731
+    agree = rel(c_rms, res.metrics["rms"])
+    agree_est = rel(c_est, res.metrics["d_hat_error_rms"])
     work = args.batch * n_steps
     print(
         f"B = {args.batch} paper runs of the proposed law, T = {args.t_final:g} s, "
-        f"{args.threads} thread(s):"
+        f"{args.threads} thread(s), best of {len(c_times)}:"
     )
     print(f"{'path':<34} {'scenario-steps/s':>17} {'wall [s]':>9}")
     print(f"{'robosmc batched engine (numba)':<34} {work / engine_s:>17.3e} {engine_s:>9.2f}")
     print(f"{'scalar C + OpenMP, same loop':<34} {work / c_s:>17.3e} {c_s:>9.2f}")
-    print(f"engine / C speed: {c_s / engine_s:.2f}; max relative RMS difference {agree:.1e}")
+    print(
+        f"engine / C speed: {c_s / engine_s:.2f}; max relative difference: RMS error "
+        f"{agree:.1e}, RMS of d_hat - d {agree_est:.1e}"
+    )
     return 0
 
 

@@ -1,10 +1,12 @@
 /* A scalar C implementation of the batched engine's loop, for the proposed law on the
  * paper's two-link arm: a speed baseline only (robosmc's maths lives in src/robosmc).
  *
- * The same work per scenario-step as robosmc.sim.loop.advance in a batch: the shared
- * reference and external torque read from precomputed tables, the ST-ISMC law (SPEC §3),
- * the nominal inverse dynamics, RK4 with the true forward dynamics, the metric running
- * sums, the divergence check. One OpenMP thread team over the scenarios.
+ * The same work per scenario-step as robosmc.sim.loop.advance in a batch without noise,
+ * torque limits or filter: the shared reference and external torque read from precomputed
+ * tables, the ST-ISMC law (SPEC §3), the nominal inverse dynamics, RK4 with the true
+ * forward dynamics, every metric running sum of robosmc.metrics (the disturbance-estimate
+ * error d_hat - d included), the divergence check. One OpenMP thread team over the
+ * scenarios.
  *
  * Built by benchmarks/c_baseline.py with: cc -O3 -march=native -ffp-contract=off -fopenmp
  */
@@ -41,12 +43,14 @@ static inline void forward(const double *p, const double *q, const double *dq,
 
 /* ref_tab: (N+1, 3, 2) q_ref, dq_ref, ddq_ref at t_k; dist_tab: (N+1, 2, 2) tau_ext at
  * t_k + dt/2 and t_k+1; tau_ext0: tau_ext(0). p_true: (B, 7); p_nom: (7,); gains: eta1,
- * eta2, k1, k2, k3, k4. Outputs: rms (B, 2); the metric sums acc (B, 6, 2): sum e²,
- * sum |e|, sum k |e|, sum tau², max |tau|, total variation of tau; status (B,). */
+ * eta2, k1, k2, k3, k4; first_scored: first sample whose estimate error counts. Outputs:
+ * rms (B, 2); the metric sums acc (B, 10, 2): sum e², sum |e|, sum k |e|, sum tau²,
+ * max |tau|, total variation of tau, |e_0|, |e_N|, sum (d_hat - d)², scored samples;
+ * status (B,). */
 void run_batch(int B, const double *p_true, const double *p_nom, const double *gains,
-               const double *q0, double dt, long n_steps, const double *ref_tab,
-               const double *dist_tab, const double *tau_ext0, double bound, int threads,
-               double *rms, double *acc, int *status) {
+               const double *q0, double dt, long n_steps, long first_scored,
+               const double *ref_tab, const double *dist_tab, const double *tau_ext0,
+               double bound, int threads, double *rms, double *acc, int *status) {
     const double eta1 = gains[0], eta2 = gains[1], k1 = gains[2], k2 = gains[3],
                  k3 = gains[4], k4 = gains[5];
 #pragma omp parallel for schedule(static) num_threads(threads)
@@ -57,6 +61,7 @@ void run_batch(int B, const double *p_true, const double *p_nom, const double *g
         double tau[2], tex[2] = {tau_ext0[0], tau_ext0[1]};
         double se2[2] = {0, 0}, sae[2] = {0, 0}, skae[2] = {0, 0}, st2[2] = {0, 0};
         double mt[2] = {0, 0}, tv[2] = {0, 0}, tl[2] = {0, 0};
+        double ae0[2] = {0, 0}, aeN[2] = {0, 0}, sest[2] = {0, 0}, nest = 0.0;
         int st = 0;
         for (long k = 0; k <= n_steps; k++) {
             const double *r = ref_tab + 6 * k;
@@ -68,8 +73,9 @@ void run_batch(int B, const double *p_true, const double *p_nom, const double *g
             double s[2] = {de[0] - de0[0] - iu[0], de[1] - de0[1] - iu[1]};
             double ns = s[0] * s[0] + s[1] * s[1];
             double r1 = ns == 0.0 ? 0.0 : 1.0 / sqrt(ns), rh = sqrt(r1);
-            double w[2], ddc[2];
+            double w[2], ddc[2], dhat[2];
             for (int i = 0; i < 2; i++) {
+                dhat[i] = -v[i];
                 double un = -eta1 * e[i] * re - eta2 * de[i] * rde;
                 double uc = -k1 * s[i] * rh - k2 * s[i] + v[i];
                 double dv = -k3 * s[i] * r1 - k4 * s[i];
@@ -83,8 +89,14 @@ void run_batch(int B, const double *p_true, const double *p_nom, const double *g
             tau[1] = tn.m12 * ddc[0] + tn.m22 * ddc[1] + tn.b2;
             double ts[2] = {tau[0] + tex[0], tau[1] + tex[1]}, a1[2], a2[2], a3[2], a4[2];
             forward(pt, q, dq, ts, a1);
+            int scored = k >= first_scored;
+            if (scored) nest += 1.0;
             for (int i = 0; i < 2; i++) {
                 double ae = fabs(e[i]);
+                double est = dhat[i] - (a1[i] - r[4 + i] - w[i]);
+                if (k == 0) ae0[i] = ae;
+                aeN[i] = ae;
+                if (scored) sest[i] += est * est;
                 se2[i] += e[i] * e[i];
                 sae[i] += ae;
                 skae[i] += (double)k * ae;
@@ -121,7 +133,7 @@ void run_batch(int B, const double *p_true, const double *p_nom, const double *g
         }
         status[b] = st;
         for (int i = 0; i < 2; i++) rms[2 * b + i] = sqrt(se2[i] / (double)(n_steps + 1));
-        double *a = acc + 12 * b;
+        double *a = acc + 20 * b;
         for (int i = 0; i < 2; i++) {
             a[i] = se2[i];
             a[2 + i] = sae[i];
@@ -129,6 +141,10 @@ void run_batch(int B, const double *p_true, const double *p_nom, const double *g
             a[6 + i] = st2[i];
             a[8 + i] = mt[i];
             a[10 + i] = tv[i];
+            a[12 + i] = ae0[i];
+            a[14 + i] = aeN[i];
+            a[16 + i] = sest[i];
+            a[18 + i] = nest;
         }
     }
 }

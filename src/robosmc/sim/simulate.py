@@ -8,6 +8,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from robosmc._jit import kernel_codegen
 from robosmc.config import Scenario
 from robosmc.control.laws import HAS_ESTIMATE, HAS_SLIDING_VARIABLE, law_id
 from robosmc.errors import SimulationDiverged
@@ -208,8 +209,11 @@ def run_loop(inp: KernelInputs, *, backend: Backend = "jit", record_every: int =
     if backend not in ("jit", "python"):
         raise ValueError(f"backend must be 'jit' or 'python', got {backend!r}")
     args, (rec, acc, work) = loop_args(inp, record_every=record_every)
-    loop = advance_jit if backend == "jit" else advance
-    status, k_next = loop(*args)
+    if backend == "jit":
+        with kernel_codegen():
+            status, k_next = advance_jit(*args)
+    else:
+        status, k_next = advance(*args)
     return LoopOutput(int(status), int(k_next), rec, acc, work)
 
 
