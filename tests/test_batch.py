@@ -50,6 +50,27 @@ def test_batch_equals_single_runs(controller):
             np.testing.assert_allclose(res.metrics[name][b], value, rtol=1e-12, atol=0)
 
 
+def test_torque_limits_and_filter_in_a_batch_equal_single_runs():
+    # Limits on some scenarios only, a filter on all: the batch compiles those branches in
+    # (the features of robosmc.sim.batch) and must still agree with every single run.
+    scenarios = _mixed("stismc", 4, 0.3)
+    scenarios = [
+        sc.replace(
+            **{
+                "sim.tau_max": (120.0, 8.0) if b % 2 == 0 else None,
+                "sim.tau_filter_tc": 1e-3 * (1 + b),
+            }
+        )
+        for b, sc in enumerate(scenarios)
+    ]
+    res = robosmc.simulate_batch(scenarios)
+    assert res.metrics["tau_max"][0, 0] <= 120.0 < res.metrics["tau_max"][1, 0]
+    for b, sc in enumerate(scenarios):
+        single = robosmc.simulate(sc).loop_metrics
+        for name, value in single.items():
+            np.testing.assert_allclose(res.metrics[name][b], value, rtol=1e-12, atol=0)
+
+
 def test_identical_with_one_and_two_threads_and_any_block():
     scenarios = _mixed("stismc", 8, 1.1)
     one = robosmc.simulate_batch(scenarios, threads=1)
