@@ -145,7 +145,9 @@ def kernel_codegen() -> Iterator[None]:
     that it never unrolls again, even where the length is a constant (the batched engine's
     two-link loop); with them, the loop's vectors cannot be promoted to registers. The
     option is process-wide in LLVM, so it is set only around robosmc's kernel calls and
-    reset afterwards to the value LLVM uses on x86 at -O3 (on).
+    reset afterwards to the value LLVM uses on x86 at -O3 (on); numba code that another
+    thread compiles meanwhile sees it too (harmless: it only changes how loops unroll).
+    numba's cache does not key on it: a kernel cached before is used as it was.
     """
     llvm.set_option("robosmc", "-unroll-runtime=false")
     try:
