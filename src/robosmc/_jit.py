@@ -45,7 +45,8 @@ def jitable(func: F) -> F:
     The compiled function is marked ``alwaysinline`` for LLVM (numba's ``forceinline``),
     so a kernel becomes one function: LLVM's own heuristics leave the sampled-data loop,
     the laws and the metric updates as calls that pass every array as a dozen scalars,
-    which costs about a tenth of a batched run (measured in ``benchmarks/bench_batch.py``).
+    which costs about a tenth of a batched run (measured beside the C loop of
+    ``benchmarks/c_baseline.py``).
     Inlining happens in LLVM, after numba's typing, so it changes neither typing nor
     floating-point results.
     """
@@ -98,14 +99,12 @@ def stack_array(typingctx, like, shape):
     """
     if not isinstance(like, types.Array):
         return None
-    if isinstance(shape, types.IntegerLiteral):
-        dims: tuple[int, ...] = (shape.literal_value,)
-    elif isinstance(shape, types.BaseTuple) and all(
-        isinstance(t, types.IntegerLiteral) for t in shape.types
+    if not (
+        isinstance(shape, types.BaseTuple)
+        and all(isinstance(t, types.IntegerLiteral) for t in shape.types)
     ):
-        dims = tuple(t.literal_value for t in shape.types)
-    else:
         return None
+    dims = tuple(t.literal_value for t in shape.types)
     array_type = types.Array(like.dtype, len(dims), "C")
 
     def codegen(context, builder, signature, args):
