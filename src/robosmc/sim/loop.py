@@ -91,14 +91,23 @@ def new_workspace(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 @jitable
 def check_state(q, dq, bound):
-    """0 if every entry of q and dq is finite and within ``bound``, else a status code."""
-    status = 0
+    """0 if every entry of q and dq is finite and within ``bound``, else a status code.
+
+    A non-finite entry (``STATUS_NONFINITE``) outranks one beyond the bound
+    (``STATUS_BOUND``). Written without an early exit, so that the loop over the joints
+    unrolls into straight-line code: the batched engine's lane loop
+    (:func:`robosmc.sim.lanes.advance_lanes`) only vectorizes without inner loops.
+    """
+    bad = False
+    far = False
     for i in range(q.shape[0]):
-        if not (np.isfinite(q[i]) and np.isfinite(dq[i])):
-            return 1
-        if abs(q[i]) > bound or abs(dq[i]) > bound:
-            status = 2
-    return status
+        bad = bad | (not np.isfinite(q[i])) | (not np.isfinite(dq[i]))
+        far = far | (abs(q[i]) > bound) | (abs(dq[i]) > bound)
+    if bad:
+        return STATUS_NONFINITE
+    if far:
+        return STATUS_BOUND
+    return STATUS_OK
 
 
 @jitable_literal
@@ -206,6 +215,8 @@ def advance(
             tau[i] = 0.0
         sinusoid_sum_into(dist_terms, 0.0, tau_ext)
 
+    status = STATUS_OK
+    k_next = k_stop
     phase = k_start % control_every  # samples since the last control sample
     for k in range(k_start, k_stop):
         t = k * dt
@@ -302,9 +313,10 @@ def advance(
             dq[i] += dt / 6.0 * (a1[i] + 2.0 * a2[i] + 2.0 * a3[i] + a4[i])
             tau_ext[i] = tau_ext_next[i]
         status = check_state(q, dq, bound)
-        if status != STATUS_OK:
-            return status, k + 1
-    return STATUS_OK, k_stop
+        if status != STATUS_OK:  # one exit from the loop: see check_state
+            k_next = k + 1
+            break
+    return status, k_next
 
 
 advance_jit = compile_kernel(advance)
