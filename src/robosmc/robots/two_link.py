@@ -23,6 +23,7 @@ from typing import Literal
 import numpy as np
 
 from robosmc._jit import jitable
+from robosmc._vmath import sin_cos
 from robosmc.robots.base import Array
 
 Variant = Literal["physical", "paper_literal"]
@@ -111,11 +112,12 @@ def two_link_terms(p, q, dq1, dq2):
     """``(m11, m12, m22, b1, b2)``: M(q) and the bias C(q, dq) dq + G(q) of eq. 17.
 
     Every other kernel derives from this one, which needs only sin and cos of q1 and q2
-    (``cos(q1 + q2) = c1 c2 - s1 s2``).
+    (``cos(q1 + q2) = c1 c2 - s1 s2``), both from :func:`robosmc._vmath.sin_cos`: plain
+    arithmetic, so that the batched engine's lane loop vectorizes it.
     """
     l1, l2, m1, m2, g = p[P_L1], p[P_L2], p[P_M1], p[P_M2], p[P_G]
-    s1, c1 = math.sin(q[0]), math.cos(q[0])
-    s2, c2 = math.sin(q[1]), math.cos(q[1])
+    s1, c1 = sin_cos(q[0])
+    s2, c2 = sin_cos(q[1])
     c12 = c1 * c2 - s1 * s2
     m12 = m2 * l2 * l2 + m2 * l1 * l2 * c2
     m11 = (m1 + m2) * l1 * l1 + m2 * l2 * l2 + 2.0 * m2 * l1 * l2 * c2 + p[P_J1]
@@ -150,7 +152,7 @@ def two_link_coriolis_matrix_into(p, q, dq, out):
     Paper literal: ``b12 [[-dq1, -2 dq1], [0, dq2]]``, the matrix whose product with dq is
     the paper's printed vector.
     """
-    h = p[P_M2] * p[P_L1] * p[P_L2] * math.sin(q[1])
+    h = p[P_M2] * p[P_L1] * p[P_L2] * sin_cos(q[1])[0]
     if p[P_LITERAL] != 0.0:
         out[0, 0] = -h * dq[0]
         out[0, 1] = -2.0 * h * dq[0]
@@ -201,7 +203,7 @@ def two_link_forward_dynamics_into(p, q, dq, tau, out):
 def two_link_potential_energy(p: Array, q: Array) -> float:
     """Potential energy V(q) with G = dV/dq (physical variant only)."""
     l1, l2, m1, m2, g = p[P_L1], p[P_L2], p[P_M1], p[P_M2], p[P_G]
-    return g * ((m1 + m2) * l1 * math.sin(q[0]) + m2 * l2 * math.sin(q[0] + q[1]))
+    return g * ((m1 + m2) * l1 * sin_cos(q[0])[0] + m2 * l2 * sin_cos(q[0] + q[1])[0])
 
 
 # --------------------------------------------------------------------------- model

@@ -1,0 +1,95 @@
+"""Sine and cosine in straight-line arithmetic, so that loops over SIMD lanes vectorize.
+
+LLVM vectorizes a loop that calls ``math.sin`` only by calling the scalar libm routine once
+per lane (numba's SVML path needs an llvmlite built with SVML, which the PyPI wheels of
+llvmlite 0.50 are not: ``llvmlite.binding.has_svml`` is False). The two-link model takes
+a sine and a cosine of both joint angles per evaluation, five evaluations per sample: with
+libm they took about 40 % of the time of a scalar compiled loop (measured by replacing
+them). :func:`sin_cos` is plain arithmetic, one range reduction
+for both functions and two short polynomials, with no branch and no call, so the batched
+engine's lane loop (:mod:`robosmc.sim.lanes`) computes it several lanes per instruction;
+single runs call the same function, so every path gives the same numbers.
+
+The reduction constants and the polynomials are those of the Cephes library
+(S. L. Moshier, ``sin.c``): the argument is reduced modulo pi/2, with pi/2 split in three
+parts (Cody–Waite), then sin and cos of the reduced argument are degree-13 and degree-14
+minimax polynomials, evaluated by Estrin's scheme: one call in scalar code takes about as
+long as libm's ``sincos`` (17–18 ns in a dependent chain on this project's 2-core test
+machine). ``tests/test_vmath.py`` checks the result against the platform's libm for
+|x| <= 2^30: within 2 units in the last place, except near the zeros of a large argument,
+where the error is absolute, at most 1e-30 |x| (1e-26 at |x| = 1e4). Beyond 2^30 the
+reduction loses accuracy (about 1e-6 at |x| = 1e10): far beyond any joint angle, and runs
+stop at ``sim.state_bound``, 1e4 by default.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from robosmc._jit import jitable
+
+# pi/2 = HALF_PI_1 + HALF_PI_2 + HALF_PI_3 (Cephes' split of pi/4, doubled): the first two
+# have 24 significant bits, so m * HALF_PI_1 and m * HALF_PI_2 are exact for integers
+# m < 2^29.
+_HALF_PI_1 = 2.0 * 7.85398125648498535156e-1
+_HALF_PI_2 = 2.0 * 3.77489470793079817668e-8
+_HALF_PI_3 = 2.0 * 2.69515142907905952645e-15
+_TWO_OVER_PI = 0.63661977236758134308
+_ROUNDER = 6755399441055744.0  # 1.5 * 2^52: (u + R) - R rounds u to an integer
+# sin z = z + z^3 S(z^2) and cos z = 1 - z^2 / 2 + z^4 C(z^2) on |z| <= pi/4 (Cephes sin.c).
+_S0 = 1.58962301576546568060e-10
+_S1 = -2.50507477628578072866e-8
+_S2 = 2.75573136213857245213e-6
+_S3 = -1.98412698295895385996e-4
+_S4 = 8.33333333332211858878e-3
+_S5 = -1.66666666666666307295e-1
+_C0 = -1.13585365213876817300e-11
+_C1 = 2.08757008419747316778e-9
+_C2 = -2.75573141792967388112e-7
+_C3 = 2.48015872888517045348e-5
+_C4 = -1.38888888888730564116e-3
+_C5 = 4.16666666666665929218e-2
+
+
+@jitable
+def sin_cos(x: float) -> tuple[float, float]:
+    """``(sin x, cos x)`` with one range reduction, in branch-free arithmetic.
+
+    Parameters
+    ----------
+    x : float
+        The angle [rad]. Accurate to 2 ulp, or 1e-30 |x| absolute, for |x| <= 2^30; NaN
+        and ±inf give NaN.
+
+    Returns
+    -------
+    tuple of float
+        ``(sin x, cos x)``.
+
+    Examples
+    --------
+    >>> s, c = sin_cos(0.5)
+    >>> abs(s - 0.479425538604203) < 1e-15 and abs(c - 0.8775825618903728) < 1e-15
+    True
+    """
+    # m = round(x / (pi/2)) by the add-and-subtract of 1.5 * 2^52 (exact below 2^51), then
+    # z = x - m pi/2 in three parts: z in [-pi/4, pi/4]. Both are odd in x (rounding to
+    # nearest is symmetric), so sin_cos(-x) = (-s, c) exactly.
+    m = (x * _TWO_OVER_PI + _ROUNDER) - _ROUNDER
+    z = ((x - m * _HALF_PI_1) - m * _HALF_PI_2) - m * _HALF_PI_3
+    zz = z * z
+    z4 = zz * zz
+    z8 = z4 * z4
+    # The polynomials by Estrin's scheme: a short chain of dependent operations.
+    ps = ((_S5 + _S4 * zz) + z4 * (_S3 + _S2 * zz)) + z8 * (_S1 + _S0 * zz)
+    pc = ((_C5 + _C4 * zz) + z4 * (_C3 + _C2 * zz)) + z8 * (_C1 + _C0 * zz)
+    sin_z = z + (z * zz) * ps
+    cos_z = (1.0 - 0.5 * zz) + z4 * pc
+    # x = z + m pi/2: each quarter turn swaps sin and cos and flips a sign.
+    quarter = m - 4.0 * np.floor(0.25 * m)  # m mod 4, in 0 ... 3 for negative m too
+    swap = (quarter == 1.0) | (quarter == 3.0)
+    s = cos_z if swap else sin_z
+    c = sin_z if swap else cos_z
+    s = -s if quarter >= 2.0 else s
+    c = -c if (quarter == 1.0) | (quarter == 2.0) else c
+    return s, c

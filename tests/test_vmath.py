@@ -1,0 +1,66 @@
+"""sin_cos against the platform's libm, and the same numbers compiled, vectorized or not."""
+
+from __future__ import annotations
+
+import math
+import platform
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from numba import njit
+
+from robosmc._vmath import sin_cos
+
+
+def _close(got: float, want: float, x: float) -> bool:
+    """Within 2 ulp of libm, or 1e-30 |x| in absolute terms (near the zeros of a large x,
+    where the three-part reduction modulo pi/4 leaves its own absolute error)."""
+    return abs(got - want) <= 2.0 * math.ulp(abs(want)) + 1e-30 * abs(x)
+
+
+@settings(max_examples=3000, deadline=None)
+@given(st.floats(min_value=-(2.0**30), max_value=2.0**30, allow_nan=False))
+def test_within_two_ulp_of_libm(x):
+    s, c = sin_cos(x)
+    assert _close(s, math.sin(x), x)
+    assert _close(c, math.cos(x), x)
+
+
+def test_near_the_zeros_and_at_the_octant_edges():
+    k = np.arange(-200_000, 200_001)
+    x = np.concatenate([k * (math.pi / 2), k * (math.pi / 4), np.nextafter(k * math.pi / 4, 9e9)])
+    for v in x[::7]:
+        s, c = sin_cos(v)
+        assert _close(s, math.sin(v), v) and _close(c, math.cos(v), v), v
+
+
+def test_exact_values_and_symmetry():
+    assert sin_cos(0.0) == (0.0, 1.0)
+    for x in (0.1, 1.0, 2.5, 4.0, 100.0, 12345.678):
+        s, c = sin_cos(x)
+        ms, mc = sin_cos(-x)
+        assert ms == -s and mc == c
+        assert abs(s * s + c * c - 1.0) <= 4e-16
+    with np.errstate(invalid="ignore"):  # inf - inf in the Python path, as intended
+        for x in (math.nan, math.inf, -math.inf):
+            assert all(math.isnan(v) for v in sin_cos(x))
+
+
+def _loop(x, s, c):
+    for i in range(x.shape[0]):
+        s[i], c[i] = sin_cos(x[i])
+
+
+def test_compiled_and_vectorized_loops_give_the_same_bits():
+    """The batched engine runs sin_cos in SIMD lanes: each lane must equal the scalar value."""
+    x = np.random.default_rng(3).uniform(-50.0, 50.0, 1003)
+    s_py, c_py = np.empty_like(x), np.empty_like(x)
+    _loop(x, s_py, c_py)
+    s_jit, c_jit = np.empty_like(x), np.empty_like(x)
+    compiled = njit(_loop)
+    compiled(x, s_jit, c_jit)
+    np.testing.assert_array_equal(s_jit, s_py)
+    np.testing.assert_array_equal(c_jit, c_py)
+    if platform.machine() in ("x86_64", "AMD64"):  # packed (SIMD) multiplies: vectorized
+        assert "mulpd" in compiled.inspect_asm(compiled.signatures[0])
