@@ -1,11 +1,12 @@
-"""The glue of robosmc._jit: stack arrays and the kernels' LLVM options."""
+"""The glue of robosmc._jit: stack arrays, the kernels' LLVM options, literal calls."""
 
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import literally, njit, types
 
-from robosmc._jit import kernel_codegen, stack_array
+from robosmc import _jit
+from robosmc._jit import call_with_literals, kernel_codegen, stack_array
 
 
 @njit(_nrt=False)
@@ -46,3 +47,21 @@ def test_kernels_compiled_under_kernel_codegen_give_the_same_numbers():
     with kernel_codegen():
         again = njit(norm_pow.py_func)(x)
     assert plain == again == norm_pow.py_func(x)
+
+
+@njit
+def _scaled(k, x):
+    literally(k)
+    return k * x
+
+
+def test_call_with_literals_calls_the_literal_version_and_keeps_its_entry_point():
+    assert call_with_literals(_scaled, (3,), 2.0) == 6.0  # through numba: compiles
+    assert call_with_literals(_scaled, (3,), 2.5) == 7.5  # the kept entry point
+    assert call_with_literals(_scaled, (4,), 2.0) == 8.0
+    literal_values = {
+        sig[0].literal_value for sig in _scaled.overloads if isinstance(sig[0], types.Literal)
+    }
+    assert literal_values == {3, 4}
+    kept = [key for key in _jit._LITERAL_ENTRIES if key[0] == id(_scaled)]
+    assert sorted(key[1] for key in kept) == [(3,), (4,)]
