@@ -12,6 +12,7 @@ import pytest
 import robosmc
 from robosmc.errors import ConfigError
 from robosmc.sim.batch import expand
+from robosmc.sim.lanes import LANES, from_lanes, to_lanes
 
 
 def _mixed(controller: str, b: int = 6, t_final: float = 1.2) -> list[robosmc.Scenario]:
@@ -71,6 +72,37 @@ def test_torque_limits_and_filter_in_a_batch_equal_single_runs():
             np.testing.assert_allclose(res.metrics[name][b], value, rtol=1e-12, atol=0)
 
 
+@pytest.mark.parametrize("controller", robosmc.control.LAW_NAMES)
+def test_lanes_equal_the_scalar_kernel_bit_for_bit(controller):
+    """SIMD lanes (robosmc.sim.lanes) compute exactly what the per-scenario kernel computes.
+
+    Eleven scenarios: a full group of LANES and a partial one; noise, differing disturbances,
+    torque limits and a filter on some of them.
+    """
+    scenarios = [
+        sc.replace(
+            **{
+                "sim.tau_max": (120.0, 8.0) if b % 3 == 0 else None,
+                "sim.tau_filter_tc": 1e-3 if b % 2 else None,
+            }
+        )
+        for b, sc in enumerate(_mixed(controller, 11, 0.4))
+    ]
+    lanes = robosmc.simulate_batch(scenarios, lanes=True)
+    scalar = robosmc.simulate_batch(scenarios, lanes=False)
+    assert lanes.info["lanes"] == LANES and scalar.info["lanes"] == 1
+    np.testing.assert_array_equal(lanes.status, scalar.status)
+    for name in scalar.metrics:
+        np.testing.assert_array_equal(lanes.metrics[name], scalar.metrics[name])
+
+
+def test_lanes_keep_metrics_only():
+    base = robosmc.paper_scenario("ctc").replace(**{"sim.t_final": 0.01})
+    assert robosmc.simulate_batch([base], record_every=5).info["lanes"] == 1
+    with pytest.raises(ValueError, match="metrics only"):
+        robosmc.simulate_batch([base], record_every=5, lanes=True)
+
+
 def test_identical_with_one_and_two_threads_and_any_block():
     scenarios = _mixed("stismc", 8, 1.1)
     one = robosmc.simulate_batch(scenarios, threads=1)
@@ -102,7 +134,15 @@ def test_decimated_traces_equal_the_single_record():
 
 def test_a_diverging_scenario_is_marked_and_the_rest_complete():
     base = robosmc.paper_scenario("ctc").replace(**{"sim.t_final": 0.5, "sim.dt": 1e-3})
-    res = robosmc.simulate_batch(base, {"controller.kp": np.array([25.0, 1e9, 30.0])})
+    gains = {"controller.kp": np.array([25.0, 1e9, 30.0])}
+    res = robosmc.simulate_batch(base, gains)
+    assert res.info["lanes"] > 1
+    # The lane that stops keeps its time and offending state, as the scalar kernel does;
+    # the others, in the same SIMD group, are unaffected.
+    scalar = robosmc.simulate_batch(base, gains, lanes=False)
+    assert res.reasons == scalar.reasons
+    np.testing.assert_array_equal(res.t_stop, scalar.t_stop)
+    np.testing.assert_array_equal(res.metrics["rms"], scalar.metrics["rms"])
     assert res.diverged.tolist() == [False, True, False]
     assert 0.0 < res.t_stop[1] < 0.5 and np.isnan(res.t_stop[0])
     assert "exceeded state_bound" in res.reasons[1] or "non-finite" in res.reasons[1]
@@ -157,3 +197,11 @@ def test_memory_of_ten_thousand_scenarios_does_not_grow_with_the_horizon():
         peaks.append(out["peak_mb"])
     assert max(peaks) < 1024
     assert abs(peaks[1] - peaks[0]) < 32, peaks
+
+
+def test_lane_layout_round_trip():
+    a = np.arange(11 * 2 * 3, dtype=float).reshape(11, 2, 3)
+    lanes = to_lanes(a)
+    assert lanes.shape == (2, 2, 3, LANES) and lanes.flags.c_contiguous
+    assert lanes[1, 0, 2, 2] == a[LANES + 2, 0, 2]
+    np.testing.assert_array_equal(from_lanes(lanes, 11), a)

@@ -1,7 +1,10 @@
 """The batched engine: B scenarios of one controller in one parallel compiled kernel.
 
 Each scenario runs the very loop of a single run (:func:`robosmc.sim.loop.advance`), with the
-same law, model and metric kernels; nothing is written a second time. What all scenarios
+same law, model and metric kernels; nothing is written a second time. By default (metrics
+only) the scenarios run in groups of eight SIMD lanes (:mod:`robosmc.sim.lanes`); with
+traces, or ``lanes=False``, one scenario at a time per thread (:func:`_advance_scenario`).
+Both give the same numbers, bit for bit. What all scenarios
 share — the reference and, when identical, the external torque, both functions of t only —
 is evaluated once per block of samples and read from a table. Metrics accumulate in the
 loop, so memory does not grow with the horizon; traces are optional and decimated
@@ -26,7 +29,14 @@ import numba
 import numpy as np
 from numba import literally, njit, prange
 
-from robosmc._jit import compile_kernel, jitable, jitable_literal, kernel_codegen, stack_array
+from robosmc._jit import (
+    call_with_literals,
+    compile_kernel,
+    jitable,
+    jitable_literal,
+    kernel_codegen,
+    stack_array,
+)
 from robosmc.config import Scenario, with_overrides
 from robosmc.control.laws import HAS_ESTIMATE, STATE_WIDTH
 from robosmc.disturbances import sinusoid_sum_into
@@ -35,6 +45,17 @@ from robosmc.metrics import ACC_WIDTH, ALL_METRICS, N_METRICS, TABLE_METRICS, me
 from robosmc.references import reference_into
 from robosmc.rng import RNG_STATE_SIZE, rng_state
 from robosmc.robots.base import Array
+from robosmc.sim.lanes import (
+    F_FILTER,
+    F_LIMITS,
+    F_NOISE,
+    LANES,
+    MAX_GAINS,
+    N_LANE_JOINTS,
+    advance_lanes,
+    from_lanes,
+    to_lanes,
+)
 from robosmc.sim.loop import (
     N_RECORDED,
     RECORDED,
@@ -66,10 +87,10 @@ def _fill_tables(ref_kind, ref_offset, ref_terms, dist_terms, dt, k0, k1, ref_ta
 _fill_tables_jit = compile_kernel(_fill_tables)
 
 
-# Features of the loop that a batch compiles in only when one of its scenarios uses them;
-# without them the loop's branches on the noise, the torque limits and the filter fold away.
-F_NOISE, F_LIMITS, F_FILTER = 1, 2, 4
-N_TWO_LINK = 2  # the batched engine runs the analytic two-link arm
+# The features of the loop (F_NOISE, F_LIMITS, F_FILTER of robosmc.sim.lanes) that a batch
+# compiles in only when one of its scenarios uses them; without them the loop's branches on
+# the noise, the torque limits and the filter fold away.
+N_TWO_LINK = N_LANE_JOINTS  # the batched engine runs the analytic two-link arm
 
 
 @jitable
@@ -168,6 +189,22 @@ def _batch_block(law, features, per_scenario, shared, status, k_next):
 
 
 _batch_block_jit = njit(cache=True, parallel=True, nogil=True, _nrt=False)(_batch_block)
+
+
+def _batch_lanes(law, features, per_lane, shared):
+    """Advance every group of :data:`~robosmc.sim.lanes.LANES` scenarios over the block.
+
+    The vectorized counterpart of :func:`_batch_block` (:mod:`robosmc.sim.lanes`), compiled
+    and cached once per law and set of features likewise.
+    """
+    literally(law)
+    literally(features)
+    robot_true = per_lane[0]  # (groups, N_PARAMS, LANES)
+    for g in prange(robot_true.shape[0]):
+        advance_lanes(law, features, g, per_lane, shared)
+
+
+_batch_lanes_jit = njit(cache=True, parallel=True, nogil=True, _nrt=False)(_batch_lanes)
 
 
 @dataclass(frozen=True)
@@ -277,6 +314,7 @@ def simulate_batch(
     record_every: int = 0,
     block: int = DEFAULT_BLOCK,
     progress: bool = False,
+    lanes: bool | None = None,
 ) -> BatchResult:
     """Run B closed-loop scenarios of one controller in parallel.
 
@@ -294,6 +332,10 @@ def simulate_batch(
         Samples per block of the shared reference/disturbance tables.
     progress : bool
         Print the fraction done to stderr.
+    lanes : bool, optional
+        Run groups of :data:`~robosmc.sim.lanes.LANES` scenarios in SIMD lanes
+        (:mod:`robosmc.sim.lanes`); default: whenever no traces are recorded (the lanes
+        keep metrics only). Results are the same bit for bit either way.
 
     Returns
     -------
@@ -317,6 +359,10 @@ def simulate_batch(
         raise ValueError("simulate_batch needs at least one scenario")
     if record_every < 0 or block < 1:
         raise ValueError("record_every must be >= 0 and block >= 1")
+    if lanes is None:
+        lanes = record_every == 0
+    elif lanes and record_every:
+        raise ValueError("lanes=True keeps metrics only: pass record_every=0, or lanes=False")
     for b, s in enumerate(scenarios):
         if s.robot.kind != "two_link":
             raise ConfigError(
@@ -359,6 +405,24 @@ def simulate_batch(
     ref_tab = np.zeros((block, 3, n))
     dist_tab = np.zeros((block if shared_dist else 0, 2, n))
 
+    if P.shape[2] > MAX_GAINS:  # pragma: no cover - no law has more gains; same numbers
+        lanes = False
+    q_stop = np.zeros((B, 2, n))
+    if lanes:
+        # Per-scenario arrays in the lane layout (group, ..., lane); metrics and state go
+        # back to (B, ...) after the run.
+        acc_lanes = to_lanes(acc)
+        per_lane = (
+            *(to_lanes(a) for a in (robot_true, robot_nom, P)),
+            dist_terms,
+            *(to_lanes(a) for a in (q0, dq0, noise_std, rng, tau_max, filter_alpha, bound)),
+            acc_lanes,
+            *(to_lanes(a) for a in (work, aux, z)),
+            status,
+            k_next,
+            q_stop,
+        )
+
     previous_threads = numba.get_num_threads()
     if threads is not None:
         if not 1 <= threads <= numba.config.NUMBA_NUM_THREADS:
@@ -382,16 +446,28 @@ def simulate_batch(
                 rt,
                 dtab,
             )
-            per_scenario = (
-                robot_true, robot_nom, P, dist_terms, q0, dq0, noise_std, rng, tau_max,
-                filter_alpha, bound, rec, acc, work, aux, z,
-            )  # fmt: skip
-            shared = (
+            common = (
                 first.ref_kind, first.ref_offset, first.ref_terms, dt, n_steps,
-                first.control_every, first.first_scored, k0, k1, rt, dtab, max(record_every, 1),
+                first.control_every, first.first_scored, k0, k1, rt, dtab,
             )  # fmt: skip
-            with kernel_codegen():
-                _batch_block_jit(first.law, features, per_scenario, shared, status, k_next)
+            if lanes:
+                with kernel_codegen():
+                    call_with_literals(_batch_lanes_jit, (first.law, features), per_lane, common)
+            else:
+                per_scenario = (
+                    robot_true, robot_nom, P, dist_terms, q0, dq0, noise_std, rng, tau_max,
+                    filter_alpha, bound, rec, acc, work, aux, z,
+                )  # fmt: skip
+                shared = (*common, max(record_every, 1))
+                with kernel_codegen():
+                    call_with_literals(
+                        _batch_block_jit,
+                        (first.law, features),
+                        per_scenario,
+                        shared,
+                        status,
+                        k_next,
+                    )
             if progress:
                 done = k1 / (n_steps + 1)
                 print(f"\r  batch of {B}: {100 * done:5.1f} %", end="", file=sys.stderr)
@@ -400,6 +476,11 @@ def simulate_batch(
     finally:
         numba.set_num_threads(previous_threads)
     wall = time.perf_counter() - t_start
+    if lanes:
+        acc = from_lanes(acc_lanes, B)
+        q_end, dq_end = q_stop[:, 0], q_stop[:, 1]
+    else:
+        q_end, dq_end = work[:, W_Q], work[:, W_DQ]
 
     table = np.full((B, n, N_METRICS), np.nan)
     reasons: list[str | None] = []
@@ -413,7 +494,7 @@ def simulate_batch(
             reason = STATUS_REASONS[int(status[b])]
             if status[b] == STATUS_BOUND:
                 reason += f" = {bound[b]:g}"
-            q, dq = work[b, W_Q], work[b, W_DQ]
+            q, dq = q_end[b], dq_end[b]
             reasons.append(
                 f"{reason} at t = {t_stop[b]:.6g} s; q = {q.tolist()}, dq = {dq.tolist()}"
             )
@@ -429,5 +510,6 @@ def simulate_batch(
         "threads": threads if threads is not None else previous_threads,
         "scenario_steps_per_s": B * n_steps / wall if wall > 0 else math.inf,
         "shared_disturbance": shared_dist,
+        "lanes": LANES if lanes else 1,
     }
     return BatchResult(scenarios, metrics, status, t_stop, tuple(reasons), t, traces, info)

@@ -1,0 +1,234 @@
+"""Lanes: the batched engine's vectorized kernel, LANES scenarios per SIMD loop.
+
+The scenarios of a batch are taken in groups of :data:`LANES`. For each sample of a block,
+one loop over the lanes of a group calls the very loop of a single run
+(:func:`robosmc.sim.loop.advance`) for that one sample; LLVM's loop vectorizer turns this
+loop into SIMD code, several scenarios per instruction, the same arithmetic in every lane.
+Nothing of the maths is written here: the law, the model, RK4 and the metrics are those of
+``advance``, called on views of the lanes' state.
+
+What makes the loop over lanes vectorizable:
+
+* the lanes' state (work rows, law state, metric sums, noise generator) lives in stack
+  arrays with the lane as the last, contiguous axis (:func:`robosmc._jit.stack_array`), so
+  each row of every lane is one vector load or store, and LLVM knows the state aliases
+  nothing else; the per-scenario constants (robot parameters, gains, initial state, limits)
+  come in the same lane-last layout (:func:`to_lanes`);
+* the loop body has no inner loop left: the first sample (k = 0), whose set-up evaluates the
+  external torque by a loop over its terms, runs on its own before the lane loop; the
+  shared reference and the external torque of each sample are read from one-row stack
+  tables filled per sample (per lane when the scenarios' disturbances differ), so their
+  sizes are constants; ``advance`` leaves its sample loop by a single exit and
+  :func:`~robosmc.sim.loop.check_state` has no early return;
+* the features a batch does not use (noise, torque limits, filter) enter as constants, as
+  in the scalar kernel.
+
+Each lane computes exactly what a single run computes, in the same order (no fast-math, no
+fused multiply-add), so a batch gives the same numbers bit for bit with or without lanes.
+A lane whose run stops (non-finite state, or beyond ``state_bound``) keeps its status, time
+and offending state; it is then held at rest (q = dq = 0) so that its arithmetic stays cheap
+while the other lanes of its group go on.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from robosmc._jit import jitable_literal, stack_array
+from robosmc.control.laws import STATE_WIDTH
+from robosmc.disturbances import sinusoid_sum_into
+from robosmc.metrics import ACC_WIDTH
+from robosmc.rng import RNG_STATE_SIZE
+from robosmc.robots.base import Array
+from robosmc.robots.two_link import N_PARAMS
+from robosmc.sim.loop import N_RECORDED, W_DQ, W_Q, WORK_ROWS, advance
+
+LANES = 8  # scenarios per group: two AVX2 vectors of doubles, one AVX-512 vector
+MAX_GAINS = 8  # columns of a law's packed gains (n, P) that a lane holds
+N_LANE_JOINTS = 2  # the batched engine runs the analytic two-link arm
+F_NOISE, F_LIMITS, F_FILTER = 1, 2, 4  # features a batch uses (see robosmc.sim.batch)
+
+
+def to_lanes(a: Array, lanes: int = LANES) -> Array:
+    """``(B, ...)`` to the lane layout ``(G, ..., lanes)``, G = ceil(B / lanes), zero-padded."""
+    a = np.asarray(a)
+    groups = -(-a.shape[0] // lanes)
+    padded = np.zeros((groups * lanes, *a.shape[1:]), dtype=a.dtype)
+    padded[: a.shape[0]] = a
+    grouped = padded.reshape(groups, lanes, *a.shape[1:])
+    return np.ascontiguousarray(np.moveaxis(grouped, 1, -1))
+
+
+def from_lanes(a: Array, size: int) -> Array:
+    """The inverse of :func:`to_lanes`: ``(G, ..., lanes)`` to ``(size, ...)``."""
+    a = np.moveaxis(np.asarray(a), -1, 1)
+    return np.ascontiguousarray(a.reshape(-1, *a.shape[2:])[:size])
+
+
+@jitable_literal
+def advance_lanes(law, features, g, per_lane, shared):
+    """Advance the lanes of group ``g`` over the samples ``k0 <= k < k1`` of ``shared``.
+
+    ``law`` and ``features`` are compile-time constants. ``per_lane`` holds the batch's
+    arrays in the lane layout of :func:`to_lanes` (first axis the group, last the lane),
+    plus ``dist_terms`` (B, n, K, 3), ``status``, ``k_next`` (B,) and ``q_stop`` (B, 2, n);
+    ``shared`` the time grid, the block and its reference and (when shared by every
+    scenario) external-torque tables.
+    """
+    (
+        robot_true, robot_nom, P, dist_terms, q0, dq0, noise_std, rng, tau_max, filter_alpha,
+        bound, acc, work, aux, z, status, k_next, q_stop,
+    ) = per_lane  # fmt: skip
+    (
+        ref_kind, ref_offset, ref_terms, dt, n_steps, control_every, first_scored, k0, k1,
+        ref_tab, dist_tab,
+    ) = shared  # fmt: skip
+    n_lanes = min(LANES, status.shape[0] - g * LANES)  # a runtime count: LLVM vectorizes
+    b0 = g * LANES
+    live = 0
+    for lane in range(n_lanes):
+        if status[b0 + lane] == 0:
+            live += 1
+    if live == 0:
+        return
+    rt_s = stack_array(robot_true, (N_PARAMS, LANES))
+    rn_s = stack_array(robot_nom, (N_PARAMS, LANES))
+    P_s = stack_array(P, (N_LANE_JOINTS, MAX_GAINS, LANES))
+    q0_s = stack_array(q0, (N_LANE_JOINTS, LANES))
+    dq0_s = stack_array(dq0, (N_LANE_JOINTS, LANES))
+    bound_s = stack_array(bound, (LANES,))
+    w_s = stack_array(work, (WORK_ROWS, N_LANE_JOINTS, LANES))
+    aux_s = stack_array(aux, (N_LANE_JOINTS, 2, LANES))
+    z_s = stack_array(z, (2, N_LANE_JOINTS, STATE_WIDTH, LANES))
+    acc_s = stack_array(acc, (N_LANE_JOINTS, ACC_WIDTH, LANES))
+    rng_s = stack_array(rng, (RNG_STATE_SIZE, LANES))
+    noise_s = stack_array(noise_std, (2, LANES))
+    limits_s = stack_array(tau_max, (N_LANE_JOINTS, LANES))
+    alpha_s = stack_array(filter_alpha, (LANES,))
+    status_s = stack_array(status, (LANES,))
+    k_next_s = stack_array(k_next, (LANES,))
+    q_stop_s = stack_array(q_stop, (2, N_LANE_JOINTS, LANES))
+    ref_row = stack_array(ref_tab, (1, 3, N_LANE_JOINTS))
+    dist_rows = stack_array(ref_tab, (1, 2, N_LANE_JOINTS, LANES))
+    # Stand-ins for the features the batch does not use: constant indices, so that LLVM
+    # folds their branches away (zero noise, infinite limits; alpha = 0 is a literal).
+    no_noise = stack_array(noise_std, (2, 1))
+    no_limits = stack_array(tau_max, (N_LANE_JOINTS, 1))
+    for i in range(N_LANE_JOINTS):
+        no_limits[i, 0] = np.inf
+    no_terms = stack_array(dist_terms, (N_LANE_JOINTS, 0, 3))  # k >= 1: set-up code folds
+    no_record = stack_array(ref_tab, (N_RECORDED, 0, N_LANE_JOINTS))
+    for lane in range(LANES):
+        for c in range(N_PARAMS):
+            rt_s[c, lane] = robot_true[g, c, lane]
+            rn_s[c, lane] = robot_nom[g, c, lane]
+        for i in range(N_LANE_JOINTS):
+            for c in range(min(P.shape[2], MAX_GAINS)):
+                P_s[i, c, lane] = P[g, i, c, lane]
+            q0_s[i, lane] = q0[g, i, lane]
+            dq0_s[i, lane] = dq0[g, i, lane]
+        bound_s[lane] = bound[g, lane]
+        for r in range(WORK_ROWS):
+            for i in range(N_LANE_JOINTS):
+                w_s[r, i, lane] = work[g, r, i, lane]
+        for i in range(N_LANE_JOINTS):
+            for c in range(2):
+                aux_s[i, c, lane] = aux[g, i, c, lane]
+            for c in range(STATE_WIDTH):
+                z_s[0, i, c, lane] = z[g, 0, i, c, lane]
+                z_s[1, i, c, lane] = z[g, 1, i, c, lane]
+            for c in range(ACC_WIDTH):
+                acc_s[i, c, lane] = acc[g, i, c, lane]
+            if features & F_LIMITS:
+                limits_s[i, lane] = tau_max[g, i, lane]
+        if features & F_NOISE:
+            for c in range(RNG_STATE_SIZE):
+                rng_s[c, lane] = rng[g, c, lane]
+            noise_s[0, lane] = noise_std[g, 0, lane]
+            noise_s[1, lane] = noise_std[g, 1, lane]
+        if features & F_FILTER:
+            alpha_s[lane] = filter_alpha[g, lane]
+    for lane in range(n_lanes):
+        status_s[lane] = status[b0 + lane]
+        k_next_s[lane] = k_next[b0 + lane]
+
+    shared_dist = dist_tab.shape[0] > 0
+    for k in range(k0, k1):
+        j = k - k0
+        for a in range(3):
+            for i in range(N_LANE_JOINTS):
+                ref_row[0, a, i] = ref_tab[j, a, i]
+        for lane in range(n_lanes):
+            for i in range(N_LANE_JOINTS):
+                if shared_dist:
+                    dist_rows[0, 0, i, lane] = dist_tab[j, 0, i]
+                    dist_rows[0, 1, i, lane] = dist_tab[j, 1, i]
+            if not shared_dist:
+                terms = dist_terms[b0 + lane]
+                sinusoid_sum_into(terms, (k + 0.5) * dt, dist_rows[0, 0, :, lane])
+                sinusoid_sum_into(terms, (k + 1) * dt, dist_rows[0, 1, :, lane])
+        if k == 0:  # the set-up sample, on its own: its loop over the torque's terms
+            for lane in range(n_lanes):
+                noise_l = noise_s[:, lane] if features & F_NOISE else no_noise[:, 0]
+                limits_l = limits_s[:, lane] if features & F_LIMITS else no_limits[:, 0]
+                alpha_l = alpha_s[lane] if features & F_FILTER else 0.0
+                st, kn = advance(
+                    rt_s[:, lane], rn_s[:, lane], law, P_s[:, :, lane], ref_kind, ref_offset,
+                    ref_terms, dist_terms[b0 + lane], q0_s[:, lane], dq0_s[:, lane], dt,
+                    n_steps, control_every, noise_l, rng_s[:, lane], limits_l, alpha_l,
+                    bound_s[lane], first_scored, k, k + 1, ref_row, dist_rows[:, :, :, lane],
+                    1, no_record, acc_s[:, :, lane], w_s[:, :, lane], aux_s[:, :, lane],
+                    z_s[:, :, :, lane],
+                )  # fmt: skip
+                _stop_lane(st, kn, lane, status_s, k_next_s, q_stop_s, w_s)
+            continue
+        for lane in range(n_lanes):  # the vectorized loop
+            noise_l = noise_s[:, lane] if features & F_NOISE else no_noise[:, 0]
+            limits_l = limits_s[:, lane] if features & F_LIMITS else no_limits[:, 0]
+            alpha_l = alpha_s[lane] if features & F_FILTER else 0.0
+            st, kn = advance(
+                rt_s[:, lane], rn_s[:, lane], law, P_s[:, :, lane], ref_kind, ref_offset,
+                ref_terms, no_terms, q0_s[:, lane], dq0_s[:, lane], dt, n_steps,
+                control_every, noise_l, rng_s[:, lane], limits_l, alpha_l, bound_s[lane],
+                first_scored, k, k + 1, ref_row, dist_rows[:, :, :, lane], 1, no_record,
+                acc_s[:, :, lane], w_s[:, :, lane], aux_s[:, :, lane], z_s[:, :, :, lane],
+            )  # fmt: skip
+            _stop_lane(st, kn, lane, status_s, k_next_s, q_stop_s, w_s)
+
+    for lane in range(LANES):
+        for r in range(WORK_ROWS):
+            for i in range(N_LANE_JOINTS):
+                work[g, r, i, lane] = w_s[r, i, lane]
+        for i in range(N_LANE_JOINTS):
+            for c in range(2):
+                aux[g, i, c, lane] = aux_s[i, c, lane]
+            for c in range(STATE_WIDTH):
+                z[g, 0, i, c, lane] = z_s[0, i, c, lane]
+                z[g, 1, i, c, lane] = z_s[1, i, c, lane]
+            for c in range(ACC_WIDTH):
+                acc[g, i, c, lane] = acc_s[i, c, lane]
+        if features & F_NOISE:
+            for c in range(RNG_STATE_SIZE):
+                rng[g, c, lane] = rng_s[c, lane]
+    for lane in range(n_lanes):
+        if status_s[lane] != 0 and status[b0 + lane] == 0:
+            status[b0 + lane] = status_s[lane]
+            k_next[b0 + lane] = k_next_s[lane]
+            for i in range(N_LANE_JOINTS):
+                q_stop[b0 + lane, 0, i] = q_stop_s[0, i, lane]
+                q_stop[b0 + lane, 1, i] = q_stop_s[1, i, lane]
+
+
+@jitable_literal
+def _stop_lane(st, kn, lane, status_s, k_next_s, q_stop_s, w_s):
+    """Record a lane's first stop (status, next sample, offending state); hold it at rest."""
+    if st != 0:
+        if status_s[lane] == 0:
+            status_s[lane] = st
+            k_next_s[lane] = kn
+            for i in range(N_LANE_JOINTS):
+                q_stop_s[0, i, lane] = w_s[W_Q, i, lane]
+                q_stop_s[1, i, lane] = w_s[W_DQ, i, lane]
+        for i in range(N_LANE_JOINTS):
+            w_s[W_Q, i, lane] = 0.0
+            w_s[W_DQ, i, lane] = 0.0
