@@ -7,8 +7,10 @@ Compiles ``benchmarks/c_baseline/stismc_batch.c`` with the system C compiler
 proposed law for B scenarios with true masses within ±20 % through both, in this process,
 and prints scenario-steps per second side by side. The C loop does the same work per step
 (shared reference and disturbance tables, the law, the nominal inverse dynamics, RK4 on the
-true model, every metric sum including the disturbance-estimate error, the divergence
-check); both give the same RMS errors and estimate errors (checked and printed).
+true model with the engine's sine and cosine, every metric sum including the
+disturbance-estimate error, the divergence check); both give the same RMS errors and
+estimate errors (checked and printed). The C loop is scalar: one scenario at a time per
+thread, where the engine runs eight in SIMD lanes (:mod:`robosmc.sim.lanes`).
 """
 
 from __future__ import annotations
@@ -52,7 +54,6 @@ def run_c(lib: ctypes.CDLL, scenarios, threads: int) -> tuple[np.ndarray, np.nda
         first.ref_kind, first.ref_offset, first.ref_terms, first.dist_terms, dt, 0,
         n_steps + 1, ref_tab, dist_tab,
     )  # fmt: skip
-    tau_ext0 = first.dist_terms[:, :, 0] @ np.zeros(first.dist_terms.shape[1])
     tau_ext0 = np.sum(first.dist_terms[:, :, 0] * np.sin(first.dist_terms[:, :, 2]), axis=1)
     p_true = np.ascontiguousarray([i.robot_true[:7] for i in inputs])
     p_nom = np.ascontiguousarray(first.robot_nom[:7])

@@ -4,13 +4,40 @@
  * The same work per scenario-step as robosmc.sim.loop.advance in a batch without noise,
  * torque limits or filter: the shared reference and external torque read from precomputed
  * tables, the ST-ISMC law (SPEC §3), the nominal inverse dynamics, RK4 with the true
- * forward dynamics, every metric running sum of robosmc.metrics (the disturbance-estimate
- * error d_hat - d included), the divergence check. One OpenMP thread team over the
- * scenarios.
+ * forward dynamics (with the engine's sine and cosine), every metric running sum of
+ * robosmc.metrics (the disturbance-estimate error d_hat - d included), the divergence check.
+ * One OpenMP thread team over the scenarios.
  *
  * Built by benchmarks/c_baseline.py with: cc -O3 -march=native -ffp-contract=off -fopenmp
  */
 #include <math.h>
+
+/* robosmc._vmath.sin_cos, operation for operation (the engine's sine and cosine: branch-free
+ * arithmetic, so that its lane loop vectorizes), so that both loops compute the same numbers. */
+static inline void sin_cos(double x, double *s_out, double *c_out) {
+    const double h1 = 2.0 * 7.85398125648498535156e-1, h2 = 2.0 * 3.77489470793079817668e-8,
+                 h3 = 2.0 * 2.69515142907905952645e-15, two_over_pi = 0.63661977236758134308,
+                 rounder = 6755399441055744.0;
+    const double S0 = 1.58962301576546568060e-10, S1 = -2.50507477628578072866e-8,
+                 S2 = 2.75573136213857245213e-6, S3 = -1.98412698295895385996e-4,
+                 S4 = 8.33333333332211858878e-3, S5 = -1.66666666666666307295e-1;
+    const double C0 = -1.13585365213876817300e-11, C1 = 2.08757008419747316778e-9,
+                 C2 = -2.75573141792967388112e-7, C3 = 2.48015872888517045348e-5,
+                 C4 = -1.38888888888730564116e-3, C5 = 4.16666666666665929218e-2;
+    double m = (x * two_over_pi + rounder) - rounder; /* IEEE: not folded without fast-math */
+    double z = ((x - m * h1) - m * h2) - m * h3;
+    double zz = z * z, z4 = zz * zz, z8 = z4 * z4;
+    double ps = ((S5 + S4 * zz) + z4 * (S3 + S2 * zz)) + z8 * (S1 + S0 * zz);
+    double pc = ((C5 + C4 * zz) + z4 * (C3 + C2 * zz)) + z8 * (C1 + C0 * zz);
+    double sin_z = z + (z * zz) * ps, cos_z = (1.0 - 0.5 * zz) + z4 * pc;
+    double quarter = m - 4.0 * floor(0.25 * m);
+    int swap = quarter == 1.0 || quarter == 3.0;
+    double s = swap ? cos_z : sin_z, c = swap ? sin_z : cos_z;
+    if (quarter >= 2.0) s = -s;
+    if (quarter == 1.0 || quarter == 2.0) c = -c;
+    *s_out = s;
+    *c_out = c;
+}
 
 typedef struct {
     double m11, m12, m22, b1, b2;
@@ -19,7 +46,9 @@ typedef struct {
 static inline terms_t terms(const double *p, const double *q, double dq1, double dq2) {
     /* p = [l1, l2, m1, m2, J1, J2, g] */
     double l1 = p[0], l2 = p[1], m1 = p[2], m2 = p[3], g = p[6];
-    double s1 = sin(q[0]), c1 = cos(q[0]), s2 = sin(q[1]), c2 = cos(q[1]);
+    double s1, c1, s2, c2;
+    sin_cos(q[0], &s1, &c1);
+    sin_cos(q[1], &s2, &c2);
     double c12 = c1 * c2 - s1 * s2;
     terms_t t;
     t.m12 = m2 * l2 * l2 + m2 * l1 * l2 * c2;
