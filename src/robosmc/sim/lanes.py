@@ -167,6 +167,9 @@ def advance_lanes(law, features, g, per_lane, shared):
                 terms = dist_terms[b0 + lane]
                 sinusoid_sum_into(terms, (k + 0.5) * dt, dist_rows[0, 0, :, lane])
                 sinusoid_sum_into(terms, (k + 1) * dt, dist_rows[0, 1, :, lane])
+        # Two call sites of advance, on purpose: the set-up sample's loop over the torque's
+        # terms must not appear in the vectorized loop, and a shared helper taking the
+        # terms as an argument keeps it there (measured: the loop is then not vectorized).
         if k == 0:  # the set-up sample, on its own: its loop over the torque's terms
             for lane in range(n_lanes):
                 noise_l = noise_s[:, lane] if features & F_NOISE else no_noise[:, 0]
