@@ -175,20 +175,25 @@ def test_batch_rejects_mixed_controllers_and_grids():
 
 
 MEMORY_PROBE = """
-import json, resource, sys, numpy as np, robosmc
+import json, sys, numpy as np, robosmc
+from robosmc.bench import peak_rss_mb
 t_final = float(sys.argv[1])
 base = robosmc.paper_scenario("stismc").replace(**{"sim.t_final": t_final})
 rng = np.random.default_rng(0)
 res = robosmc.simulate_batch(base, {"robot.m2": rng.uniform(1.2, 1.8, 10_000)})
-print(json.dumps({"peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
-                  "ok": int((~res.diverged).sum())}))
+print(json.dumps({"peak_mb": peak_rss_mb(), "ok": int((~res.diverged).sum())}))
 """
 
 
 def test_memory_of_ten_thousand_scenarios_does_not_grow_with_the_horizon():
-    """B = 10,000, metrics only: resident memory far below 1 GiB and flat in T."""
+    """B = 10,000, metrics only: resident memory far below 1 GiB and flat in T.
+
+    A first probe compiles the kernel into numba's cache, if it is not there yet (compiling
+    takes memory of its own, once): it too stays below 1 GiB. The two probes compared for
+    the horizon then run the cached kernel.
+    """
     peaks = []
-    for t_final in (0.01, 0.04):
+    for t_final in (0.001, 0.01, 0.04):
         proc = subprocess.run(
             [sys.executable, "-c", MEMORY_PROBE, str(t_final)],
             capture_output=True,
@@ -198,8 +203,8 @@ def test_memory_of_ten_thousand_scenarios_does_not_grow_with_the_horizon():
         out = json.loads(proc.stdout.strip().splitlines()[-1])
         assert out["ok"] == 10_000
         peaks.append(out["peak_mb"])
-    assert max(peaks) < 1024
-    assert abs(peaks[1] - peaks[0]) < 32, peaks
+    assert max(peaks) < 1024, peaks
+    assert abs(peaks[2] - peaks[1]) < 32, peaks
 
 
 def test_lane_layout_round_trip():

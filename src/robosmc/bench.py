@@ -118,7 +118,19 @@ def _mc_scenarios(b: int, t_final: float, seed: int = 0) -> list:
 
 
 def peak_rss_mb() -> float:
-    """Peak resident memory of this process so far [MiB]."""
+    """Peak resident memory of this process so far [MiB].
+
+    On Linux, ``VmHWM`` of ``/proc/self/status``: ``getrusage``'s ``ru_maxrss`` survives
+    ``exec``, so in a process started by a larger one (a test run's subprocess, say) it
+    reports the parent's size at the fork. Elsewhere, ``ru_maxrss``.
+    """
+    try:
+        with open("/proc/self/status") as status:
+            for line in status:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
