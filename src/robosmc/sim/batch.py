@@ -51,7 +51,7 @@ from robosmc.sim.lanes import (
     F_NOISE,
     LANES,
     MAX_GAINS,
-    N_LANE_JOINTS,
+    N_TWO_LINK,
     advance_lanes,
     from_lanes,
     to_lanes,
@@ -85,12 +85,6 @@ def _fill_tables(ref_kind, ref_offset, ref_terms, dist_terms, dt, k0, k1, ref_ta
 
 
 _fill_tables_jit = compile_kernel(_fill_tables)
-
-
-# The features of the loop (F_NOISE, F_LIMITS, F_FILTER of robosmc.sim.lanes) that a batch
-# compiles in only when one of its scenarios uses them; without them the loop's branches on
-# the noise, the torque limits and the filter fold away.
-N_TWO_LINK = N_LANE_JOINTS  # the batched engine runs the analytic two-link arm
 
 
 @jitable
@@ -407,8 +401,8 @@ def simulate_batch(
 
     if P.shape[2] > MAX_GAINS:  # pragma: no cover - no law has more gains; same numbers
         lanes = False
-    q_stop = np.zeros((B, 2, n))
     if lanes:
+        q_stop = np.zeros((B, 2, n))  # the state at which a lane's run stopped
         # Per-scenario arrays in the lane layout (group, ..., lane); metrics and state go
         # back to (B, ...) after the run.
         acc_lanes = to_lanes(acc)

@@ -45,8 +45,10 @@ from robosmc.sim.loop import N_RECORDED, W_DQ, W_Q, WORK_ROWS, advance
 
 LANES = 8  # scenarios per group: two AVX2 vectors of doubles, one AVX-512 vector
 MAX_GAINS = 8  # columns of a law's packed gains (n, P) that a lane holds
-N_LANE_JOINTS = 2  # the batched engine runs the analytic two-link arm
-F_NOISE, F_LIMITS, F_FILTER = 1, 2, 4  # features a batch uses (see robosmc.sim.batch)
+N_TWO_LINK = 2  # joints: the batched engine runs the analytic two-link arm
+# Features of the loop that a batch compiles in only when one of its scenarios uses them;
+# without them the loop's branches on the noise, the torque limits and the filter fold away.
+F_NOISE, F_LIMITS, F_FILTER = 1, 2, 4
 
 
 def to_lanes(a: Array, lanes: int = LANES) -> Array:
@@ -93,45 +95,45 @@ def advance_lanes(law, features, g, per_lane, shared):
         return
     rt_s = stack_array(robot_true, (N_PARAMS, LANES))
     rn_s = stack_array(robot_nom, (N_PARAMS, LANES))
-    P_s = stack_array(P, (N_LANE_JOINTS, MAX_GAINS, LANES))
-    q0_s = stack_array(q0, (N_LANE_JOINTS, LANES))
-    dq0_s = stack_array(dq0, (N_LANE_JOINTS, LANES))
+    P_s = stack_array(P, (N_TWO_LINK, MAX_GAINS, LANES))
+    q0_s = stack_array(q0, (N_TWO_LINK, LANES))
+    dq0_s = stack_array(dq0, (N_TWO_LINK, LANES))
     bound_s = stack_array(bound, (LANES,))
-    w_s = stack_array(work, (WORK_ROWS, N_LANE_JOINTS, LANES))
-    aux_s = stack_array(aux, (N_LANE_JOINTS, 2, LANES))
-    z_s = stack_array(z, (2, N_LANE_JOINTS, STATE_WIDTH, LANES))
-    acc_s = stack_array(acc, (N_LANE_JOINTS, ACC_WIDTH, LANES))
+    w_s = stack_array(work, (WORK_ROWS, N_TWO_LINK, LANES))
+    aux_s = stack_array(aux, (N_TWO_LINK, 2, LANES))
+    z_s = stack_array(z, (2, N_TWO_LINK, STATE_WIDTH, LANES))
+    acc_s = stack_array(acc, (N_TWO_LINK, ACC_WIDTH, LANES))
     rng_s = stack_array(rng, (RNG_STATE_SIZE, LANES))
     noise_s = stack_array(noise_std, (2, LANES))
-    limits_s = stack_array(tau_max, (N_LANE_JOINTS, LANES))
+    limits_s = stack_array(tau_max, (N_TWO_LINK, LANES))
     alpha_s = stack_array(filter_alpha, (LANES,))
     status_s = stack_array(status, (LANES,))
     k_next_s = stack_array(k_next, (LANES,))
-    q_stop_s = stack_array(q_stop, (2, N_LANE_JOINTS, LANES))
-    ref_row = stack_array(ref_tab, (1, 3, N_LANE_JOINTS))
-    dist_rows = stack_array(ref_tab, (1, 2, N_LANE_JOINTS, LANES))
+    q_stop_s = stack_array(q_stop, (2, N_TWO_LINK, LANES))
+    ref_row = stack_array(ref_tab, (1, 3, N_TWO_LINK))
+    dist_rows = stack_array(ref_tab, (1, 2, N_TWO_LINK, LANES))
     # Stand-ins for the features the batch does not use: constant indices, so that LLVM
     # folds their branches away (zero noise, infinite limits; alpha = 0 is a literal).
     no_noise = stack_array(noise_std, (2, 1))
-    no_limits = stack_array(tau_max, (N_LANE_JOINTS, 1))
-    for i in range(N_LANE_JOINTS):
+    no_limits = stack_array(tau_max, (N_TWO_LINK, 1))
+    for i in range(N_TWO_LINK):
         no_limits[i, 0] = np.inf
-    no_terms = stack_array(dist_terms, (N_LANE_JOINTS, 0, 3))  # k >= 1: set-up code folds
-    no_record = stack_array(ref_tab, (N_RECORDED, 0, N_LANE_JOINTS))
+    no_terms = stack_array(dist_terms, (N_TWO_LINK, 0, 3))  # k >= 1: set-up code folds
+    no_record = stack_array(ref_tab, (N_RECORDED, 0, N_TWO_LINK))
     for lane in range(LANES):
         for c in range(N_PARAMS):
             rt_s[c, lane] = robot_true[g, c, lane]
             rn_s[c, lane] = robot_nom[g, c, lane]
-        for i in range(N_LANE_JOINTS):
+        for i in range(N_TWO_LINK):
             for c in range(min(P.shape[2], MAX_GAINS)):
                 P_s[i, c, lane] = P[g, i, c, lane]
             q0_s[i, lane] = q0[g, i, lane]
             dq0_s[i, lane] = dq0[g, i, lane]
         bound_s[lane] = bound[g, lane]
         for r in range(WORK_ROWS):
-            for i in range(N_LANE_JOINTS):
+            for i in range(N_TWO_LINK):
                 w_s[r, i, lane] = work[g, r, i, lane]
-        for i in range(N_LANE_JOINTS):
+        for i in range(N_TWO_LINK):
             for c in range(2):
                 aux_s[i, c, lane] = aux[g, i, c, lane]
             for c in range(STATE_WIDTH):
@@ -156,10 +158,10 @@ def advance_lanes(law, features, g, per_lane, shared):
     for k in range(k0, k1):
         j = k - k0
         for a in range(3):
-            for i in range(N_LANE_JOINTS):
+            for i in range(N_TWO_LINK):
                 ref_row[0, a, i] = ref_tab[j, a, i]
         for lane in range(n_lanes):
-            for i in range(N_LANE_JOINTS):
+            for i in range(N_TWO_LINK):
                 if shared_dist:
                     dist_rows[0, 0, i, lane] = dist_tab[j, 0, i]
                     dist_rows[0, 1, i, lane] = dist_tab[j, 1, i]
@@ -200,9 +202,9 @@ def advance_lanes(law, features, g, per_lane, shared):
 
     for lane in range(LANES):
         for r in range(WORK_ROWS):
-            for i in range(N_LANE_JOINTS):
+            for i in range(N_TWO_LINK):
                 work[g, r, i, lane] = w_s[r, i, lane]
-        for i in range(N_LANE_JOINTS):
+        for i in range(N_TWO_LINK):
             for c in range(2):
                 aux[g, i, c, lane] = aux_s[i, c, lane]
             for c in range(STATE_WIDTH):
@@ -217,7 +219,7 @@ def advance_lanes(law, features, g, per_lane, shared):
         if status_s[lane] != 0 and status[b0 + lane] == 0:
             status[b0 + lane] = status_s[lane]
             k_next[b0 + lane] = k_next_s[lane]
-            for i in range(N_LANE_JOINTS):
+            for i in range(N_TWO_LINK):
                 q_stop[b0 + lane, 0, i] = q_stop_s[0, i, lane]
                 q_stop[b0 + lane, 1, i] = q_stop_s[1, i, lane]
 
@@ -229,9 +231,9 @@ def _stop_lane(st, kn, lane, status_s, k_next_s, q_stop_s, w_s):
         if status_s[lane] == 0:
             status_s[lane] = st
             k_next_s[lane] = kn
-            for i in range(N_LANE_JOINTS):
+            for i in range(N_TWO_LINK):
                 q_stop_s[0, i, lane] = w_s[W_Q, i, lane]
                 q_stop_s[1, i, lane] = w_s[W_DQ, i, lane]
-        for i in range(N_LANE_JOINTS):
+        for i in range(N_TWO_LINK):
             w_s[W_Q, i, lane] = 0.0
             w_s[W_DQ, i, lane] = 0.0
