@@ -132,6 +132,34 @@ def stack_array(typingctx, like, shape):
     return array_type(like, shape), codegen
 
 
+@jitable
+def copy1(dst, src, like):
+    """``dst[:] = src`` over the shape of ``like``.
+
+    ``like`` is the stack array of the copy (:func:`stack_array`), given so that the loop
+    bounds are constants whichever way the copy goes.
+    """
+    for i in range(like.shape[0]):
+        dst[i] = src[i]
+
+
+@jitable
+def copy2(dst, src, like):
+    """``dst[:, :] = src`` over the shape of ``like``."""
+    for i in range(like.shape[0]):
+        for j in range(like.shape[1]):
+            dst[i, j] = src[i, j]
+
+
+@jitable
+def copy3(dst, src, like):
+    """``dst[:, :, :] = src`` over the shape of ``like``."""
+    for i in range(like.shape[0]):
+        for j in range(like.shape[1]):
+            for c in range(like.shape[2]):
+                dst[i, j, c] = src[i, j, c]
+
+
 # --------------------------------------------------------------------------- LLVM options
 
 

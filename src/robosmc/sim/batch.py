@@ -32,7 +32,9 @@ from numba import literally, njit, prange
 from robosmc._jit import (
     call_with_literals,
     compile_kernel,
-    jitable,
+    copy1,
+    copy2,
+    copy3,
     jitable_literal,
     kernel_codegen,
     stack_array,
@@ -87,30 +89,6 @@ def _fill_tables(ref_kind, ref_offset, ref_terms, dist_terms, dt, k0, k1, ref_ta
 _fill_tables_jit = compile_kernel(_fill_tables)
 
 
-@jitable
-def _copy1(dst, src, like):
-    """``dst[:] = src`` over the shape of ``like`` (the stack array: constant bounds)."""
-    for i in range(like.shape[0]):
-        dst[i] = src[i]
-
-
-@jitable
-def _copy2(dst, src, like):
-    """``dst[:, :] = src`` over the shape of ``like``."""
-    for i in range(like.shape[0]):
-        for j in range(like.shape[1]):
-            dst[i, j] = src[i, j]
-
-
-@jitable
-def _copy3(dst, src, like):
-    """``dst[:, :, :] = src`` over the shape of ``like``."""
-    for i in range(like.shape[0]):
-        for j in range(like.shape[1]):
-            for c in range(like.shape[2]):
-                dst[i, j, c] = src[i, j, c]
-
-
 @jitable_literal
 def _advance_scenario(law, features, b, per_scenario, shared):
     """``advance`` for scenario ``b`` of a batch, on stack copies of its state.
@@ -136,15 +114,15 @@ def _advance_scenario(law, features, b, per_scenario, shared):
     rng_s = stack_array(rng, (RNG_STATE_SIZE,))
     noise_s = stack_array(noise_std, (2,))
     limits_s = stack_array(tau_max, (N_TWO_LINK,))
-    _copy2(w_s, work[b], w_s)
-    _copy2(aux_s, aux[b], aux_s)
-    _copy3(z_s, z[b], z_s)
-    _copy2(acc_s, acc[b], acc_s)
+    copy2(w_s, work[b], w_s)
+    copy2(aux_s, aux[b], aux_s)
+    copy3(z_s, z[b], z_s)
+    copy2(acc_s, acc[b], acc_s)
     if features & F_NOISE:
-        _copy1(rng_s, rng[b], rng_s)
-        _copy1(noise_s, noise_std[b], noise_s)
+        copy1(rng_s, rng[b], rng_s)
+        copy1(noise_s, noise_std[b], noise_s)
     if features & F_LIMITS:
-        _copy1(limits_s, tau_max[b], limits_s)
+        copy1(limits_s, tau_max[b], limits_s)
     else:
         for i in range(N_TWO_LINK):
             limits_s[i] = np.inf
@@ -155,12 +133,12 @@ def _advance_scenario(law, features, b, per_scenario, shared):
         limits_s, alpha, bound[b], first_scored, k0, k1, ref_tab, dist_tab,
         record_every, rec[b], acc_s, w_s, aux_s, z_s,
     )  # fmt: skip
-    _copy2(work[b], w_s, w_s)
-    _copy2(aux[b], aux_s, aux_s)
-    _copy3(z[b], z_s, z_s)
-    _copy2(acc[b], acc_s, acc_s)
+    copy2(work[b], w_s, w_s)
+    copy2(aux[b], aux_s, aux_s)
+    copy3(z[b], z_s, z_s)
+    copy2(acc[b], acc_s, acc_s)
     if features & F_NOISE:
-        _copy1(rng[b], rng_s, rng_s)
+        copy1(rng[b], rng_s, rng_s)
     return status, k_next
 
 

@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from robosmc._jit import jitable_literal, stack_array
+from robosmc._jit import copy1, copy2, copy3, jitable_literal, stack_array
 from robosmc.control.laws import STATE_WIDTH
 from robosmc.disturbances import sinusoid_sum_into
 from robosmc.metrics import ACC_WIDTH
@@ -120,36 +120,27 @@ def advance_lanes(law, features, g, per_lane, shared):
         no_limits[i, 0] = np.inf
     no_terms = stack_array(dist_terms, (N_TWO_LINK, 0, 3))  # k >= 1: set-up code folds
     no_record = stack_array(ref_tab, (N_RECORDED, 0, N_TWO_LINK))
-    for lane in range(LANES):
-        for c in range(N_PARAMS):
-            rt_s[c, lane] = robot_true[g, c, lane]
-            rn_s[c, lane] = robot_nom[g, c, lane]
-        for i in range(N_TWO_LINK):
-            for c in range(min(P.shape[2], MAX_GAINS)):
+    copy2(rt_s, robot_true[g], rt_s)
+    copy2(rn_s, robot_nom[g], rn_s)
+    for i in range(N_TWO_LINK):  # a law's gains fill the first P.shape[2] columns
+        for c in range(min(P.shape[2], MAX_GAINS)):
+            for lane in range(LANES):
                 P_s[i, c, lane] = P[g, i, c, lane]
-            q0_s[i, lane] = q0[g, i, lane]
-            dq0_s[i, lane] = dq0[g, i, lane]
-        bound_s[lane] = bound[g, lane]
-        for r in range(WORK_ROWS):
-            for i in range(N_TWO_LINK):
-                w_s[r, i, lane] = work[g, r, i, lane]
-        for i in range(N_TWO_LINK):
-            for c in range(2):
-                aux_s[i, c, lane] = aux[g, i, c, lane]
-            for c in range(STATE_WIDTH):
-                z_s[0, i, c, lane] = z[g, 0, i, c, lane]
-                z_s[1, i, c, lane] = z[g, 1, i, c, lane]
-            for c in range(ACC_WIDTH):
-                acc_s[i, c, lane] = acc[g, i, c, lane]
-            if features & F_LIMITS:
-                limits_s[i, lane] = tau_max[g, i, lane]
-        if features & F_NOISE:
-            for c in range(RNG_STATE_SIZE):
-                rng_s[c, lane] = rng[g, c, lane]
-            noise_s[0, lane] = noise_std[g, 0, lane]
-            noise_s[1, lane] = noise_std[g, 1, lane]
-        if features & F_FILTER:
-            alpha_s[lane] = filter_alpha[g, lane]
+    copy2(q0_s, q0[g], q0_s)
+    copy2(dq0_s, dq0[g], dq0_s)
+    copy1(bound_s, bound[g], bound_s)
+    copy3(w_s, work[g], w_s)
+    copy3(aux_s, aux[g], aux_s)
+    copy3(z_s[0], z[g, 0], z_s[0])
+    copy3(z_s[1], z[g, 1], z_s[1])
+    copy3(acc_s, acc[g], acc_s)
+    if features & F_LIMITS:
+        copy2(limits_s, tau_max[g], limits_s)
+    if features & F_NOISE:
+        copy2(rng_s, rng[g], rng_s)
+        copy2(noise_s, noise_std[g], noise_s)
+    if features & F_FILTER:
+        copy1(alpha_s, filter_alpha[g], alpha_s)
     for lane in range(n_lanes):
         status_s[lane] = status[b0 + lane]
         k_next_s[lane] = k_next[b0 + lane]
@@ -161,11 +152,11 @@ def advance_lanes(law, features, g, per_lane, shared):
             for i in range(N_TWO_LINK):
                 ref_row[0, a, i] = ref_tab[j, a, i]
         for lane in range(n_lanes):
-            for i in range(N_TWO_LINK):
-                if shared_dist:
+            if shared_dist:
+                for i in range(N_TWO_LINK):
                     dist_rows[0, 0, i, lane] = dist_tab[j, 0, i]
                     dist_rows[0, 1, i, lane] = dist_tab[j, 1, i]
-            if not shared_dist:
+            else:
                 terms = dist_terms[b0 + lane]
                 sinusoid_sum_into(terms, (k + 0.5) * dt, dist_rows[0, 0, :, lane])
                 sinusoid_sum_into(terms, (k + 1) * dt, dist_rows[0, 1, :, lane])
@@ -200,21 +191,13 @@ def advance_lanes(law, features, g, per_lane, shared):
             )  # fmt: skip
             _stop_lane(st, kn, lane, status_s, k_next_s, q_stop_s, w_s)
 
-    for lane in range(LANES):
-        for r in range(WORK_ROWS):
-            for i in range(N_TWO_LINK):
-                work[g, r, i, lane] = w_s[r, i, lane]
-        for i in range(N_TWO_LINK):
-            for c in range(2):
-                aux[g, i, c, lane] = aux_s[i, c, lane]
-            for c in range(STATE_WIDTH):
-                z[g, 0, i, c, lane] = z_s[0, i, c, lane]
-                z[g, 1, i, c, lane] = z_s[1, i, c, lane]
-            for c in range(ACC_WIDTH):
-                acc[g, i, c, lane] = acc_s[i, c, lane]
-        if features & F_NOISE:
-            for c in range(RNG_STATE_SIZE):
-                rng[g, c, lane] = rng_s[c, lane]
+    copy3(work[g], w_s, w_s)
+    copy3(aux[g], aux_s, aux_s)
+    copy3(z[g, 0], z_s[0], z_s[0])
+    copy3(z[g, 1], z_s[1], z_s[1])
+    copy3(acc[g], acc_s, acc_s)
+    if features & F_NOISE:
+        copy2(rng[g], rng_s, rng_s)
     for lane in range(n_lanes):
         if status_s[lane] != 0 and status[b0 + lane] == 0:
             status[b0 + lane] = status_s[lane]
