@@ -10,6 +10,7 @@ Manipulator* exactly (as fixed by SPEC.md) and fast.
 """
 
 from robosmc import metrics
+from robosmc._version import package_version
 from robosmc.config import Scenario, load_scenario, with_overrides
 from robosmc.errors import ConfigError, RobosmcError, SimulationDiverged
 from robosmc.experiments.paper import paper_scenario
@@ -18,7 +19,7 @@ from robosmc.sim.batch import BatchResult, simulate_batch
 from robosmc.sim.result import SimResult
 from robosmc.sim.simulate import simulate
 
-__version__ = "0.1.0"
+__version__ = package_version()
 
 __all__ = [
     "BatchResult",
