@@ -12,42 +12,119 @@ Every law is a pair of pure kernels on the tracking error, robot-free (DESIGN.md
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 from robosmc._jit import jitable_literal
 from robosmc.control.ctc import CTCGains, ctc_init, ctc_step
 from robosmc.control.gains import Gains
 from robosmc.control.ntsmc import NTSMCGains, ntsmc_init, ntsmc_step
 from robosmc.control.smc import SMCGains, smc_init, smc_step
-from robosmc.control.stismc import STISMCGains, stismc_init, stismc_step
+from robosmc.control.stismc import Z_DE0, STISMCGains, stismc_init, stismc_step
 
 LAW_CTC, LAW_SMC, LAW_NTSMC, LAW_STISMC = 0, 1, 2, 3
-STATE_WIDTH = 3
 AUX_S, AUX_D_HAT = 0, 1
 
-LAWS: dict[str, tuple[int, type[Gains], str]] = {
-    "ctc": (LAW_CTC, CTCGains, "computed torque control"),
-    "smc": (LAW_SMC, SMCGains, "boundary-layer sliding mode control"),
-    "ntsmc": (LAW_NTSMC, NTSMCGains, "nonsingular terminal sliding mode control"),
-    "stismc": (LAW_STISMC, STISMCGains, "super-twisting integral sliding mode control (proposed)"),
-}
+
+@dataclass(frozen=True)
+class Law:
+    """Everything the package knows about one control law, in one place (model.md §3).
+
+    Attributes
+    ----------
+    name : str
+        The name in scenario files and on the command line, e.g. ``"stismc"``.
+    label : str
+        The short name in tables and figures, e.g. ``"ST-ISMC"``.
+    description : str
+        What the law is, in words.
+    id : int
+        The kernel id :func:`law_init` and :func:`law_step` dispatch on.
+    gains_class : type of Gains
+        Its gain dataclass; the defaults are the paper's gains.
+    has_sliding_variable : bool
+        Whether it records a sliding variable ``s``.
+    has_estimate : bool
+        Whether it records a disturbance estimate ``d_hat``.
+    state_width : int
+        Columns of the per-joint state ``z`` it uses (0 for a static law).
+    proposed : bool
+        Whether it is the paper's proposed law.
+    """
+
+    name: str
+    label: str
+    description: str
+    id: int
+    gains_class: type[Gains]
+    has_sliding_variable: bool
+    has_estimate: bool
+    state_width: int
+    proposed: bool = False
+
+    @property
+    def display_label(self) -> str:
+        """The label of the figures' legends, e.g. ``"ST-ISMC (proposed)"``."""
+        return f"{self.label} (proposed)" if self.proposed else self.label
+
+
+LAW_RECORDS: tuple[Law, ...] = (
+    Law("ctc", "CTC", "computed torque control", LAW_CTC, CTCGains, False, False, 0),
+    Law("smc", "SMC", "boundary-layer sliding mode control", LAW_SMC, SMCGains, True, False, 0),
+    Law(
+        "ntsmc",
+        "NTSMC",
+        "nonsingular terminal sliding mode control",
+        LAW_NTSMC,
+        NTSMCGains,
+        True,
+        False,
+        0,
+    ),
+    Law(
+        "stismc",
+        "ST-ISMC",
+        "super-twisting integral sliding mode control (proposed)",
+        LAW_STISMC,
+        STISMCGains,
+        True,
+        True,
+        Z_DE0 + 1,
+        proposed=True,
+    ),
+)
+LAWS: dict[str, Law] = {law.name: law for law in LAW_RECORDS}
+
+# Views derived from the records (no second copy of any fact).
 LAW_NAMES: tuple[str, ...] = tuple(LAWS)
-# Which laws record a sliding variable s and a disturbance estimate d_hat.
-HAS_SLIDING_VARIABLE = {"ctc": False, "smc": True, "ntsmc": True, "stismc": True}
-HAS_ESTIMATE = {"ctc": False, "smc": False, "ntsmc": False, "stismc": True}
+PROPOSED_LAW: str = next(law.name for law in LAW_RECORDS if law.proposed)
+HAS_SLIDING_VARIABLE: dict[str, bool] = {n: law.has_sliding_variable for n, law in LAWS.items()}
+HAS_ESTIMATE: dict[str, bool] = {n: law.has_estimate for n, law in LAWS.items()}
+STATE_WIDTH: int = max(1, *(law.state_width for law in LAW_RECORDS))
+
+
+def law(name: str) -> Law:
+    """The record of the law called ``name`` (KeyError for an unknown name)."""
+    return LAWS[name]
 
 
 def law_id(name: str) -> int:
     """The kernel id of the law called ``name``."""
-    return LAWS[name][0]
+    return LAWS[name].id
 
 
 def gains_class(name: str) -> type[Gains]:
     """The gain dataclass of the law called ``name``."""
-    return LAWS[name][1]
+    return LAWS[name].gains_class
 
 
 def default_gains(name: str) -> Gains:
     """The paper's gains for ``name``."""
-    return LAWS[name][1]()
+    return LAWS[name].gains_class()
+
+
+def label_of(name: str) -> str:
+    """The short label of a law in tables (e.g. ``"ST-ISMC"``); an unknown name as is."""
+    return LAWS[name].label if name in LAWS else name
 
 
 @jitable_literal
