@@ -19,24 +19,88 @@ Every function takes time-first arrays ``(N + 1, n)`` and returns one value per 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
 from robosmc._jit import compile_kernel, jitable
 from robosmc.robots.base import Array
 
-TABLE_METRICS: tuple[str, ...] = (
-    "rms",
-    "l2",
-    "iae",
-    "itae",
-    "iae_sum",
-    "itae_sum",
-    "tau_rms",
-    "tau_max",
-    "chattering",
+
+@dataclass(frozen=True)
+class Metric:
+    """One performance measure of Table 2 (model.md §5), the one home of its unit and labels.
+
+    Attributes
+    ----------
+    name : str
+        Its key in results, files and study specs, e.g. ``"iae_sum"``.
+    unit : str
+        Its unit, e.g. ``"rad s"``.
+    description : str
+        What it is, in words.
+    label : str
+        Its column label in tables, without the unit, e.g. ``"IAE (Σ)"``.
+    depends_on_dt : bool
+        Whether its value depends on the step (the chattering index): tables then name
+        the step beside the label.
+    in_table : bool
+        Whether every law has it (:data:`TABLE_METRICS`); the estimate error exists only
+        for a law that estimates d.
+    """
+
+    name: str
+    unit: str
+    description: str
+    label: str
+    depends_on_dt: bool = False
+    in_table: bool = True
+
+    def column_label(self, dt: float | None = None) -> str:
+        """The column header with the unit, e.g. ``"IAE ∫ [rad s]"``.
+
+        ``dt`` [s] is named for a metric that depends on it.
+
+        Examples
+        --------
+        >>> METRICS["chattering"].column_label(1e-4)
+        'TV(τ) at dt = 0.0001 s [N m]'
+        """
+        at = f" at dt = {dt:g} s" if self.depends_on_dt and dt is not None else ""
+        return f"{self.label}{at} [{self.unit}]"
+
+
+# In the column order of the kernels' output (M_RMS ... M_D_HAT_ERROR_RMS).
+METRIC_RECORDS: tuple[Metric, ...] = (
+    Metric("rms", "rad", "root mean square of the tracking error", "RMS"),
+    Metric("l2", "rad", "Euclidean norm of the tracking error over the samples (no dt)", "L²"),
+    Metric("iae", "rad s", "integral of |e| dt (trapezoid)", "IAE ∫"),
+    Metric("itae", "rad s²", "integral of t |e| dt (trapezoid)", "ITAE ∫"),
+    Metric("iae_sum", "rad", "sum of |e_k| over the samples, no dt (the paper's)", "IAE (Σ)"),
+    Metric("itae_sum", "rad", "sum of k |e_k| over the samples, no dt (the paper's)", "ITAE (Σ)"),
+    Metric("tau_rms", "N m", "root mean square of the applied torque", "τ RMS"),
+    Metric("tau_max", "N m", "peak |τ|", "τ max"),
+    Metric(
+        "chattering",
+        "N m",
+        "total variation of the applied torque (the chattering index)",
+        "TV(τ)",
+        depends_on_dt=True,
+    ),
+    Metric(
+        "d_hat_error_rms",
+        "rad/s²",
+        "root mean square of d_hat - d after ESTIMATE_SETTLE_TIME",
+        "RMS(d̂ − d)",
+        in_table=False,
+    ),
 )
-ALL_METRICS: tuple[str, ...] = (*TABLE_METRICS, "d_hat_error_rms")
+METRICS: dict[str, Metric] = {m.name: m for m in METRIC_RECORDS}
+
+# Views derived from the records (no second copy of any fact).
+TABLE_METRICS: tuple[str, ...] = tuple(m.name for m in METRIC_RECORDS if m.in_table)
+ALL_METRICS: tuple[str, ...] = tuple(METRICS)
+UNITS: dict[str, str] = {m.name: m.unit for m in METRIC_RECORDS}
 (
     M_RMS,
     M_L2,
@@ -49,7 +113,7 @@ ALL_METRICS: tuple[str, ...] = (*TABLE_METRICS, "d_hat_error_rms")
     M_CHATTERING,
     M_D_HAT_ERROR_RMS,
 ) = range(10)
-N_METRICS = 10
+N_METRICS = len(ALL_METRICS)
 ESTIMATE_SETTLE_TIME = 1.0  # [s] d_hat - d is scored from this time on
 
 # Running sums per joint, updated sample by sample (so that batches need no traces).
