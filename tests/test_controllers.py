@@ -177,10 +177,66 @@ def test_every_law_has_paper_defaults():
             assert gains[key] == value
 
 
+# The paper's two-link arm written out from eq. 17 and Table 1 (l1 = 1 m, l2 = 0.85 m,
+# J1 = J2 = 5 kg m², g = 9.8 m/s²), independently of robosmc.robots, for the checks below.
+L1, L2, J1, J2, GRAV = 1.0, 0.85, 5.0, 5.0, 9.8
+M_TRUE, M_NOMINAL = (0.5, 1.5), (0.4, 1.2)  # (m1, m2) true and nominal, Table 1
+
+
+def eq17_mass_matrix(q, m1: float, m2: float) -> np.ndarray:
+    c2 = math.cos(q[1])
+    m12 = m2 * L2**2 + m2 * L1 * L2 * c2
+    return np.array(
+        [
+            [(m1 + m2) * L1**2 + m2 * L2**2 + 2 * m2 * L1 * L2 * c2 + J1, m12],
+            [m12, m2 * L2**2 + J2],
+        ]
+    )
+
+
+def eq17_bias(q, dq, m1: float, m2: float) -> np.ndarray:
+    """C(q, dq) dq + G(q) of the physically consistent model."""
+    h = m2 * L1 * L2 * math.sin(q[1])
+    c12 = math.cos(q[0] + q[1])
+    coriolis = np.array([-h * (2 * dq[0] * dq[1] + dq[1] ** 2), h * dq[0] ** 2])
+    gravity = GRAV * np.array([(m1 + m2) * L1 * math.cos(q[0]) + m2 * L2 * c12, m2 * L2 * c12])
+    return coriolis + gravity
+
+
+def eq18_external_torque(t: float) -> np.ndarray:
+    fast = 0.5 * math.sin(200 * math.pi * t)
+    return np.array([2 * math.sin(t) + fast, math.cos(2 * t) + fast])
+
+
+SAMPLES = (0, 57, 200)
+
+
 def test_estimate_in_torque_units_is_nominal_mass_matrix_times_d_hat():
+    """tau_d_hat = M0(q) d_hat (SPEC §3), M0 the eq. 17 matrix with Table 1's m̂1, m̂2."""
     res = robosmc.simulate(robosmc.paper_scenario("stismc").replace(**{"sim.t_final": 0.02}))
-    _, nominal = robosmc.sim.simulate.build_robots(res.scenario)
     tau_hat = res.tau_d_hat
-    for k in (0, 57, 200):
-        np.testing.assert_allclose(tau_hat[k], nominal.mass_matrix(res.q[k]) @ res.d_hat[k])
+    assert np.max(np.abs(res.d_hat[SAMPLES[-1]])) > 1e-3  # a non-trivial estimate
+    for k in SAMPLES:
+        expected = eq17_mass_matrix(res.q[k], *M_NOMINAL) @ res.d_hat[k]
+        np.testing.assert_allclose(tau_hat[k], expected, rtol=1e-13, atol=1e-15)
     assert robosmc.simulate(res.scenario.replace(**{"controller.name": "ctc"})).tau_d_hat is None
+
+
+@pytest.mark.parametrize("name", LAW_NAMES)
+def test_recorded_disturbance_is_the_true_plants_acceleration_minus_the_command(name):
+    """d = ddq - ddq_ref - w with ddq from the true eq. 17 plant at t_k, the applied torque
+    and the eq. 18 disturbance; and tau = M0 (ddq_ref + w) + C0 dq + G0 (SPEC §3)."""
+    res = robosmc.simulate(robosmc.paper_scenario(name).replace(**{"sim.t_final": 0.02}))
+    for k in SAMPLES:
+        q, dq = res.q[k], res.dq[k]
+        ddq = np.linalg.solve(
+            eq17_mass_matrix(q, *M_TRUE),
+            res.tau[k] + eq18_external_torque(res.t[k]) - eq17_bias(q, dq, *M_TRUE),
+        )
+        np.testing.assert_allclose(
+            res.d[k], ddq - res.ddq_ref[k] - res.w[k], rtol=1e-10, atol=1e-10
+        )
+        tau = eq17_mass_matrix(q, *M_NOMINAL) @ (res.ddq_ref[k] + res.w[k]) + eq17_bias(
+            q, dq, *M_NOMINAL
+        )
+        np.testing.assert_allclose(res.tau[k], tau, rtol=1e-12, atol=1e-12)

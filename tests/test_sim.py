@@ -80,7 +80,8 @@ def test_time_grid_and_first_control_at_zero():
     # The torque at t = 0 is the CTC law at the initial state.
     q_ref, dq_ref, ddq_ref = robosmc.references.paper_reference()(0.0)
     q0 = np.array(sc.initial.q0)
-    w = -25.0 * (q0 - q_ref) - 10.0 * (0.0 - dq_ref)
+    gains = sc.controller.gains
+    w = -np.asarray(gains.kp) * (q0 - q_ref) - np.asarray(gains.kv) * (0.0 - dq_ref)
     _, nominal = robosmc.sim.simulate.build_robots(sc)
     np.testing.assert_allclose(res.tau[0], nominal.inverse_dynamics(q0, np.zeros(2), ddq_ref + w))
     np.testing.assert_array_equal(res.q[0], q0)
@@ -101,19 +102,37 @@ def test_torque_limit_and_filter():
     assert np.max(np.abs(res.tau[:, 0])) == 20.0
     free = robosmc.simulate(short("ctc", 0.05))
     filt = robosmc.simulate(short("ctc", 0.05, **{"sim.tau_filter_tc": 0.01}))
-    alpha = math.exp(-1e-4 / 0.01)
+    alpha = math.exp(-filt.dt / 0.01)  # the exact discretisation of a first-order lag
     np.testing.assert_allclose(filt.tau[0], (1 - alpha) * free.tau[0], rtol=1e-12)
     assert np.max(np.abs(filt.tau)) < np.max(np.abs(free.tau))
 
 
+def sampled_pd_loop(kp: float, kv: float, h: float) -> np.ndarray:
+    """The error dynamics ë = w, w = -kp e - kv ė held over h (zero-order hold): the map of
+    [e, ė] from one sample to the next (SPEC §3-4)."""
+    plant = np.array([[1.0, h], [0.0, 1.0]])
+    hold = np.array([[h * h / 2.0], [h]])
+    return plant - hold @ np.array([[kp, kv]])
+
+
 def test_divergence_names_controller_time_and_state():
-    sc = short("ctc", 0.5, **{"controller.kp": 1e9, "controller.kv": 0.0, "sim.dt": 1e-3})
+    """CTC with kv = 0 and kp h² = 16: the sampled loop has spectral radius 3, and still
+    over 2 with the nominal model's masses 20 % low (an effective gain 0.8 kp), so the state
+    passes its bound within a few dozen samples."""
+    h, kp = 1e-3, 16.0 / 1e-3**2
+    sc = short("ctc", 0.5, **{"controller.kp": kp, "controller.kv": 0.0, "sim.dt": h})
+    growth = min(
+        max(abs(np.linalg.eigvals(sampled_pd_loop(gain * kp, 0.0, h)))) for gain in (0.8, 1.0)
+    )
+    assert growth > 2.0
+    e0 = np.max(np.abs(np.array(sc.initial.q0) - robosmc.references.paper_reference()(0.0)[0]))
+    samples = math.ceil(math.log(sc.sim.state_bound / e0) / math.log(growth))
     with pytest.raises(SimulationDiverged) as info:
         robosmc.simulate(sc)
     msg = str(info.value)
     assert msg.startswith("ctc: simulation diverged at t = ")
     assert "q = [" in msg and "dq = [" in msg
-    assert 0.0 < info.value.t < 0.5
+    assert 0.0 < info.value.t <= 2 * samples * h
 
 
 def test_result_is_immutable():
