@@ -70,6 +70,80 @@ def test_noise_generator_seeded_reproducible_and_normal():
     assert 0.0 < u.min() and u.max() < 1.0 and abs(u.mean() - 0.5) < 0.01
 
 
+def mrg32k3a_textbook(seed: tuple[int, ...], n: int) -> list[float]:
+    """L'Ecuyer (1999), MRG32k3a, in plain Python integers: two order-3 recurrences
+    x_k = (1403580 x_{k-2} - 810728 x_{k-3}) mod 4294967087,
+    y_k = (527612 y_{k-1} - 1370589 y_{k-3}) mod 4294944443,
+    u_k = z_k · norm with z_k = (x_k - y_k) mod m1 (m1 for z_k = 0) and the paper's
+    norm = 2.328306549295727688e-10 ≈ 1 / (m1 + 1)."""
+    m1, m2 = 4294967087, 4294944443
+    x, y = list(seed[:3]), list(seed[3:])  # oldest first: x_{-3}, x_{-2}, x_{-1}
+    out = []
+    for _ in range(n):
+        x.append((1403580 * x[-2] - 810728 * x[-3]) % m1)
+        y.append((527612 * y[-1] - 1370589 * y[-3]) % m2)
+        z = (x[-1] - y[-1]) % m1
+        out.append((z if z > 0 else m1) * 2.328306549295727688e-10)
+    return out
+
+
+@pytest.mark.parametrize("seed", [(12345,) * 6, (1, 2, 3, 4294967086, 5, 4294944442)])
+def test_uniforms_are_mrg32k3a(seed):
+    """The generator's stream is MRG32k3a's, bit for bit, from Python and compiled."""
+    import numba
+
+    from robosmc.rng import uniform_next
+
+    n = 2000
+    expected = mrg32k3a_textbook(seed, n)
+    state = np.array(seed, dtype=np.int64)
+    got = [uniform_next(state) for _ in range(n)]
+    assert got == expected
+
+    @numba.njit
+    def compiled(state, n):
+        out = np.empty(n)
+        for i in range(n):
+            out[i] = uniform_next(state)
+        return out
+
+    np.testing.assert_array_equal(compiled(np.array(seed, dtype=np.int64), n), expected)
+
+
+def test_mrg32k3a_reference_outputs():
+    """L'Ecuyer's reference generator from the seed 12345 x 6 starts with the integers
+    z = 545508589, 1368065410, 1327943761, i.e. u = 0.12701112204657714, …"""
+    from robosmc.rng import uniform_next
+
+    z = [545508589, 1368065410, 1327943761]
+    state = np.full(6, 12345, dtype=np.int64)
+    got = [uniform_next(state) for _ in z]
+    assert got == mrg32k3a_textbook((12345,) * 6, 3)
+    np.testing.assert_allclose(got, np.array(z) / 4294967088, rtol=1e-15)
+    assert got[0] == pytest.approx(0.12701112204657714, rel=1e-15)
+
+
+def test_gaussian_pairs_are_box_muller_of_the_uniforms():
+    from robosmc.rng import gauss_pair, rng_state, uniform_next
+
+    a, b = rng_state(11), rng_state(11)
+    for _ in range(500):
+        u1, u2 = uniform_next(a), uniform_next(a)
+        r = math.sqrt(-2.0 * math.log(u1))
+        assert gauss_pair(b) == (r * math.cos(2 * math.pi * u2), r * math.sin(2 * math.pi * u2))
+    np.testing.assert_array_equal(a, b)
+
+
+def test_seeded_states_are_valid_mrg32k3a_seeds():
+    """Each component lies in [1, m) (L'Ecuyer's seed conditions), for many seeds."""
+    from robosmc.rng import rng_state
+
+    states = np.array([rng_state(seed) for seed in range(200)])
+    assert np.all(states[:, :3] >= 1) and np.all(states[:, :3] < 4294967087)
+    assert np.all(states[:, 3:] >= 1) and np.all(states[:, 3:] < 4294944443)
+    assert len({tuple(s) for s in states}) == 200
+
+
 def test_noise_enters_the_measurement_reproducibly():
     import robosmc
 
