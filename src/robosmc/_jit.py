@@ -7,19 +7,37 @@ into the kernel (the fast path). Nothing is written twice.
 
 Kernels follow one convention: inputs first, preallocated output arrays last, no allocation
 inside the per-step work, so that the compiled loop runs at near-C speed.
+
+Compiled kernels are cached on disk keyed on every source file of the package
+(:func:`package_stamp`, :func:`compile_kernel`), so that a cached kernel is never older
+than the code it compiles.
+
+numba internals relied on (``numba.core.caching`` of numba 0.68, pinned in
+``pyproject.toml``): ``FunctionCache`` and its ``_impl_class`` attribute,
+``CompileResultCacheImpl`` and its ``_locator`` attribute, the locator interface of
+``_CacheLocator`` (``ensure_cache_path``, ``get_cache_path``, ``get_source_stamp``,
+``get_disambiguator``), and the dispatcher's ``_cache`` attribute (what
+``Dispatcher.enable_caching`` sets). The LLVM options of :func:`kernel_codegen` rely on
+``llvmlite.binding.set_option``.
 """
 
 from __future__ import annotations
 
+import functools
+import hashlib
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from pathlib import Path
 from typing import Any, TypeVar
 
+import llvmlite
 import llvmlite.binding as llvm
 import llvmlite.ir as llvmir
+import numba
 import numpy as np
 from numba import njit, typeof, types
 from numba.core import cgutils
+from numba.core.caching import CompileResultCacheImpl, FunctionCache, _CacheLocator
 from numba.extending import intrinsic, overload, register_jitable
 from numba.np.arrayobj import make_array, populate_array
 
@@ -69,17 +87,116 @@ def jitable_literal(func: F) -> F:
     return func
 
 
-def compile_kernel(func: F) -> F:
-    """Compile ``func`` with numba (``nopython``, ``cache=True``, no runtime).
+# --------------------------------------------------------------------------- the cache
+
+_PACKAGE_ROOT = Path(__file__).resolve().parent
+
+
+@functools.cache
+def package_stamp() -> str:
+    """A sha256 of every source file of the installed ``robosmc`` package.
+
+    Hashes the sorted relative paths and the contents of every file under the package's
+    folder (``.py`` modules and the data shipped beside them), except ``__pycache__``
+    folders (bytecode, numba's cache files) and hidden files, together with the versions of
+    numba and llvmlite. Computed once per process, at the first kernel's definition: a file
+    edited while a process runs is seen by the next process.
+
+    Returns
+    -------
+    str
+        The hex digest.
+    """
+    digest = hashlib.sha256()
+    digest.update(f"numba {numba.__version__} llvmlite {llvmlite.__version__}".encode())
+    files = []
+    for path in _PACKAGE_ROOT.rglob("*"):
+        relative = path.relative_to(_PACKAGE_ROOT)
+        if "__pycache__" in relative.parts or any(p.startswith(".") for p in relative.parts):
+            continue
+        if path.is_file():
+            files.append((relative.as_posix(), path))
+    for name, path in sorted(files):
+        content = path.read_bytes()
+        digest.update(f"\0{name}\0{len(content)}\0".encode())
+        digest.update(content)
+    return digest.hexdigest()
+
+
+class _PackageStampLocator(_CacheLocator):
+    """numba's locator for a kernel, its source stamp widened to the whole package.
+
+    numba's own stamp is a hash of the one file that defines the compiled function; the
+    functions it compiles in from other modules are not in it. Here the stamp is the pair
+    (that hash, :func:`package_stamp`): the index of a kernel cached under another version
+    of any file of the package no longer matches, and the kernel is compiled again.
+    """
+
+    def __init__(self, inner: _CacheLocator) -> None:
+        self._inner = inner
+
+    def ensure_cache_path(self) -> None:
+        self._inner.ensure_cache_path()
+
+    def get_cache_path(self) -> str:
+        return self._inner.get_cache_path()
+
+    def get_source_stamp(self) -> tuple[Any, str]:
+        return (self._inner.get_source_stamp(), package_stamp())
+
+    def get_disambiguator(self) -> str:
+        return self._inner.get_disambiguator()
+
+
+class _PackageCacheImpl(CompileResultCacheImpl):
+    """numba's cache of compile results, with the locator of :class:`_PackageStampLocator`."""
+
+    def __init__(self, py_func: Callable) -> None:
+        super().__init__(py_func)
+        self._locator = _PackageStampLocator(self._locator)
+
+
+class PackageCache(FunctionCache):
+    """numba's on-disk cache of a kernel, invalidated by an edit to any file of the package.
+
+    Files, folders and index keys are numba's own (``cache=True``); only the source stamp
+    stored in the index differs (:class:`_PackageStampLocator`).
+    """
+
+    _impl_class = _PackageCacheImpl
+
+
+def compile_kernel(func: F, *, parallel: bool = False) -> F:
+    """Compile ``func`` with numba (``nopython``, ``nogil``, no runtime), cached on disk.
 
     Kernels take every buffer as an argument and allocate nothing, so they are compiled
     without numba's runtime (``_nrt=False``): no atomic reference counting of array views
     in the per-step loop, which otherwise costs a third of its time.
 
-    The returned dispatcher keeps the plain function as ``.py_func``: that is the readable
-    reference path, and tests hold the two together.
+    The cache (:class:`PackageCache`) is keyed, besides numba's own key (signature, target
+    CPU, the function's bytecode, numba's version), on :func:`package_stamp`: the kernels
+    compile in functions from across the package, and an edit to any of them compiles the
+    kernel again instead of running the version cached before.
+
+    Parameters
+    ----------
+    func : callable
+        The kernel, a plain Python function in numba's subset.
+    parallel : bool, optional
+        Compile with ``parallel=True`` (``numba.prange`` loops run on threads).
+
+    Returns
+    -------
+    numba dispatcher
+        The compiled kernel. It keeps the plain function as ``.py_func``: that is the
+        readable reference path, and tests hold the two together.
     """
-    return njit(cache=True, nogil=True, _nrt=False)(func)
+    options: dict[str, Any] = {"nogil": True, "_nrt": False}
+    if parallel:
+        options["parallel"] = True
+    dispatcher = njit(**options)(func)
+    dispatcher._cache = PackageCache(dispatcher.py_func)
+    return dispatcher
 
 
 # --------------------------------------------------------------------------- stack arrays
