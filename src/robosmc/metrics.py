@@ -1,4 +1,4 @@
-"""Performance measures of Table 2 (SPEC §5), per joint, over all N + 1 samples.
+"""Performance measures of Table 2 (docs/model.md §5), per joint, over all N + 1 samples.
 
 =============  =====================================================================
 ``rms``        ``sqrt(mean(e_i²))``
@@ -29,7 +29,7 @@ from robosmc.robots.base import Array
 
 @dataclass(frozen=True)
 class Metric:
-    """One performance measure of Table 2 (model.md §5), the one home of its unit and labels.
+    """One performance measure of Table 2 (docs/model.md §5), the one home of its unit and labels.
 
     Attributes
     ----------
@@ -172,7 +172,7 @@ def metrics_update(acc, k, e, tau, est_err, scored):
 
 @jitable
 def metrics_finalize(acc, dt, out):
-    """The metrics of SPEC §5 from the running sums, into ``out`` (n, N_METRICS).
+    """The metrics of docs/model.md §5 from the running sums, into ``out`` (n, N_METRICS).
 
     Notes
     -----

@@ -27,7 +27,7 @@ AUX_S, AUX_D_HAT = 0, 1
 
 @dataclass(frozen=True)
 class Law:
-    """Everything the package knows about one control law, in one place (model.md §3).
+    """Everything the package knows about one control law, in one place (docs/model.md §3).
 
     Attributes
     ----------

@@ -1,4 +1,4 @@
-"""The paper's experiment (SPEC §6): its scenario, and the four-law, two-start grid."""
+"""The paper's experiment (docs/model.md §6): its scenario, and the four-law, two-start grid."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from robosmc.config import Scenario, load_scenario, with_overrides
 from robosmc.control.laws import LAW_NAMES
 
 FIGURE_START = (1.0, 1.5)  # q(0) of the paper's figures
-TABLE_START = (0.2, 2.0)  # q(0) of Table 2's caption (on the trajectory, SPEC §2)
+TABLE_START = (0.2, 2.0)  # q(0) of Table 2's caption (on the trajectory, docs/model.md §2)
 PAPER_STARTS = (FIGURE_START, TABLE_START)
 PAPER_CONTROLLERS = LAW_NAMES
 
@@ -28,7 +28,7 @@ def paper_scenario(
     Parameters
     ----------
     controller : {"ctc", "smc", "ntsmc", "stismc"}
-        The law; its gains are the paper's (SPEC §3).
+        The law; its gains are the paper's (docs/model.md §3).
     q0 : (float, float)
         Initial joint positions [rad]; dq(0) = 0.
     model : {"physical", "paper_literal"}
