@@ -18,11 +18,8 @@ Writes into the output folder (atomically: on failure nothing is written):
 
 from __future__ import annotations
 
-import csv
-import io
 import json
 import math
-import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -30,60 +27,52 @@ from typing import Any
 import numpy as np
 
 from robosmc._io import atomic_output_dir
+from robosmc._version import package_version
 from robosmc.config import dump_toml, load_run_file, with_controller
-from robosmc.metrics import TABLE_METRICS, summary
+from robosmc.metrics import ALL_METRICS, ESTIMATE_SETTLE_TIME, UNITS, summary
+from robosmc.progress import Progress
 from robosmc.sim.simulate import simulate
+from robosmc.tables import Column, Table
 
-UNITS = {
-    "rms": "rad",
-    "l2": "rad",
-    "iae": "rad s",
-    "itae": "rad s²",
-    "iae_sum": "rad",
-    "itae_sum": "rad",
-    "tau_rms": "N m",
-    "tau_max": "N m",
-    "chattering": "N m",
-    "d_hat_error_rms": "rad/s²",
-}
+__all__ = ["UNITS", "run_scenario_file"]
 
-
-def _num(x: float | None) -> str:
-    return "" if x is None else repr(x)
-
-
-def _short(x: float | None) -> str:
-    return "n/a" if x is None else f"{x:.5g}"
+DIGITS = 5  # significant digits of the report's and the terminal's numbers
 
 
 def _columns(metrics: dict[str, list[float | None]]) -> list[str]:
-    return [k for k in (*TABLE_METRICS, "d_hat_error_rms") if k in metrics]
+    return [k for k in ALL_METRICS if k in metrics]
 
 
-def _csv_text(per_law: dict[str, dict[str, list[float | None]]]) -> str:
-    cols = [
-        k for k in (*TABLE_METRICS, "d_hat_error_rms") if any(k in m for m in per_law.values())
+def _joint_columns(n: int) -> list[Column]:
+    return [Column(f"joint {j + 1}", digits=DIGITS, align="right") for j in range(n)]
+
+
+def metrics_table(per_law: dict[str, dict[str, list[float | None]]]) -> Table:
+    """``metrics.csv``: one row per law and joint, a column per metric any law has."""
+    cols = [k for k in ALL_METRICS if any(k in m for m in per_law.values())]
+    rows = [
+        [law, j + 1, *(metrics[k][j] if k in metrics else None for k in cols)]
+        for law, metrics in per_law.items()
+        for j in range(len(metrics["rms"]))
     ]
-    buf = io.StringIO()
-    writer = csv.writer(buf, lineterminator="\n")
-    writer.writerow(["controller", "joint", *cols])
-    for law, metrics in per_law.items():
-        for j in range(len(metrics["rms"])):
-            writer.writerow(
-                [law, j + 1, *(_num(metrics[k][j]) if k in metrics else "" for k in cols)]
-            )
-    return buf.getvalue()
+    return Table.build(["controller", "joint", *cols], rows)
 
 
-def _terminal_table(name: str, controller: str, metrics: dict[str, list[float | None]]) -> str:
-    cols = _columns(metrics)
-    head = f"{'metric':<16} {'unit':<7}" + "".join(
-        f" {'joint ' + str(j + 1):>12}" for j in range(len(metrics["rms"]))
-    )
-    lines = [f"{name} ({controller})", head, "-" * len(head)]
-    for k in cols:
-        lines.append(f"{k:<16} {UNITS[k]:<7}" + "".join(f" {_short(v):>12}" for v in metrics[k]))
-    return "\n".join(lines) + "\n"
+def _by_metric(metrics: dict[str, list[float | None]]) -> Table:
+    """One law's metrics: a row per metric with its unit, a column per joint."""
+    n = len(metrics["rms"])
+    rows = [[k, UNITS[k], *metrics[k]] for k in _columns(metrics)]
+    return Table.build([Column("metric"), Column("unit"), *_joint_columns(n)], rows)
+
+
+def _by_law(metrics: dict[str, dict], key: str) -> Table | None:
+    """One metric of every law that has it: a row per law, a column per joint."""
+    present = [law for law in metrics if key in metrics[law]]
+    if not present:
+        return None
+    n = len(metrics[present[0]]["rms"])
+    rows = [[law, *metrics[law][key]] for law in present]
+    return Table.build([Column("law"), *_joint_columns(n)], rows)
 
 
 def _robot_text(scenario) -> str:
@@ -97,13 +86,14 @@ def _robot_text(scenario) -> str:
         "random": f"seeded factors in [{r.perturbation_low:g}, {r.perturbation_high:g}]",
         "same": "no uncertainty",
     }[r.nominal]
-    return f"robot `{source}` ({r.n} joints{locked}) through Pinocchio, nominal model: {nominal}"
+    return (
+        f"robot `{source}` ({r.n} joints{locked}) through Pinocchio, "
+        f"nominal model: {nominal}"
+    )
 
 
 def _report(scenario, metrics: dict[str, list[float | None]], figures: list[str]) -> str:
     sim = scenario.sim
-    cols = _columns(metrics)
-    n = len(metrics["rms"])
     md = [
         f"# robosmc run — {scenario.name}",
         "",
@@ -113,13 +103,9 @@ def _report(scenario, metrics: dict[str, list[float | None]], figures: list[str]
         "The complete scenario is in `scenario.toml` (`robosmc run scenario.toml` repeats "
         "this run); the numbers are in `metrics.json` and `metrics.csv`.",
         "",
-        "| metric | unit | " + " | ".join(f"joint {j + 1}" for j in range(n)) + " |",
-        "|---|---|" + "---|" * n,
+        _by_metric(metrics).to_markdown(),
     ]
-    for k in cols:
-        md.append(f"| {k} | {UNITS[k]} | " + " | ".join(_short(v) for v in metrics[k]) + " |")
     md += [
-        "",
         "iae_sum / itae_sum are sums over samples without dt (the paper's convention); "
         f"chattering is the total variation of τ at dt = {sim.dt:g} s.",
         "",
@@ -133,7 +119,6 @@ def _compare_report(
     scenario, laws: dict[str, Any], metrics: dict[str, dict], seconds: dict, figures: list[str]
 ) -> str:
     sim = scenario.sim
-    n = len(next(iter(metrics.values()))["rms"])
     md = [
         f"# robosmc run — {scenario.name}: {len(laws)} laws",
         "",
@@ -148,23 +133,14 @@ def _compare_report(
     for law, gains in laws.items():
         md.append(f"- `{law}`: " + ", ".join(f"{k} = {v}" for k, v in gains.as_dict().items()))
     md += ["", "## Metrics per joint", ""]
-    for key in (*TABLE_METRICS, "d_hat_error_rms"):
-        present = [law for law in metrics if key in metrics[law]]
-        if not present:
-            continue
-        md += [
-            f"**{key}** [{UNITS[key]}]",
-            "",
-            "| law | " + " | ".join(f"joint {j + 1}" for j in range(n)) + " |",
-            "|---|" + "---|" * n,
-        ]
-        for law in present:
-            md.append(f"| {law} | " + " | ".join(_short(v) for v in metrics[law][key]) + " |")
-        md.append("")
+    for key in ALL_METRICS:
+        table = _by_law(metrics, key)
+        if table is not None:
+            md += [f"**{key}** [{UNITS[key]}]", "", table.to_markdown()]
     md += [
         "iae_sum / itae_sum are sums over samples without dt (the paper's convention); "
         f"chattering is the total variation of τ at dt = {sim.dt:g} s; d_hat_error_rms is the "
-        "RMS of d̂ − d after 1 s.",
+        f"RMS of d̂ − d after {ESTIMATE_SETTLE_TIME:g} s.",
         "",
         "Wall time per run: " + ", ".join(f"{k} {v:.2f} s" for k, v in seconds.items()) + ".",
         "",
@@ -196,8 +172,8 @@ def run_scenario_file(
         Output folder; created if needed. Files of the same name are replaced, all at
         once at the end.
     progress : bool
-        A line on stderr when each run starts and at the end. The metrics table goes to
-        stdout either way.
+        A line on stderr when each run starts and at the end (and a bar on a terminal).
+        The metrics table goes to stdout either way.
 
     Returns
     -------
@@ -218,22 +194,21 @@ def run_scenario_file(
     laws = run_file.compare or {scenario.controller.name: scenario.controller.gains}
     sim = scenario.sim
     results, seconds = {}, {}
-    for law, gains in laws.items():
-        sc = with_controller(scenario, law, gains)
-        if progress:
-            print(
-                f"robosmc run: {scenario.name} — {law}, T = {sim.t_final:g} s, dt = {sim.dt:g} s",
-                file=sys.stderr,
-                flush=True,
+    with Progress("robosmc run", len(laws), enabled=progress) as log:
+        for law, gains in laws.items():
+            sc = with_controller(scenario, law, gains)
+            log.say(
+                f"robosmc run: {scenario.name} — {law}, T = {sim.t_final:g} s, dt = {sim.dt:g} s"
             )
-        tic = time.perf_counter()
-        results[law] = simulate(sc)
-        seconds[law] = time.perf_counter() - tic
+            tic = time.perf_counter()
+            results[law] = simulate(sc)
+            seconds[law] = time.perf_counter() - tic
+            log.advance(note=f"{law}: {seconds[law]:.2f} s")
     per_law = {law: _plain_metrics(r) for law, r in results.items()}
     single = run_file.compare is None
     metrics = per_law[scenario.controller.name] if single else per_law
+    version = package_version()
 
-    from robosmc import __version__
     from robosmc.plots import plot_run, save_figure
 
     scenario_dict = scenario.to_dict()
@@ -251,7 +226,7 @@ def run_scenario_file(
         if single:
             data = {
                 "package": "robosmc",
-                "version": __version__,
+                "version": version,
                 "command": "robosmc run",
                 "controller": scenario.controller.name,
                 "n_samples": n_samples,
@@ -267,7 +242,7 @@ def run_scenario_file(
         else:
             data = {
                 "package": "robosmc",
-                "version": __version__,
+                "version": version,
                 "command": "robosmc run",
                 "controllers": list(laws),
                 "n_samples": n_samples,
@@ -278,16 +253,16 @@ def run_scenario_file(
             }
             report = _compare_report(scenario, laws, per_law, seconds, figure_files)
         (stage / "metrics.json").write_text(json.dumps(data, indent=1) + "\n", encoding="utf-8")
-        (stage / "metrics.csv").write_text(_csv_text(per_law), encoding="utf-8")
+        (stage / "metrics.csv").write_text(metrics_table(per_law).to_csv(), encoding="utf-8")
         (stage / "scenario.toml").write_text(dump_toml(scenario_dict), encoding="utf-8")
         (stage / "report.md").write_text(report, encoding="utf-8")
         written = ["metrics.json", "metrics.csv", "scenario.toml", "report.md", *figure_files]
     out = Path(out)
-    if progress:
-        total = sum(seconds.values())
-        print(f"done in {total:.2f} s; wrote {out}", file=sys.stderr, flush=True)
+    Progress("robosmc run", enabled=progress).say(
+        f"done in {sum(seconds.values()):.2f} s; wrote {out}"
+    )
     for law, m in per_law.items():
-        print(_terminal_table(scenario.name, law, m), end="", flush=True)
+        print(_by_metric(m).to_text(f"{scenario.name} ({law})"), end="", flush=True)
     return {
         "scenario": scenario,
         "metrics": metrics,
