@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import os
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -110,12 +111,12 @@ def package_stamp() -> str:
     digest = hashlib.sha256()
     digest.update(f"numba {numba.__version__} llvmlite {llvmlite.__version__}".encode())
     files = []
-    for path in _PACKAGE_ROOT.rglob("*"):
-        relative = path.relative_to(_PACKAGE_ROOT)
-        if "__pycache__" in relative.parts or any(p.startswith(".") for p in relative.parts):
-            continue
-        if path.is_file():
-            files.append((relative.as_posix(), path))
+    for folder, subfolders, names in os.walk(_PACKAGE_ROOT):
+        subfolders[:] = [d for d in subfolders if d != "__pycache__" and not d.startswith(".")]
+        for name in names:
+            path = Path(folder, name)
+            if not name.startswith(".") and path.is_file():
+                files.append((path.relative_to(_PACKAGE_ROOT).as_posix(), path))
     for name, path in sorted(files):
         content = path.read_bytes()
         digest.update(f"\0{name}\0{len(content)}\0".encode())
