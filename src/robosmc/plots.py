@@ -27,7 +27,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from robosmc import metrics
-from robosmc.metrics import ESTIMATE_SETTLE_TIME
+from robosmc.control.laws import LAWS
+from robosmc.metrics import ESTIMATE_SETTLE_TIME, UNITS
 from robosmc.robots.base import Array
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -42,12 +43,9 @@ CONTROLLER_COLORS: dict[str, str] = {
     "ntsmc": "#2ca02c",  # green
     "stismc": "#d62728",  # red: the proposed law
 }
-CONTROLLER_LABELS: dict[str, str] = {
-    "ctc": "CTC",
-    "smc": "SMC",
-    "ntsmc": "NTSMC",
-    "stismc": "ST-ISMC (proposed)",
-}
+CONTROLLER_LABELS: dict[str, str] = {name: law.display_label for name, law in LAWS.items()}
+# Axis units, from the metric records: positions and errors, torques, accelerations (d).
+Q_UNIT, TAU_UNIT, D_UNIT = UNITS["rms"], UNITS["tau_rms"], UNITS["d_hat_error_rms"]
 REFERENCE_COLOR = "black"
 TRUTH_COLOR = "0.35"
 MAX_POINTS = 4000  # points per decimated line (2000 min/max windows)
@@ -309,7 +307,7 @@ def _panel_torque(ax: Axes, results, j: int, t0: float, t1: float, every: bool) 
             color=color_of(r.controller),
             label=(
                 f"{label_of(r.controller)}  (max|τ{j + 1}| = {np.max(np.abs(r.tau[:, j])):.3g}"
-                f" N m, RMS {_rms(r.tau[:, j]):.3g} N m, TV {tv:.3g} N m)"
+                f" {TAU_UNIT}, RMS {_rms(r.tau[:, j]):.3g} {TAU_UNIT}, TV {tv:.3g} {TAU_UNIT})"
             ),
         )
     ax.set_xlim(t0, t1)
@@ -322,7 +320,7 @@ def _panel_estimate(ax: Axes, r: SimResult, j: int, t0: float, t1: float, every:
     settled = r.t >= ESTIMATE_SETTLE_TIME
     err = (
         f" (RMS d̂−d after {ESTIMATE_SETTLE_TIME:g} s = "
-        f"{_rms(r.d_hat[settled, j] - r.d[settled, j]):.3g} rad/s²)"
+        f"{_rms(r.d_hat[settled, j] - r.d[settled, j]):.3g} {D_UNIT})"
         if np.any(settled)
         else ""
     )
@@ -405,9 +403,9 @@ def tracking_figure(
     for row, j in enumerate(joints):
         a, b = axes[row]
         _panel_position(a, results, j - 1, 0.0, t_final, every=False)
-        _style(a, f"q{j} [rad]", f"(a) joint {j}, 0–{t_final:g} s")
+        _style(a, f"q{j} [{Q_UNIT}]", f"(a) joint {j}, 0–{t_final:g} s")
         _panel_position(b, results, j - 1, 0.0, t_zoom, every=False)
-        _style(b, f"q{j} [rad]", f"(b) zoom: first {t_zoom:g} s")
+        _style(b, f"q{j} [{Q_UNIT}]", f"(b) zoom: first {t_zoom:g} s")
     _suptitle(fig, "tracking", joints, results, title)
     _legend(fig, axes[0, 0], ncols=min(len(results) + 1, 3))
     return fig
@@ -443,12 +441,12 @@ def error_figure(
     for row, j in enumerate(joints):
         a, b = axes[row]
         _panel_error_linear(a, results, j - 1, 0.0, t_zoom)
-        _style(a, f"e{j} = q{j} − q{j}_ref [rad]", f"(a) joint {j} error, first {t_zoom:g} s")
+        _style(a, f"e{j} = q{j} − q{j}_ref [{Q_UNIT}]", f"(a) joint {j} error, first {t_zoom:g} s")
         _panel_error_log(b, results, j - 1)
         window = t_final / (MAX_POINTS // 2)
         _style(
             b,
-            f"|e{j}| [rad] (peak per {window * 1e3:.3g} ms)",
+            f"|e{j}| [{Q_UNIT}] (peak per {window * 1e3:.3g} ms)",
             f"(b) |e{j}| on a log scale, 0–{t_final:g} s",
         )
     _suptitle(fig, "errors", joints, results, title)
@@ -487,11 +485,11 @@ def torque_figure(
     for row, j in enumerate(joints):
         a, b, c = axes[row]
         _panel_torque(a, results, j - 1, 0.0, t_final, every=False)
-        _style(a, f"τ{j} [N m]", f"(a) joint {j}, 0–{t_final:g} s (min/max envelope)")
+        _style(a, f"τ{j} [{TAU_UNIT}]", f"(a) joint {j}, 0–{t_final:g} s (min/max envelope)")
         _panel_torque(b, results, j - 1, 0.0, t_zoom, every=False)
-        _style(b, f"τ{j} [N m]", f"(b) start-up, first {t_zoom:g} s")
+        _style(b, f"τ{j} [{TAU_UNIT}]", f"(b) start-up, first {t_zoom:g} s")
         _panel_torque(c, results, j - 1, c0, c1, every=True)
-        _style(c, f"τ{j} [N m]", f"(c) close-up {c0:g}–{c1:g} s, every sample")
+        _style(c, f"τ{j} [{TAU_UNIT}]", f"(c) close-up {c0:g}–{c1:g} s, every sample")
     _suptitle(fig, "torque", joints, results, title)
     dt = results[0].dt
     _legend(
@@ -540,7 +538,7 @@ def estimate_figure(
     axes = fig.subplots(len(joints), 3, squeeze=False, width_ratios=[1.5, 1.0, 1.0])
     for row, j in enumerate(joints):
         a, b, c = axes[row]
-        ylabel = f"d{j} [rad/s²]"
+        ylabel = f"d{j} [{D_UNIT}]"
         _panel_estimate(a, result, j - 1, 0.0, t_final, every=False)
         _style(a, ylabel, f"(a) joint {j}, 0–{t_final:g} s (min/max envelope)")
         _panel_estimate(b, result, j - 1, 0.0, t_zoom, every=False)
@@ -621,7 +619,7 @@ def plot_run(result: SimResult | Sequence[SimResult]) -> dict[str, Figure]:
         figures["estimate"] = estimate_figure(
             estimating[0],
             joints,
-            title=f"{name}: disturbance estimate d̂ = −v vs true d [rad/s²] — "
+            title=f"{name}: disturbance estimate d̂ = −v vs true d [{D_UNIT}] — "
             f"{label_of(estimating[0].controller)}",
         )
     return figures

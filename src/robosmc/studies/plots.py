@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from robosmc.metrics import UNITS
 from robosmc.plots import color_of, label_of, minmax_decimate, new_figure
 from robosmc.robots.base import Array
 
@@ -281,9 +282,9 @@ def worst_case_figure(cases: Sequence[Mapping[str, object]], *, title: str = "")
             axes[0][j].plot(te, ej, color=color_of(c), lw=0.8, label=label)
             axes[1][j].plot(*minmax_decimate(t[keep], tau[keep, j]), color=color_of(c), lw=0.6)
     for j in range(n):
-        axes[0][j].set_ylabel(f"e{j + 1} [rad]")
+        axes[0][j].set_ylabel(f"e{j + 1} [{UNITS['rms']}]")
         axes[0][j].set_title(f"joint {j + 1}: tracking error", fontsize="medium")
-        axes[1][j].set_ylabel(f"tau{j + 1} [N m]")
+        axes[1][j].set_ylabel(f"tau{j + 1} [{UNITS['tau_rms']}]")
         axes[1][j].set_title(f"joint {j + 1}: torque", fontsize="medium")
         axes[1][j].set_xlabel("t [s]")
         for ax in (axes[0][j], axes[1][j]):

@@ -31,17 +31,17 @@ import logging
 import math
 import os
 import socket
-import sys
 import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, TextIO
+from typing import Any
 
 from robosmc._io import atomic_write_text
 from robosmc.config import dump_toml
 from robosmc.errors import RobosmcError
+from robosmc.progress import Progress
 from robosmc.studies.spec import StudySpec
 from robosmc.studies.store import ChunkStore
 
@@ -115,7 +115,7 @@ def run_chunk(task: ChunkTask) -> dict[str, Any]:
         ``t_stop`` (B,), ``reasons`` (B,), ``wall_s`` and ``host`` (``hostname:pid``).
     """
     from robosmc.config import scenario_from_dict, with_overrides
-    from robosmc.sim.batch import simulate_batch
+    from robosmc.sim.simulate import simulate_batch
 
     tic = time.perf_counter()
     base = scenario_from_dict(task.base)
@@ -332,45 +332,6 @@ def run_tasks(
 # --------------------------------------------------------------------------- progress
 
 
-class ProgressBar:
-    """A one-line text progress bar on stderr (a line per 10 % when not a terminal)."""
-
-    def __init__(
-        self, total: int, done: int = 0, *, label: str = "rows", stream: TextIO | None = None
-    ):
-        self.total, self.done, self.label = total, done, label
-        self.stream = stream if stream is not None else sys.stderr
-        self.start_done = done
-        self.t0 = time.perf_counter()
-        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
-        self._last_decile = -1
-        self.chunks = 0
-
-    def update(self, rows: int) -> None:
-        self.done += rows
-        self.chunks += 1
-        frac = self.done / self.total if self.total else 1.0
-        decile = int(10 * frac)
-        if not self.tty and decile == self._last_decile and self.done < self.total:
-            return
-        self._last_decile = decile
-        elapsed = time.perf_counter() - self.t0
-        rate = (self.done - self.start_done) / elapsed if elapsed > 0 else 0.0
-        eta = (self.total - self.done) / rate if rate > 0 else math.inf
-        width = 30
-        bar = "#" * int(width * frac) + "." * (width - int(width * frac))
-        text = (
-            f"[{bar}] {100 * frac:5.1f} % {self.done}/{self.total} {self.label}, "
-            f"{_duration(elapsed)} elapsed, ETA {_duration(eta)}"
-        )
-        end = "" if self.tty and self.done < self.total else "\n"
-        print(("\r" if self.tty else "") + text, end=end, file=self.stream, flush=True)
-
-    def close(self) -> None:
-        if self.tty and self.done < self.total:
-            print(file=self.stream, flush=True)
-
-
 def _duration(seconds: float) -> str:
     if not math.isfinite(seconds):
         return "?"
@@ -468,7 +429,8 @@ def run_study(
         Rows per task (default: the study file's ``chunk_size``, else about
         :data:`TASKS_PER_WORKER` tasks per worker thread). Results do not depend on it.
     progress : bool
-        A progress bar on stderr.
+        Status lines on stderr, and a progress bar on a terminal
+        (:class:`robosmc.progress.Progress`).
     report : bool
         Write the summary (tables, figures, ``report.md``) when all rows are stored.
     evaluate : callable
@@ -494,28 +456,24 @@ def run_study(
     store = ChunkStore(out, spec)
     store.open()
     scan = store.scan()
-    if progress and scan.bad:
-        for name, why in scan.bad:
-            print(f"robosmc sweep: recomputing {name}: {why}", file=sys.stderr)
+    log = Progress("robosmc sweep", spec.n_rows, enabled=progress, completed=scan.n_done)
+    for name, why in scan.bad:
+        log.say(f"robosmc sweep: recomputing {name}: {why}")
     ranges = scan.missing_ranges(spec.groups())
     n_missing = sum(b - a for a, b in ranges)
     rows_computed = chunks = resubmitted = 0
     hosts: set[str] = set()
     compute_s = 0.0
     size = chunk_size or spec.chunk_size or 0
-    if progress:
-        print(
-            f"robosmc sweep: {spec.name}: {spec.n_rows} rows "
-            f"({', '.join(spec.controllers)}; {spec.n_grid} grid points × {spec.n_samples} "
-            f"samples); {scan.n_done} stored, {n_missing} to run",
-            file=sys.stderr,
-            flush=True,
-        )
+    log.say(
+        f"robosmc sweep: {spec.name}: {spec.n_rows} rows "
+        f"({', '.join(spec.controllers)}; {spec.n_grid} grid points × {spec.n_samples} "
+        f"samples); {scan.n_done} stored, {n_missing} to run"
+    )
     if n_missing:
         with dask_client(scheduler, workers) as client:
             size = size or auto_chunk_size(n_missing, _n_threads(client))
             tasks = make_tasks(spec, ranges, size)
-            bar = ProgressBar(spec.n_rows, scan.n_done) if progress else None
             t_submit = time.perf_counter()
 
             def store_chunk(done: TaskDone) -> None:
@@ -525,8 +483,7 @@ def run_study(
                 rows_computed += task.size
                 chunks += 1
                 hosts.add(res.get("host", "?"))
-                if bar is not None:
-                    bar.update(task.size)
+                log.advance(task.size)
                 if on_chunk is not None:
                     on_chunk(
                         ChunkRecord(
@@ -539,7 +496,7 @@ def run_study(
                         )
                     )
 
-            try:
+            with log:
                 stats = run_tasks(
                     client,
                     tasks,
@@ -548,9 +505,6 @@ def run_study(
                     max_attempts=max_attempts,
                     tag=f"robosmc-{spec.fingerprint[:10]}",
                 )
-            finally:
-                if bar is not None:
-                    bar.close()
             resubmitted = stats["resubmitted"]
             compute_s = time.perf_counter() - t_submit
     report_path = None
@@ -559,13 +513,10 @@ def run_study(
 
         report_path = write_report(spec, out, progress=progress)
     wall = time.perf_counter() - tic
-    if progress:
-        print(
-            f"robosmc sweep: done in {_duration(wall)}: {rows_computed} rows computed, "
-            f"{scan.n_done} reused; results in {out}",
-            file=sys.stderr,
-            flush=True,
-        )
+    log.say(
+        f"robosmc sweep: done in {_duration(wall)}: {rows_computed} rows computed, "
+        f"{scan.n_done} reused; results in {out}"
+    )
     return SweepResult(
         out=out,
         n_rows=spec.n_rows,

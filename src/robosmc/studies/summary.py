@@ -18,11 +18,8 @@ largest over the joints; a diverged sample scores +inf.
 
 from __future__ import annotations
 
-import csv
-import io
 import json
 import math
-import sys
 from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -31,15 +28,18 @@ import numpy as np
 
 from robosmc._io import atomic_output_dir, atomic_write_text
 from robosmc.control.laws import HAS_ESTIMATE
-from robosmc.experiments.single import UNITS
+from robosmc.metrics import UNITS
+from robosmc.progress import Progress
 from robosmc.robots.base import Array
 from robosmc.studies.spec import StudySpec
 from robosmc.studies.store import ChunkStore, column_array
+from robosmc.tables import Column, Table
 
 if TYPE_CHECKING:  # pragma: no cover
     import pyarrow as pa
 
 FIGURE_DIR = "figures"
+STATISTICS = ("median", "p95", "worst")  # the report's statistics per joint (row keys)
 
 
 def _metrics_for(spec: StudySpec, controller: str) -> list[str]:
@@ -93,14 +93,10 @@ def _fmt(x: float) -> str:
     return "n/a" if not math.isfinite(x) else f"{x:.4g}"
 
 
-def _csv(rows: list[dict[str, Any]]) -> str:
-    buf = io.StringIO()
+def summary_table(rows: list[dict[str, Any]]) -> Table:
+    """``summary.csv``: the rows of :func:`summary_rows` as a table, one column per key."""
     keys = list(rows[0]) if rows else ["controller", "metric", "joint"]
-    writer = csv.DictWriter(buf, keys, lineterminator="\n")
-    writer.writeheader()
-    for r in rows:
-        writer.writerow({k: (repr(v) if isinstance(v, float) else v) for k, v in r.items()})
-    return buf.getvalue()
+    return Table.build(keys, ([r[k] for k in keys] for r in rows))
 
 
 def _tables_md(spec: StudySpec, rows: list[dict[str, Any]]) -> list[str]:
@@ -110,22 +106,18 @@ def _tables_md(spec: StudySpec, rows: list[dict[str, Any]]) -> list[str]:
         sel = [r for r in rows if r["metric"] == m]
         if not sel:
             continue
-        md += [f"**{m}** [{UNITS.get(m, '-')}]", ""]
-        head = "| controller | runs | diverged |" + "".join(
-            f" j{j} median | j{j} p95 | j{j} worst |" for j in joints
-        )
-        md += [head, "|---|---:|---:|" + "---:|---:|---:|" * len(joints)]
+        cols = [Column("controller"), Column("runs", align="right")]
+        cols += [Column("diverged", align="right")]
+        cols += [Column(f"j{j} {stat}", align="right") for j in joints for stat in STATISTICS]
+        body = []
         for c in spec.controllers:
             cr = {r["joint"]: r for r in sel if r["controller"] == c}
             if not cr:
                 continue
             first = cr[joints[0]]
-            cells = "".join(
-                f" {_fmt(cr[j]['median'])} | {_fmt(cr[j]['p95'])} | {_fmt(cr[j]['worst'])} |"
-                for j in joints
-            )
-            md.append(f"| {c} | {first['n']} | {first['diverged']} |{cells}")
-        md.append("")
+            stats = [cr[j][key] for j in joints for key in STATISTICS]
+            body.append([c, first["n"], first["diverged"], *stats])
+        md += [f"**{m}** [{UNITS.get(m, '-')}]", "", Table.build(cols, body).to_markdown()]
     return md
 
 
@@ -284,8 +276,7 @@ def write_report(
     score = scores(table, primary, n)
     status = column_array(table, "status")
     all_rows = column_array(table, "row")
-    if progress:
-        print("robosmc sweep: writing the summary", file=sys.stderr, flush=True)
+    Progress("robosmc sweep", enabled=progress).say("robosmc sweep: writing the summary")
 
     figures: list[tuple[str, str, str]] = []  # (file, heading, note)
     worst = []
@@ -329,7 +320,7 @@ def write_report(
             if worst:
                 fig = worst_case_figure(worst, title=f"{spec.name}: worst case per controller")
                 save_figure(fig, stage / "worst_case.png")
-    atomic_write_text(out / "summary.csv", _csv(rows))
+    atomic_write_text(out / "summary.csv", summary_table(rows).to_csv())
     summary_json = {
         "study": spec.name,
         "n_rows": spec.n_rows,

@@ -28,7 +28,6 @@ import csv
 import io
 import json
 import math
-import sys
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -42,6 +41,7 @@ from robosmc.config import dump_toml, with_overrides
 from robosmc.control.laws import gains_class
 from robosmc.errors import ConfigError
 from robosmc.experiments.single import UNITS
+from robosmc.progress import Progress
 from robosmc.robots.base import Array
 from robosmc.studies.run import ChunkTask, TaskDone, _duration, dask_client, run_tasks
 from robosmc.studies.spec import StudySpec, TuneSpec
@@ -214,7 +214,7 @@ def run_tune(
     chunk_size : int, optional
         Rows per task (default: about two tasks per worker thread per generation).
     progress : bool
-        A line per generation on stderr.
+        A line per generation on stderr (and a bar on a terminal).
 
     Returns
     -------
@@ -232,7 +232,8 @@ def run_tune(
     space = _Space(tune)
     start = dict(zip(space.names, tune.start, strict=True))
     log_rows: list[dict[str, Any]] = []
-    with dask_client(scheduler, workers) as client:
+    log = Progress("robosmc tune", tune.generations, enabled=progress)
+    with dask_client(scheduler, workers) as client, log:
         ev = _Evaluator(client, spec, chunk_size)
         train = ev.population(0, spec.samples)
         held = ev.population(spec.samples, tune.held_out)
@@ -240,14 +241,11 @@ def run_tune(
         start_cost = cost_terms(tune, start_eval)
         best_gains, best_cost = dict(start), start_cost
         log_rows.append(_log_row(0, 0, start, start_cost, start_eval))
-        if progress:
-            print(
-                f"robosmc tune: {tune.controller}, {len(space.names)} gains, "
-                f"{spec.samples} tuning samples, {tune.held_out} held out; start cost "
-                f"{start_cost[0]:.6g}",
-                file=sys.stderr,
-                flush=True,
-            )
+        log.say(
+            f"robosmc tune: {tune.controller}, {len(space.names)} gains, "
+            f"{spec.samples} tuning samples, {tune.held_out} held out; start cost "
+            f"{start_cost[0]:.6g}"
+        )
         opt = CMA(
             mean=space.to_x(tune.start),
             sigma=tune.sigma,
@@ -265,15 +263,13 @@ def run_tune(
                 log_rows.append(_log_row(gen, k, g, c, e))
                 if c[0] < best_cost[0]:
                     best_gains, best_cost = dict(g), c
-            if progress:
-                gen_best = min(c[0] for c in costs)
-                print(
-                    f"  generation {gen}/{tune.generations}: best {gen_best:.6g}, best so far "
-                    f"{best_cost[0]:.6g} ({_gains_text(best_gains)}), "
-                    f"{_duration(time.perf_counter() - tic)} elapsed",
-                    file=sys.stderr,
-                    flush=True,
-                )
+            gen_best = min(c[0] for c in costs)
+            log.say(
+                f"  generation {gen}/{tune.generations}: best {gen_best:.6g}, best so far "
+                f"{best_cost[0]:.6g} ({_gains_text(best_gains)}), "
+                f"{_duration(time.perf_counter() - tic)} elapsed"
+            )
+            log.advance()
         held_start, held_tuned = ev.evaluate([start, best_gains], held)
         runs = ev.runs
     held_costs = (cost_terms(tune, held_start), cost_terms(tune, held_tuned))
@@ -290,13 +286,10 @@ def run_tune(
         runs=runs,
         wall=wall,
     )
-    if progress:
-        print(
-            f"robosmc tune: done in {_duration(wall)}; held-out cost {held_costs[0][0]:.6g} "
-            f"(start) -> {held_costs[1][0]:.6g} (tuned); results in {out}",
-            file=sys.stderr,
-            flush=True,
-        )
+    log.say(
+        f"robosmc tune: done in {_duration(wall)}; held-out cost {held_costs[0][0]:.6g} "
+        f"(start) -> {held_costs[1][0]:.6g} (tuned); results in {out}"
+    )
     return TuneResult(
         out=out,
         start=start,
