@@ -12,8 +12,9 @@ import pytest
 import robosmc
 from robosmc.cli import main
 from robosmc.experiments.paper import FIGURE_START, PAPER_CONTROLLERS, PAPER_STARTS
+from robosmc.experiments.paper_report import VERDICT_WORDS
 from robosmc.experiments.paper_run import CSV_COLUMNS, PAPER_TABLE2, start_key
-from robosmc.metrics import TABLE_METRICS
+from robosmc.metrics import TABLE_METRICS, UNITS
 
 T_SHORT = 1.2  # [s] long enough to score the estimate (after 1 s), short enough to be fast
 EXPECTED_COLUMNS = (
@@ -116,6 +117,23 @@ def test_metrics_json_nesting_config_and_claims(paper_out):
         "l2_rms_ratio",
     }
     assert data["paper_table2"]["values"]["stismc"]["1"]["rms"] == PAPER_TABLE2["stismc"][1]["rms"]
+    assert data["metrics_units"] == UNITS
+    report = (paper_out / "report.md").read_text(encoding="utf-8")
+    for claim in data["claims"]:  # the report states each verdict that metrics.json records
+        assert claim["verdict"] in VERDICT_WORDS
+        assert f"*{VERDICT_WORDS[claim['verdict']]}.* {claim['text']}" in report
+        assert all(f"    - {line}" in report for line in claim["evidence"])
+
+
+def test_experiments_take_the_version_from_package_metadata():
+    import importlib.metadata
+    import inspect
+
+    from robosmc.experiments import paper_run, single
+
+    assert robosmc.__version__ == importlib.metadata.version("robosmc")
+    for module in (paper_run, single):
+        assert "from robosmc import" not in inspect.getsource(module)
 
 
 def test_report_has_tables_figures_and_statements(paper_out):
