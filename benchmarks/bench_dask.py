@@ -24,7 +24,7 @@ import time
 
 import numpy as np
 
-from robosmc.sim.batch import simulate_batch
+from robosmc.sim.simulate import simulate_batch
 from robosmc.studies.run import run_study
 from robosmc.studies.spec import study_from_dict
 from robosmc.studies.store import ChunkStore, column_array

@@ -10,7 +10,7 @@ Prints, side by side and from the same process:
    loop, and the ratios (target: loop ≤ 1.5 × its Pinocchio calls);
 2. the readable plain-Python loop on a short horizon, scaled to the same horizon;
 3. a gain sweep of ``--batch`` scenarios (1 s each): one fast run at a time against
-   :func:`~robosmc.sim.pinocchio_batch.simulate_batch` (``ModelPool`` + ``abaInParallel``)
+   :func:`~robosmc.sim.doors.batch.simulate_lock_step` (``ModelPool`` + ``abaInParallel``)
    with 1 and 2 threads.
 """
 
@@ -27,8 +27,8 @@ import numpy as np
 from robosmc.config import load_run_file, with_controller
 from robosmc.control.stismc import STISMCGains
 from robosmc.robots.build import build_robots
-from robosmc.sim import pinocchio_sim as ps
-from robosmc.sim.pinocchio_batch import simulate_batch
+from robosmc.sim.doors import single as ps
+from robosmc.sim.doors.batch import simulate_lock_step
 
 PANDA = Path(__file__).resolve().parent.parent / "examples" / "panda.toml"
 
@@ -121,7 +121,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{'one fast run at a time':44s} {seq_s:9.3f} {'1.00x':>12s}")
         for threads in (1, 2):
             tic = time.perf_counter()
-            batch = simulate_batch(sweep, true, nominal, num_threads=threads)
+            batch = simulate_lock_step(sweep, true, nominal, threads=threads)
             bat_s = time.perf_counter() - tic
             err = max(abs(a.q - b.q).max() for a, b in zip(one_by_one, batch, strict=True))
             label = f"simulate_batch, ModelPool, {threads} thread(s)"

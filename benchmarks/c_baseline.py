@@ -1,6 +1,7 @@
 """The batched engine beside a scalar C implementation of the same loop with OpenMP.
 
-Run: ``python benchmarks/c_baseline.py [--batch 1024] [--t-final 20] [--threads 2] [--repeat 1]``
+Run: ``python benchmarks/c_baseline.py [--batch 1024] [--t-final 20] [--threads 2] [--repeat 1]
+[--single-repeat 11]``
 
 Compiles ``benchmarks/c_baseline/stismc_batch.c`` with the system C compiler
 (``cc -O3 -march=native -ffp-contract=off -fopenmp``), runs the paper's 20 s run of the
@@ -11,6 +12,9 @@ true model with the engine's sine and cosine, every metric sum including the
 disturbance-estimate error, the divergence check); both give the same RMS errors and
 estimate errors (checked and printed). The C loop is scalar: one scenario at a time per
 thread, where the engine runs eight in SIMD lanes (:mod:`robosmc.sim.lanes`).
+
+It also times one run the way a user makes it, ``robosmc.simulate`` with every signal
+recorded, beside the C loop on that one scenario and one thread.
 """
 
 from __future__ import annotations
@@ -26,9 +30,11 @@ from pathlib import Path
 
 import numpy as np
 
+import robosmc
 from robosmc.bench import _mc_scenarios
-from robosmc.sim.batch import _fill_tables_jit, simulate_batch
-from robosmc.sim.simulate import kernel_inputs
+from robosmc.sim.batch import _fill_tables_jit
+from robosmc.sim.kernel_io import pack
+from robosmc.sim.simulate import simulate_batch
 
 SOURCE = Path(__file__).resolve().parent / "c_baseline" / "stismc_batch.c"
 
@@ -45,20 +51,21 @@ def build(tmp: Path) -> ctypes.CDLL:
 
 def run_c(lib: ctypes.CDLL, scenarios, threads: int) -> tuple[np.ndarray, np.ndarray, float]:
     """Run the C loop: (RMS error (B, 2), RMS of d_hat - d (B, 2), wall seconds)."""
-    inputs = [kernel_inputs(s) for s in scenarios]
+    inputs = [pack(s) for s in scenarios]
     first = inputs[0]
-    n_steps, dt = first.n_steps, first.dt
+    sig, grid = first.signals, first.grid
+    n_steps, dt = grid.n_steps, grid.dt
     ref_tab = np.zeros((n_steps + 1, 3, 2))
     dist_tab = np.zeros((n_steps + 1, 2, 2))
     _fill_tables_jit(
-        first.ref_kind, first.ref_offset, first.ref_terms, first.dist_terms, dt, 0,
-        n_steps + 1, ref_tab, dist_tab,
+        sig.ref_kind, sig.ref_offset, sig.ref_terms, sig.dist_terms, dt, 0, n_steps + 1,
+        ref_tab, dist_tab,
     )  # fmt: skip
-    tau_ext0 = np.sum(first.dist_terms[:, :, 0] * np.sin(first.dist_terms[:, :, 2]), axis=1)
-    p_true = np.ascontiguousarray([i.robot_true[:7] for i in inputs])
-    p_nom = np.ascontiguousarray(first.robot_nom[:7])
+    tau_ext0 = np.sum(sig.dist_terms[:, :, 0] * np.sin(sig.dist_terms[:, :, 2]), axis=1)
+    p_true = np.ascontiguousarray([i.plant.robot_true[:7] for i in inputs])
+    p_nom = np.ascontiguousarray(first.plant.robot_nom[:7])
     gains = np.ascontiguousarray(first.P[0, :6])
-    q0 = np.ascontiguousarray([i.q0 for i in inputs])
+    q0 = np.ascontiguousarray([i.plant.q0 for i in inputs])
     B = len(inputs)
     rms = np.zeros((B, 2))
     acc = np.zeros((B, 10, 2))
@@ -72,9 +79,9 @@ def run_c(lib: ctypes.CDLL, scenarios, threads: int) -> tuple[np.ndarray, np.nda
     t0 = time.perf_counter()
     lib.run_batch(
         ctypes.c_int(B), ptr(p_true), ptr(p_nom), ptr(gains), ptr(q0), ctypes.c_double(dt),
-        ctypes.c_long(n_steps), ctypes.c_long(first.first_scored), ptr(ref_tab),
+        ctypes.c_long(n_steps), ctypes.c_long(grid.first_scored), ptr(ref_tab),
         ptr(dist_tab), ptr(tau_ext0),
-        ctypes.c_double(first.bound), ctypes.c_int(threads), ptr(rms), ptr(acc),
+        ctypes.c_double(first.plant.bound), ctypes.c_int(threads), ptr(rms), ptr(acc),
         status.ctypes.data_as(ctypes.POINTER(ctypes.c_int)),
     )  # fmt: skip
     seconds = time.perf_counter() - t0
@@ -89,14 +96,30 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--repeat", type=int, default=1, help="timed runs of each, interleaved (best is kept)"
     )
+    parser.add_argument(
+        "--single-repeat",
+        type=int,
+        default=11,
+        help="timed single runs of each (robosmc.simulate, full traces, against the C loop "
+        "on one scenario and one thread), interleaved; best is kept (0: skip)",
+    )
     args = parser.parse_args(argv)
     scenarios = _mc_scenarios(args.batch, args.t_final)
     n_steps = scenarios[0].sim.n_steps
     c_times, engine_times = [], []
+    single = robosmc.paper_scenario("stismc").replace(**{"sim.t_final": args.t_final})
+    single_times, c_single_times = [], []
     with tempfile.TemporaryDirectory() as tmp:
         lib = build(Path(tmp))
         run_c(lib, scenarios[:2], args.threads)
         simulate_batch(scenarios[:2], threads=args.threads)
+        robosmc.simulate(single)
+        for _ in range(max(args.single_repeat, 0)):
+            t0 = time.perf_counter()
+            one = robosmc.simulate(single)
+            single_times.append(time.perf_counter() - t0)
+            c_one_rms, _, c_one_s = run_c(lib, [single], 1)
+            c_single_times.append(c_one_s)
         for _ in range(max(args.repeat, 1)):
             c_rms, c_est, c_s = run_c(lib, scenarios, args.threads)
             c_times.append(c_s)
@@ -119,6 +142,18 @@ def main(argv: list[str] | None = None) -> int:
         f"engine / C speed: {c_s / engine_s:.2f}; max relative difference: RMS error "
         f"{agree:.1e}, RMS of d_hat - d {agree_est:.1e}"
     )
+    if single_times:
+        s_one, c_one = min(single_times), min(c_single_times)
+        print(
+            f"\none {args.t_final:g} s run of the proposed law, best of {len(single_times)}, "
+            "interleaved:"
+        )
+        print(f"{'robosmc.simulate (full traces)':<34} {s_one * 1e3:>9.1f} ms")
+        print(f"{'scalar C loop, metrics only':<34} {c_one * 1e3:>9.1f} ms")
+        print(
+            f"simulate / C time: {s_one / c_one:.2f}; RMS error difference "
+            f"{rel(c_one_rms[0], one.loop_metrics['rms']):.1e}"
+        )
     return 0
 
 

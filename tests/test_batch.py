@@ -14,7 +14,7 @@ import pytest
 
 import robosmc
 from robosmc.errors import ConfigError
-from robosmc.sim.batch import expand
+from robosmc.sim.simulate import expand
 from robosmc.sim.lanes import LANES, from_lanes, to_lanes
 
 

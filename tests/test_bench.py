@@ -6,7 +6,7 @@ import numpy as np
 
 import robosmc
 from robosmc.bench_numpy import numpy_batch_rms
-from robosmc.sim.batch import expand
+from robosmc.sim.simulate import expand
 
 
 def test_numpy_baseline_computes_the_same_runs():

@@ -20,7 +20,7 @@ pytest.importorskip("pyarrow")
 
 from robosmc.cli import main
 from robosmc.errors import ConfigError
-from robosmc.sim.batch import simulate_batch
+from robosmc.sim.simulate import simulate_batch
 from robosmc.studies.spec import load_study, study_from_dict
 from robosmc.studies.store import ChunkStore, StoreError, column_array
 

@@ -98,21 +98,20 @@ def test_gravity_is_gradient_of_potential():
 
 def test_energy_conserved_without_torque_or_disturbance():
     """tau = 0, tau_ext = 0: RK4 at dt = 1e-4 keeps the energy to 1e-9 J over 5 s."""
-    import dataclasses
-
     import robosmc
+    from robosmc.sim.drive import run_loop
+    from robosmc.sim.kernel_io import pack
     from robosmc.sim.loop import R_DQ, R_Q, R_TAU
-    from robosmc.sim.simulate import kernel_inputs, run_loop
 
     sc = robosmc.paper_scenario("ctc").replace(
         **{"sim.t_final": 5.0, "disturbance.terms": [[], []], "initial.dq0": [0.0, 0.5]}
     )
     # A torque limit of 0 clips the applied torque to exactly zero: the plant runs unforced.
-    inp = dataclasses.replace(kernel_inputs(sc), tau_max=np.zeros(2))
+    inp = pack(sc).replace(tau_max=np.zeros(2))
     out = run_loop(inp)
     assert out.status == 0
-    q, dq = out.rec[R_Q], out.rec[R_DQ]
-    assert np.all(out.rec[R_TAU] == 0.0)
+    q, dq = out.rec[:, R_Q], out.rec[:, R_DQ]
+    assert np.all(out.rec[:, R_TAU] == 0.0)
     arm = TwoLinkArm()
     energy = np.array([arm.energy(q[k], dq[k]) for k in range(0, q.shape[0], 500)])
     assert np.ptp(energy) <= 1e-9

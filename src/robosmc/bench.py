@@ -107,7 +107,7 @@ def _mc_scenarios(b: int, t_final: float, seed: int = 0) -> list:
     """B paper runs of the proposed law with true masses drawn within ±20 %."""
     import numpy as np
 
-    from robosmc.sim.batch import expand
+    from robosmc.sim.simulate import expand
 
     rng = np.random.default_rng(seed)
     base = paper_scenario("stismc").replace(**{"sim.t_final": t_final})
@@ -167,8 +167,9 @@ def bench_batch(
     import numba
 
     from robosmc.bench_numpy import numpy_batch_rms
-    from robosmc.sim.batch import simulate_batch
-    from robosmc.sim.simulate import kernel_inputs, run_loop
+    from robosmc.sim.drive import run_loop
+    from robosmc.sim.kernel_io import pack
+    from robosmc.sim.simulate import simulate_batch
 
     scenarios = _mc_scenarios(b, t_final)
     n_steps = scenarios[0].sim.n_steps
@@ -179,7 +180,7 @@ def bench_batch(
     batch_rate = b * n_steps / batch_s
 
     subset = scenarios[: min(single_subset, b)]
-    inputs = [kernel_inputs(s) for s in subset]
+    inputs = [pack(s) for s in subset]
     run_loop(inputs[0], record_every=0)
     t0 = time.perf_counter()
     for inp in inputs:

@@ -21,13 +21,14 @@ from __future__ import annotations
 import math
 import sys
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
 
 import numba
 import numpy as np
-from numba import literally, njit, prange
+from numba import literally, prange
 
 from robosmc._jit import (
     call_with_literals,
@@ -39,14 +40,27 @@ from robosmc._jit import (
     kernel_codegen,
     stack_array,
 )
-from robosmc.config import Scenario, with_overrides
+from robosmc.config import Scenario
 from robosmc.control.laws import HAS_ESTIMATE, STATE_WIDTH
 from robosmc.disturbances import sinusoid_sum_into
-from robosmc.errors import ConfigError
+from robosmc.errors import ConfigError, SimulationDiverged
 from robosmc.metrics import ACC_WIDTH, ALL_METRICS, N_METRICS, TABLE_METRICS, metrics_finalize
 from robosmc.references import reference_into
-from robosmc.rng import RNG_STATE_SIZE, rng_state
+from robosmc.rng import RNG_STATE_SIZE
 from robosmc.robots.base import Array
+from robosmc.sim.drive import stop_reason
+from robosmc.sim.kernel_io import (
+    Actuation,
+    Plant,
+    Record,
+    Sensing,
+    Signals,
+    State,
+    new_record,
+    new_state,
+    pack,
+    stack_inputs,
+)
 from robosmc.sim.lanes import (
     F_FILTER,
     F_LIMITS,
@@ -58,18 +72,7 @@ from robosmc.sim.lanes import (
     from_lanes,
     to_lanes,
 )
-from robosmc.sim.loop import (
-    N_RECORDED,
-    RECORDED,
-    STATUS_BOUND,
-    STATUS_OK,
-    STATUS_REASONS,
-    W_DQ,
-    W_Q,
-    WORK_ROWS,
-    advance,
-)
-from robosmc.sim.simulate import KernelInputs, kernel_inputs
+from robosmc.sim.loop import RECORDED, STATUS_OK, W_DQ, W_Q, WORK_ROWS, advance
 
 DEFAULT_BLOCK = 4096  # samples per block: the shared tables stay small, whatever T is
 
@@ -90,93 +93,113 @@ _fill_tables_jit = compile_kernel(_fill_tables)
 
 
 @jitable_literal
-def _advance_scenario(law, features, b, per_scenario, shared):
+def _advance_scenario(
+    law, features, b, P, plant, dist_terms, sensing, actuation, state, record, signals, grid, k0, k1
+):
     """``advance`` for scenario ``b`` of a batch, on stack copies of its state.
 
-    ``law`` and ``features`` are compile-time constants. The scenario's per-run state (work
+    ``law`` and ``features`` are compile-time constants. ``per_scenario`` holds the batch's
+    records with a leading axis B (:class:`~robosmc.sim.kernel_io.StackedInputs`), ``shared``
+    the block's signals, the grid and the block's bounds. The scenario's per-run state (work
     rows, law state, metric sums, noise generator) is copied into fixed-size stack arrays
     for the block and back after it: the loop then has constant sizes and private memory,
     which LLVM keeps in registers. Features the batch does not use enter as constants (zero
     noise, infinite torque limits, no filter), so their branches compile away.
     """
-    (
-        robot_true, robot_nom, P, dist_terms, q0, dq0, noise_std, rng, tau_max, filter_alpha,
-        bound, rec, acc, work, aux, z,
-    ) = per_scenario  # fmt: skip
-    (
-        ref_kind, ref_offset, ref_terms, dt, n_steps, control_every, first_scored, k0, k1,
-        ref_tab, dist_tab, record_every,
-    ) = shared  # fmt: skip
-    w_s = stack_array(work, (WORK_ROWS, N_TWO_LINK))
-    aux_s = stack_array(aux, (N_TWO_LINK, 2))
-    z_s = stack_array(z, (2, N_TWO_LINK, STATE_WIDTH))
-    acc_s = stack_array(acc, (N_TWO_LINK, ACC_WIDTH))
-    rng_s = stack_array(rng, (RNG_STATE_SIZE,))
-    noise_s = stack_array(noise_std, (2,))
-    limits_s = stack_array(tau_max, (N_TWO_LINK,))
-    copy2(w_s, work[b], w_s)
-    copy2(aux_s, aux[b], aux_s)
-    copy3(z_s, z[b], z_s)
-    copy2(acc_s, acc[b], acc_s)
+    w_s = stack_array(state.work, (WORK_ROWS, N_TWO_LINK))
+    aux_s = stack_array(state.aux, (N_TWO_LINK, 2))
+    z_s = stack_array(state.z, (2, N_TWO_LINK, STATE_WIDTH))
+    acc_s = stack_array(state.acc, (N_TWO_LINK, ACC_WIDTH))
+    rng_s = stack_array(state.rng, (RNG_STATE_SIZE,))
+    noise_s = stack_array(sensing.noise_std, (2,))
+    limits_s = stack_array(actuation.tau_max, (N_TWO_LINK,))
+    copy2(w_s, state.work[b], w_s)
+    copy2(aux_s, state.aux[b], aux_s)
+    copy3(z_s, state.z[b], z_s)
+    copy2(acc_s, state.acc[b], acc_s)
     if features & F_NOISE:
-        copy1(rng_s, rng[b], rng_s)
-        copy1(noise_s, noise_std[b], noise_s)
+        copy1(rng_s, state.rng[b], rng_s)
+        copy1(noise_s, sensing.noise_std[b], noise_s)
     if features & F_LIMITS:
-        copy1(limits_s, tau_max[b], limits_s)
+        copy1(limits_s, actuation.tau_max[b], limits_s)
     else:
         for i in range(N_TWO_LINK):
             limits_s[i] = np.inf
-    alpha = filter_alpha[b] if features & F_FILTER else 0.0
+    alpha = actuation.filter_alpha[b] if features & F_FILTER else 0.0
     status, k_next = advance(
-        robot_true[b], robot_nom[b], law, P[b], ref_kind, ref_offset, ref_terms,
-        dist_terms[b], q0[b], dq0[b], dt, n_steps, control_every, noise_s, rng_s,
-        limits_s, alpha, bound[b], first_scored, k0, k1, ref_tab, dist_tab,
-        record_every, rec[b], acc_s, w_s, aux_s, z_s,
+        law,
+        P[b],
+        Plant(plant.robot_true[b], plant.robot_nom[b], plant.q0[b], plant.dq0[b], plant.bound[b]),
+        Signals(
+            signals.ref_kind, signals.ref_offset, signals.ref_terms, dist_terms[b],
+            signals.ref_tab, signals.dist_tab,
+        ),
+        grid,
+        Sensing(noise_s),
+        Actuation(limits_s, alpha),
+        State(rng_s, acc_s, w_s, aux_s, z_s),
+        Record(record.every, record.rec[b]),
+        k0,
+        k1,
     )  # fmt: skip
-    copy2(work[b], w_s, w_s)
-    copy2(aux[b], aux_s, aux_s)
-    copy3(z[b], z_s, z_s)
-    copy2(acc[b], acc_s, acc_s)
+    copy2(state.work[b], w_s, w_s)
+    copy2(state.aux[b], aux_s, aux_s)
+    copy3(state.z[b], z_s, z_s)
+    copy2(state.acc[b], acc_s, acc_s)
     if features & F_NOISE:
-        copy1(rng[b], rng_s, rng_s)
+        copy1(state.rng[b], rng_s, rng_s)
     return status, k_next
 
 
-def _batch_block(law, features, per_scenario, shared, status, k_next):
-    """Advance every live scenario b of the batch over the samples of ``shared``'s block.
+def _batch_block(
+    law, features, P, plant, dist_terms, sensing, actuation, state, record, signals, grid, k0,
+    k1, status, k_next,
+):  # fmt: skip
+    """Advance every live scenario b of the batch over the samples ``k0 <= k < k1``.
 
-    ``law`` and ``features`` are compile-time constants (``numba.literally``): the kernel is
-    compiled, and cached, once per law and set of features on first use, and the loop
-    inside is specialised to them (:func:`robosmc._jit.jitable_literal`), with no law
-    dispatch in the per-step work.
+    The arguments are those of :func:`_advance_scenario`, plus the scenarios' ``status``
+    and ``k_next`` (B,). Records enter as top-level arguments: numba's parallel loops do not
+    take them nested in a tuple. ``law`` and ``features`` are compile-time constants
+    (``numba.literally``): the kernel is compiled, and cached, once per law and set of
+    features on first use, and the loop inside is specialised to them
+    (:func:`robosmc._jit.jitable_literal`), with no law dispatch in the per-step work.
     """
     literally(law)
     literally(features)
     for b in prange(status.shape[0]):
         if status[b] != 0:
             continue
-        st, kn = _advance_scenario(law, features, b, per_scenario, shared)
+        st, kn = _advance_scenario(
+            law, features, b, P, plant, dist_terms, sensing, actuation, state, record,
+            signals, grid, k0, k1,
+        )  # fmt: skip
         status[b] = st
         k_next[b] = kn
 
 
-_batch_block_jit = njit(cache=True, parallel=True, nogil=True, _nrt=False)(_batch_block)
+_batch_block_jit = compile_kernel(_batch_block, parallel=True)
 
 
-def _batch_lanes(law, features, per_lane, shared):
+def _batch_lanes(
+    law, features, P, plant, dist_terms, sensing, actuation, state, status, k_next, q_stop,
+    signals, grid, k0, k1,
+):  # fmt: skip
     """Advance every group of :data:`~robosmc.sim.lanes.LANES` scenarios over the block.
 
     The vectorized counterpart of :func:`_batch_block` (:mod:`robosmc.sim.lanes`), compiled
-    and cached once per law and set of features likewise.
+    and cached once per law and set of features likewise; the records' arrays are in the
+    lane layout.
     """
     literally(law)
     literally(features)
-    robot_true = per_lane[0]  # (groups, N_PARAMS, LANES)
-    for g in prange(robot_true.shape[0]):
-        advance_lanes(law, features, g, per_lane, shared)
+    for g in prange(P.shape[0]):  # P: (groups, n, P, LANES)
+        advance_lanes(
+            law, features, g, P, plant, dist_terms, sensing, actuation, state, status, k_next,
+            q_stop, signals, grid, k0, k1,
+        )  # fmt: skip
 
 
-_batch_lanes_jit = njit(cache=True, parallel=True, nogil=True, _nrt=False)(_batch_lanes)
+_batch_lanes_jit = compile_kernel(_batch_lanes, parallel=True)
 
 
 @dataclass(frozen=True)
@@ -194,8 +217,9 @@ class BatchResult:
         0 for a completed run, else the loop's status code.
     t_stop : array (B,)
         Time [s] at which a diverged scenario stopped (NaN when it completed).
-    reasons : tuple of str or None
-        Why each scenario stopped (None when it completed).
+    divergences : tuple of SimulationDiverged or None
+        Why each scenario stopped (time, state, reason), None when it completed;
+        ``reasons`` are their messages, the same every driver gives.
     t : array (R,) or None
         Times of the decimated traces.
     traces : dict of str to array (B, R, n) or None
@@ -207,7 +231,7 @@ class BatchResult:
     metrics: dict[str, Array]
     status: Array
     t_stop: Array
-    reasons: tuple[str | None, ...]
+    divergences: tuple[SimulationDiverged | None, ...]
     t: Array | None = None
     traces: dict[str, Array] | None = None
     info: dict[str, Any] = field(default_factory=dict)
@@ -221,66 +245,27 @@ class BatchResult:
         """Boolean mask of the scenarios that stopped early."""
         return self.status != STATUS_OK
 
+    def raise_if_diverged(self) -> BatchResult:
+        """``self``, or raise :class:`~robosmc.errors.SimulationDiverged` for the first
+        scenario that stopped early."""
+        for divergence in self.divergences:
+            if divergence is not None:
+                raise divergence
+        return self
+
+    @property
+    def reasons(self) -> tuple[str | None, ...]:
+        """Why each scenario stopped, in words (None when it completed)."""
+        return tuple(None if d is None else str(d) for d in self.divergences)
+
     def metric(self, name: str, joint: int | None = None) -> Array:
         """One metric, (B, n), or (B,) for ``joint`` (1-based, as in the paper's tables)."""
         values = self.metrics[name]
         return values if joint is None else values[:, joint - 1]
 
 
-def expand(base: Scenario, overrides: Mapping[str, Any]) -> list[Scenario]:
-    """The compact form: ``base`` with per-scenario overrides by dotted path.
-
-    Each value is an array (or sequence) whose first axis has length B; a vector field such
-    as ``initial.q0`` takes a (B, n) array.
-    """
-    if not overrides:
-        return [base]
-    lengths = {path: len(values) for path, values in overrides.items()}
-    if len(set(lengths.values())) != 1:
-        raise ConfigError("overrides", f"every override needs the same length, got {lengths}")
-    size = next(iter(lengths.values()))
-    out = []
-    for b in range(size):
-        out.append(with_overrides(base, {path: values[b] for path, values in overrides.items()}))
-    return out
-
-
-def _common(inputs: list[KernelInputs], scenarios: Sequence[Scenario]) -> None:
-    first, s0 = inputs[0], scenarios[0]
-    for b, (inp, s) in enumerate(zip(inputs, scenarios, strict=True)):
-        checks = {
-            "controller.name": s.controller.name == s0.controller.name,
-            "sim.dt": inp.dt == first.dt,
-            "sim.t_final": inp.n_steps == first.n_steps,
-            "sim.control_every": inp.control_every == first.control_every,
-            "reference": (
-                inp.ref_kind == first.ref_kind
-                and np.array_equal(inp.ref_offset, first.ref_offset)
-                and np.array_equal(inp.ref_terms, first.ref_terms)
-            ),
-            "robot": inp.q0.shape == first.q0.shape and inp.P.shape == first.P.shape,
-        }
-        for name, ok in checks.items():
-            if not ok:
-                raise ConfigError(
-                    f"scenarios[{b}].{name}",
-                    "must be the same for every scenario of a batch",
-                )
-
-
-def _stack_dist(inputs: list[KernelInputs]) -> Array:
-    """(B, n, K, 3) external-torque tables, padded with zero-amplitude terms."""
-    k_max = max(inp.dist_terms.shape[1] for inp in inputs)
-    n = inputs[0].n
-    out = np.zeros((len(inputs), n, k_max, 3))
-    for b, inp in enumerate(inputs):
-        out[b, :, : inp.dist_terms.shape[1]] = inp.dist_terms
-    return out
-
-
-def simulate_batch(
-    scenarios: Sequence[Scenario] | Scenario,
-    overrides: Mapping[str, Any] | None = None,
+def run_two_link_batch(
+    scenarios: Sequence[Scenario],
     *,
     threads: int | None = None,
     record_every: int = 0,
@@ -288,200 +273,121 @@ def simulate_batch(
     progress: bool = False,
     lanes: bool | None = None,
 ) -> BatchResult:
-    """Run B closed-loop scenarios of one controller in parallel.
-
-    Parameters
-    ----------
-    scenarios : sequence of Scenario, or Scenario
-        The scenarios; or a base scenario, with ``overrides``.
-    overrides : mapping of str to array, optional
-        The compact form, ``{"robot.m2": array (B,), "initial.q0": array (B, n), ...}``.
-    threads : int, optional
-        Worker threads (default: numba's, i.e. every core). Results do not depend on it.
-    record_every : int
-        Keep every ``record_every``-th sample of every signal (0: metrics only).
-    block : int
-        Samples per block of the shared reference/disturbance tables.
-    progress : bool
-        Print the fraction done to stderr.
-    lanes : bool, optional
-        Run groups of :data:`~robosmc.sim.lanes.LANES` scenarios in SIMD lanes
-        (:mod:`robosmc.sim.lanes`); default: whenever no traces are recorded (the lanes
-        keep metrics only). Results are the same bit for bit either way.
-
-    Returns
-    -------
-    BatchResult
-        A diverged scenario is marked with its time and reason; the rest complete.
-
-    Examples
-    --------
-    >>> import numpy as np, robosmc
-    >>> base = robosmc.paper_scenario("stismc").replace(**{"sim.t_final": 0.1})
-    >>> res = robosmc.simulate_batch(base, {"robot.m2": np.array([1.2, 1.5, 1.8])})
-    >>> res.metrics["rms"].shape
-    (3, 2)
-    """
-    if isinstance(scenarios, Scenario):
-        scenarios = expand(scenarios, overrides or {})
-    elif overrides:
-        raise ValueError("overrides go with a single base scenario")
-    scenarios = tuple(scenarios)
-    if not scenarios:
-        raise ValueError("simulate_batch needs at least one scenario")
-    if record_every < 0 or block < 1:
-        raise ValueError("record_every must be >= 0 and block >= 1")
+    """The batched engine for the analytic arm (see :func:`robosmc.simulate_batch`)."""
     if lanes is None:
         lanes = record_every == 0
     elif lanes and record_every:
         raise ValueError("lanes=True keeps metrics only: pass record_every=0, or lanes=False")
-    for b, s in enumerate(scenarios):
-        if s.robot.kind != "two_link":
-            raise ConfigError(
-                f"scenarios[{b}].robot.kind",
-                "the batched engine runs the analytic two-link arm; for URDF robots use "
-                "robosmc.sim.pinocchio_batch.simulate_batch",
-            )
-    inputs = [kernel_inputs(s) for s in scenarios]
-    _common(inputs, scenarios)
-    first = inputs[0]
-    B, n, n_steps, dt = len(inputs), first.n, first.n_steps, first.dt
-    if n != N_TWO_LINK:  # pragma: no cover - only the two-link arm is packed
-        raise ConfigError("robot", f"the batched engine runs {N_TWO_LINK}-joint arms, got n = {n}")
-    name = scenarios[0].controller.name
-
-    stack = lambda attr: np.ascontiguousarray(np.stack([getattr(i, attr) for i in inputs]))  # noqa: E731
-    robot_true, robot_nom, P = stack("robot_true"), stack("robot_nom"), stack("P")
-    q0, dq0, noise_std, tau_max = stack("q0"), stack("dq0"), stack("noise_std"), stack("tau_max")
-    filter_alpha = np.array([i.filter_alpha for i in inputs])
-    bound = np.array([i.bound for i in inputs])
-    rng = np.stack([rng_state(i.seed) for i in inputs]).reshape(B, RNG_STATE_SIZE)
-    dist_terms = _stack_dist(inputs)
-    shared_dist = all(np.array_equal(d, dist_terms[0]) for d in dist_terms[1:])
-
+    inputs = [pack(s) for s in scenarios]
+    if inputs[0].n != N_TWO_LINK:  # pragma: no cover - only the two-link arm is packed
+        raise ConfigError("robot", f"the batched engine runs {N_TWO_LINK}-joint arms")
+    stacked = stack_inputs(inputs)
+    B, n, grid = stacked.size, stacked.n, stacked.grid
+    n_steps, dt = grid.n_steps, grid.dt
+    plant, sensing, actuation = stacked.plant, stacked.sensing, stacked.actuation
+    dist_terms, shared_dist = stacked.signals.dist_terms, stacked.shared_dist
     features = (
-        (F_NOISE if np.any(noise_std != 0.0) else 0)
-        | (F_LIMITS if np.any(np.isfinite(tau_max)) else 0)
-        | (F_FILTER if np.any(filter_alpha > 0.0) else 0)
+        (F_NOISE if np.any(sensing.noise_std != 0.0) else 0)
+        | (F_LIMITS if np.any(np.isfinite(actuation.tau_max)) else 0)
+        | (F_FILTER if np.any(actuation.filter_alpha > 0.0) else 0)
     )
-
-    n_rec = n_steps // record_every + 1 if record_every else 0
-    rec = np.zeros((B, N_RECORDED, n_rec, n))
-    acc = np.zeros((B, n, ACC_WIDTH))
-    work = np.zeros((B, WORK_ROWS, n))
-    aux = np.zeros((B, n, 2))
-    z = np.zeros((B, 2, n, 3))
+    state = new_state(n, batch=(B,))
+    state.rng[:] = stacked.rng()
+    record = new_record(n, n_steps, record_every, batch=(B,))
     status = np.zeros(B, dtype=np.int64)
     k_next = np.zeros(B, dtype=np.int64)
     block = min(block, n_steps + 1)
     ref_tab = np.zeros((block, 3, n))
     dist_tab = np.zeros((block if shared_dist else 0, 2, n))
 
-    if P.shape[2] > MAX_GAINS:  # pragma: no cover - no law has more gains; same numbers
+    if stacked.P.shape[2] > MAX_GAINS:  # pragma: no cover - no law has more gains
         lanes = False
     if lanes:
         q_stop = np.zeros((B, 2, n))  # the state at which a lane's run stopped
         # Per-scenario arrays in the lane layout (group, ..., lane); metrics and state go
         # back to (B, ...) after the run.
-        acc_lanes = to_lanes(acc)
-        per_lane = (
-            *(to_lanes(a) for a in (robot_true, robot_nom, P)),
+        state_lanes = type(state)(*(to_lanes(a) for a in state))
+        per_group = (
+            to_lanes(stacked.P),
+            type(plant)(*(to_lanes(a) for a in plant)),
             dist_terms,
-            *(to_lanes(a) for a in (q0, dq0, noise_std, rng, tau_max, filter_alpha, bound)),
-            acc_lanes,
-            *(to_lanes(a) for a in (work, aux, z)),
+            type(sensing)(*(to_lanes(a) for a in sensing)),
+            type(actuation)(*(to_lanes(a) for a in actuation)),
+            state_lanes,
             status,
             k_next,
             q_stop,
         )
+    else:
+        per_group = (stacked.P, plant, dist_terms, sensing, actuation, state, record)
 
-    previous_threads = numba.get_num_threads()
-    if threads is not None:
-        if not 1 <= threads <= numba.config.NUMBA_NUM_THREADS:
-            raise ValueError(
-                f"threads must be in [1, {numba.config.NUMBA_NUM_THREADS}], got {threads}"
-            )
-        numba.set_num_threads(threads)
+    signals = stacked.signals
     t_start = time.perf_counter()
-    try:
+    with numba_threads(threads) as used_threads:
         for k0 in range(0, n_steps + 1, block):
             k1 = min(k0 + block, n_steps + 1)
             rt, dtab = ref_tab[: k1 - k0], dist_tab[: k1 - k0] if shared_dist else dist_tab
             _fill_tables_jit(
-                first.ref_kind,
-                first.ref_offset,
-                first.ref_terms,
-                dist_terms[0],
-                dt,
-                k0,
-                k1,
-                rt,
-                dtab,
-            )
-            common = (
-                first.ref_kind, first.ref_offset, first.ref_terms, dt, n_steps,
-                first.control_every, first.first_scored, k0, k1, rt, dtab,
+                signals.ref_kind, signals.ref_offset, signals.ref_terms, dist_terms[0], dt,
+                k0, k1, rt, dtab,
             )  # fmt: skip
-            if lanes:
-                with kernel_codegen():
-                    call_with_literals(_batch_lanes_jit, (first.law, features), per_lane, common)
-            else:
-                per_scenario = (
-                    robot_true, robot_nom, P, dist_terms, q0, dq0, noise_std, rng, tau_max,
-                    filter_alpha, bound, rec, acc, work, aux, z,
-                )  # fmt: skip
-                shared = (*common, max(record_every, 1))
-                with kernel_codegen():
-                    call_with_literals(
-                        _batch_block_jit,
-                        (first.law, features),
-                        per_scenario,
-                        shared,
-                        status,
-                        k_next,
-                    )
+            shared = (signals._replace(ref_tab=rt, dist_tab=dtab), grid, k0, k1)
+            kernel, tail = (_batch_lanes_jit, ()) if lanes else (_batch_block_jit, (status, k_next))
+            with kernel_codegen():
+                call_with_literals(kernel, (stacked.law, features), *per_group, *shared, *tail)
             if progress:
                 done = k1 / (n_steps + 1)
                 print(f"\r  batch of {B}: {100 * done:5.1f} %", end="", file=sys.stderr)
         if progress:
             print(file=sys.stderr)
-    finally:
-        numba.set_num_threads(previous_threads)
     wall = time.perf_counter() - t_start
     if lanes:
-        acc = from_lanes(acc_lanes, B)
+        acc = from_lanes(state_lanes.acc, B)
         q_end, dq_end = q_stop[:, 0], q_stop[:, 1]
     else:
-        q_end, dq_end = work[:, W_Q], work[:, W_DQ]
+        acc = state.acc
+        q_end, dq_end = state.work[:, W_Q], state.work[:, W_DQ]
 
+    name = scenarios[0].controller.name
     table = np.full((B, n, N_METRICS), np.nan)
-    reasons: list[str | None] = []
+    divergences: list[SimulationDiverged | None] = []
     t_stop = np.full(B, np.nan)
     for b in range(B):
         if status[b] == STATUS_OK:
             metrics_finalize(acc[b], dt, table[b])
-            reasons.append(None)
+            divergences.append(None)
         else:
             t_stop[b] = k_next[b] * dt
-            reason = STATUS_REASONS[int(status[b])]
-            if status[b] == STATUS_BOUND:
-                reason += f" = {bound[b]:g}"
-            q, dq = q_end[b], dq_end[b]
-            reasons.append(
-                f"{reason} at t = {t_stop[b]:.6g} s; q = {q.tolist()}, dq = {dq.tolist()}"
+            reason = stop_reason(int(status[b]), float(plant.bound[b]))
+            divergences.append(
+                SimulationDiverged(name, float(t_stop[b]), q_end[b].copy(), dq_end[b].copy(), reason)
             )
     names = ALL_METRICS if HAS_ESTIMATE[name] else TABLE_METRICS
     metrics = {m: table[:, :, ALL_METRICS.index(m)] for m in names}
     traces = None
     t = None
     if record_every:
-        t = np.arange(n_rec) * record_every * dt
-        traces = {sig: rec[:, j] for j, sig in enumerate(RECORDED)}
+        t = np.arange(record.rec.shape[1]) * (record_every * dt)
+        traces = {sig: record.rec[:, :, j] for j, sig in enumerate(RECORDED)}
     info = {
         "wall_s": wall,
-        "threads": threads if threads is not None else previous_threads,
+        "threads": used_threads,
         "scenario_steps_per_s": B * n_steps / wall if wall > 0 else math.inf,
         "shared_disturbance": shared_dist,
         "lanes": LANES if lanes else 1,
     }
-    return BatchResult(scenarios, metrics, status, t_stop, tuple(reasons), t, traces, info)
+    return BatchResult(
+        tuple(scenarios), metrics, status, t_stop, tuple(divergences), t, traces, info
+    )
+
+
+@contextmanager
+def numba_threads(threads: int | None) -> Iterator[int]:
+    """numba's thread count set to ``threads`` (None: leave it) for the block; yields it."""
+    previous = numba.get_num_threads()
+    if threads is not None:
+        numba.set_num_threads(threads)
+    try:
+        yield numba.get_num_threads()
+    finally:
+        numba.set_num_threads(previous)

@@ -41,6 +41,7 @@ from robosmc.metrics import ACC_WIDTH
 from robosmc.rng import RNG_STATE_SIZE
 from robosmc.robots.base import Array
 from robosmc.robots.two_link import N_PARAMS
+from robosmc.sim.kernel_io import Actuation, Plant, Record, Sensing, Signals, State
 from robosmc.sim.loop import N_RECORDED, W_DQ, W_Q, WORK_ROWS, advance
 
 LANES = 8  # scenarios per group: two AVX2 vectors of doubles, one AVX-512 vector
@@ -68,23 +69,25 @@ def from_lanes(a: Array, size: int) -> Array:
 
 
 @jitable_literal
-def advance_lanes(law, features, g, per_lane, shared):
+def advance_lanes(
+    law, features, g, P, plant, dist_terms, sensing, actuation, state, status, k_next, q_stop,
+    signals, grid, k0, k1,
+):  # fmt: skip
     """Advance the lanes of group ``g`` over the samples ``k0 <= k < k1`` of ``shared``.
 
-    ``law`` and ``features`` are compile-time constants. ``per_lane`` holds the batch's
-    arrays in the lane layout of :func:`to_lanes` (first axis the group, last the lane),
-    plus ``dist_terms`` (B, n, K, 3), ``status``, ``k_next`` (B,) and ``q_stop`` (B, 2, n);
-    ``shared`` the time grid, the block and its reference and (when shared by every
-    scenario) external-torque tables.
+    ``law`` and ``features`` are compile-time constants. ``P``, ``plant``, ``sensing``,
+    ``actuation`` and ``state`` are the batch's records (:mod:`robosmc.sim.kernel_io`) with
+    their arrays in the lane layout of :func:`to_lanes` (first axis the group, last the
+    lane); ``dist_terms`` is (B, n, K, 3), ``status``, ``k_next`` (B,) and ``q_stop``
+    (B, 2, n); ``signals`` the block's reference table and (when shared by every scenario)
+    external-torque table, ``grid`` the time grid, ``k0 <= k < k1`` the block's samples.
     """
-    (
-        robot_true, robot_nom, P, dist_terms, q0, dq0, noise_std, rng, tau_max, filter_alpha,
-        bound, acc, work, aux, z, status, k_next, q_stop,
-    ) = per_lane  # fmt: skip
-    (
-        ref_kind, ref_offset, ref_terms, dt, n_steps, control_every, first_scored, k0, k1,
-        ref_tab, dist_tab,
-    ) = shared  # fmt: skip
+    robot_true, robot_nom, q0, dq0, bound = plant
+    noise_std = sensing.noise_std
+    tau_max, filter_alpha = actuation
+    rng, acc, work, aux, z = state
+    ref_tab, dist_tab = signals.ref_tab, signals.dist_tab
+    dt = grid.dt
     n_lanes = min(LANES, status.shape[0] - g * LANES)  # a runtime count: LLVM vectorizes
     b0 = g * LANES
     live = 0
@@ -119,7 +122,7 @@ def advance_lanes(law, features, g, per_lane, shared):
     for i in range(N_TWO_LINK):
         no_limits[i, 0] = np.inf
     no_terms = stack_array(dist_terms, (N_TWO_LINK, 0, 3))  # k >= 1: set-up code folds
-    no_record = stack_array(ref_tab, (N_RECORDED, 0, N_TWO_LINK))
+    no_record = stack_array(ref_tab, (0, N_RECORDED, N_TWO_LINK))
     copy2(rt_s, robot_true[g], rt_s)
     copy2(rn_s, robot_nom[g], rn_s)
     for i in range(N_TWO_LINK):  # a law's gains fill the first P.shape[2] columns
@@ -169,12 +172,26 @@ def advance_lanes(law, features, g, per_lane, shared):
                 limits_l = limits_s[:, lane] if features & F_LIMITS else no_limits[:, 0]
                 alpha_l = alpha_s[lane] if features & F_FILTER else 0.0
                 st, kn = advance(
-                    rt_s[:, lane], rn_s[:, lane], law, P_s[:, :, lane], ref_kind, ref_offset,
-                    ref_terms, dist_terms[b0 + lane], q0_s[:, lane], dq0_s[:, lane], dt,
-                    n_steps, control_every, noise_l, rng_s[:, lane], limits_l, alpha_l,
-                    bound_s[lane], first_scored, k, k + 1, ref_row, dist_rows[:, :, :, lane],
-                    1, no_record, acc_s[:, :, lane], w_s[:, :, lane], aux_s[:, :, lane],
-                    z_s[:, :, :, lane],
+                    law,
+                    P_s[:, :, lane],
+                    Plant(
+                        rt_s[:, lane], rn_s[:, lane], q0_s[:, lane], dq0_s[:, lane],
+                        bound_s[lane],
+                    ),
+                    Signals(
+                        signals.ref_kind, signals.ref_offset, signals.ref_terms,
+                        dist_terms[b0 + lane], ref_row, dist_rows[:, :, :, lane],
+                    ),
+                    grid,
+                    Sensing(noise_l),
+                    Actuation(limits_l, alpha_l),
+                    State(
+                        rng_s[:, lane], acc_s[:, :, lane], w_s[:, :, lane], aux_s[:, :, lane],
+                        z_s[:, :, :, lane],
+                    ),
+                    Record(1, no_record),
+                    k,
+                    k + 1,
                 )  # fmt: skip
                 _stop_lane(st, kn, lane, status_s, k_next_s, q_stop_s, w_s)
             continue
@@ -183,11 +200,23 @@ def advance_lanes(law, features, g, per_lane, shared):
             limits_l = limits_s[:, lane] if features & F_LIMITS else no_limits[:, 0]
             alpha_l = alpha_s[lane] if features & F_FILTER else 0.0
             st, kn = advance(
-                rt_s[:, lane], rn_s[:, lane], law, P_s[:, :, lane], ref_kind, ref_offset,
-                ref_terms, no_terms, q0_s[:, lane], dq0_s[:, lane], dt, n_steps,
-                control_every, noise_l, rng_s[:, lane], limits_l, alpha_l, bound_s[lane],
-                first_scored, k, k + 1, ref_row, dist_rows[:, :, :, lane], 1, no_record,
-                acc_s[:, :, lane], w_s[:, :, lane], aux_s[:, :, lane], z_s[:, :, :, lane],
+                law,
+                P_s[:, :, lane],
+                Plant(rt_s[:, lane], rn_s[:, lane], q0_s[:, lane], dq0_s[:, lane], bound_s[lane]),
+                Signals(
+                    signals.ref_kind, signals.ref_offset, signals.ref_terms, no_terms, ref_row,
+                    dist_rows[:, :, :, lane],
+                ),
+                grid,
+                Sensing(noise_l),
+                Actuation(limits_l, alpha_l),
+                State(
+                    rng_s[:, lane], acc_s[:, :, lane], w_s[:, :, lane], aux_s[:, :, lane],
+                    z_s[:, :, :, lane],
+                ),
+                Record(1, no_record),
+                k,
+                k + 1,
             )  # fmt: skip
             _stop_lane(st, kn, lane, status_s, k_next_s, q_stop_s, w_s)
 

@@ -1,4 +1,4 @@
-"""The sampled-data loop of SPEC §4, written once.
+"""The sampled-data loop of docs/model.md §4, written once.
 
 :func:`advance` is plain Python in the numba subset. ``simulate(..., backend="python")``
 calls it as it is (the readable path, which also accepts any robot object with ``*_into``
@@ -20,10 +20,11 @@ Timing (tested in ``tests/test_sim.py``):
   lumped disturbance ``d = ddq - ddq_ref - w`` (acceleration units), ``ddq`` being the true
   plant acceleration at ``t_k`` — RK4's first stage.
 
-The loop is resumable: every piece of per-run state lives in the buffers of
-:func:`new_workspace`, so a run can be advanced block by block (``k_start``/``k_stop``); the
-batched engine does so to share the reference and the disturbance, which depend on t only
-(``ref_tab`` and ``dist_tab``; empty tables mean "evaluate inline").
+Its inputs are the records of :mod:`robosmc.sim.kernel_io`, where every driver builds them.
+The loop is resumable: every piece of per-run state lives in the ``State`` record, so a run
+can be advanced block by block (``k_start``/``k_stop``); the batched engine does so to share
+the reference and the disturbance, which depend on t only (``signals.ref_tab`` and
+``signals.dist_tab``; empty tables mean "evaluate inline").
 """
 
 from __future__ import annotations
@@ -74,19 +75,10 @@ STATUS_REASONS = {
     W_EST_ERR,
 ) = range(27)
 WORK_ROWS = 27
-# Signals of the record, first axis of ``rec``.
+# Signals of the record, second axis of ``rec`` (R, N_RECORDED, n).
 RECORDED = ("q", "dq", "q_ref", "dq_ref", "ddq_ref", "tau", "w", "s", "d_hat", "d")
 R_Q, R_DQ, R_Q_REF, R_DQ_REF, R_DDQ_REF, R_TAU, R_W, R_S, R_D_HAT, R_D = range(10)
 N_RECORDED = 10
-
-
-def new_workspace(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per-run state and scratch ``(work, aux, z)`` for :func:`advance`.
-
-    ``work`` is (WORK_ROWS, n); ``aux`` (n, 2) holds the law's [s, d_hat]; ``z`` (2, n, 3)
-    the law's state and its next value.
-    """
-    return np.zeros((WORK_ROWS, n)), np.zeros((n, 2)), np.zeros((2, n, 3))
 
 
 @jitable
@@ -111,65 +103,59 @@ def check_state(q, dq, bound):
 
 
 @jitable_literal
-def advance(
-    robot_true,
-    robot_nom,
-    law,
-    P,
-    ref_kind,
-    ref_offset,
-    ref_terms,
-    dist_terms,
-    q0,
-    dq0,
-    dt,
-    n_steps,
-    control_every,
-    noise_std,
-    rng,
-    tau_max,
-    filter_alpha,
-    bound,
-    first_scored,
-    k_start,
-    k_stop,
-    ref_tab,
-    dist_tab,
-    record_every,
-    rec,
-    acc,
-    work,
-    aux,
-    z,
-):
-    """Process samples ``k_start <= k < k_stop`` of one closed-loop run.
+def advance(law, P, plant, signals, grid, sensing, actuation, state, record, k_start, k_stop):
+    """Process samples ``k_start <= k < k_stop`` of one closed-loop run (docs/model.md §4).
 
-    Parameters (sizes: n joints, N = n_steps)
+    Parameters (records of :mod:`robosmc.sim.kernel_io`; n joints, N = ``grid.n_steps``)
     ----------
-    robot_true, robot_nom : the plant and the controller's model (packed two-link params,
-        or in Python any object with ``*_into`` dynamics methods).
-    law, P : the law's id and packed gains (n, P).
-    ref_kind, ref_offset, ref_terms : the reference (:mod:`robosmc.references`).
-    dist_terms : the external torque table (n, K, 3) (:mod:`robosmc.disturbances`).
-    q0, dq0 : initial state (size n), used when ``k_start == 0``.
-    dt, n_steps, control_every : the time grid and the control period.
-    noise_std : [q_std, dq_std]; rng : the noise generator state (:mod:`robosmc.rng`).
-    tau_max : per-joint torque limit (inf for none); filter_alpha : low-pass pole (0: none).
-    bound : |q|, |dq| beyond this stop the run; first_scored : first sample whose
-        estimate error counts in the metrics.
-    ref_tab : (k_stop - k_start, 3, n) precomputed reference, or empty to evaluate inline.
-    dist_tab : (k_stop - k_start, 2, n) precomputed tau_ext at t_k + dt/2 and t_k+1, or empty.
-    record_every, rec : keep every record_every-th sample in rec (N_RECORDED, R, n);
-        rec with R = 0 keeps none.
-    acc : (n, ACC_WIDTH) metric running sums; work, aux, z : from :func:`new_workspace`.
+    law, P : the law's id and its packed gains (n, P) (:mod:`robosmc.control.laws`).
+    plant : Plant — the true robot (plant) and the nominal one (controller), packed two-link
+        parameters or, in Python, any object with ``*_into`` dynamics methods; the initial
+        state (used when ``k_start == 0``); the divergence bound on |q| and |dq|.
+    signals : Signals — the reference (:mod:`robosmc.references`), the external torque table
+        (n, K, 3) (:mod:`robosmc.disturbances`); ``ref_tab`` (k_stop - k_start, 3, n) and
+        ``dist_tab`` (k_stop - k_start, 2, n: tau_ext at t_k + dt/2 and t_k+1) precomputed
+        for the block, or empty to evaluate inline.
+    grid : Grid — dt, N, the control period in samples, the first scored sample.
+    sensing : Sensing — [q_std, dq_std] of the measurement noise.
+    actuation : Actuation — per-joint torque limit (inf for none), low-pass pole (0: none).
+    state : State — the generator, the metric sums (n, ACC_WIDTH), the work rows, the law's
+        [s, d_hat] and its state; carried from one call to the next.
+    record : Record — every ``record.every``-th sample into ``record.rec`` (R, N_RECORDED, n);
+        R = 0 keeps none.
 
     Returns
     -------
     status : int
-        ``STATUS_OK``, or why the run stopped (the offending state stays in ``work``).
+        ``STATUS_OK``, or why the run stopped (the offending state stays in ``state.work``).
     k_next : int
         The next sample to process (``k_stop`` unless the run stopped).
     """
+    robot_true = plant.robot_true
+    robot_nom = plant.robot_nom
+    q0 = plant.q0
+    dq0 = plant.dq0
+    bound = plant.bound
+    ref_kind = signals.ref_kind
+    ref_offset = signals.ref_offset
+    ref_terms = signals.ref_terms
+    dist_terms = signals.dist_terms
+    ref_tab = signals.ref_tab
+    dist_tab = signals.dist_tab
+    dt = grid.dt
+    n_steps = grid.n_steps
+    control_every = grid.control_every
+    first_scored = grid.first_scored
+    noise_std = sensing.noise_std
+    tau_max = actuation.tau_max
+    filter_alpha = actuation.filter_alpha
+    rng = state.rng
+    acc = state.acc
+    work = state.work
+    aux = state.aux
+    z = state.z
+    record_every = record.every
+    rec = record.rec
     n = work.shape[1]  # a constant where work is a stack array (the batched engine)
     q = work[W_Q]
     dq = work[W_DQ]
@@ -203,7 +189,7 @@ def advance(
     has_noise = noise_std[0] != 0.0 or noise_std[1] != 0.0
     hoisted_ref = ref_tab.shape[0] > 0
     hoisted_dist = dist_tab.shape[0] > 0
-    keep = rec.shape[1] > 0
+    keep = rec.shape[0] > 0
     t_control = dt * control_every
     h = 0.5 * dt
 
@@ -273,16 +259,16 @@ def advance(
         if keep and k % record_every == 0:
             r = k // record_every
             for i in range(n):
-                rec[0, r, i] = q[i]
-                rec[1, r, i] = dq[i]
-                rec[2, r, i] = q_ref[i]
-                rec[3, r, i] = dq_ref[i]
-                rec[4, r, i] = ddq_ref[i]
-                rec[5, r, i] = tau[i]
-                rec[6, r, i] = w[i]
-                rec[7, r, i] = aux[i, 0]
-                rec[8, r, i] = aux[i, 1]
-                rec[9, r, i] = a1[i] - ddq_ref[i] - w[i]
+                rec[r, R_Q, i] = q[i]
+                rec[r, R_DQ, i] = dq[i]
+                rec[r, R_Q_REF, i] = q_ref[i]
+                rec[r, R_DQ_REF, i] = dq_ref[i]
+                rec[r, R_DDQ_REF, i] = ddq_ref[i]
+                rec[r, R_TAU, i] = tau[i]
+                rec[r, R_W, i] = w[i]
+                rec[r, R_S, i] = aux[i, 0]
+                rec[r, R_D_HAT, i] = aux[i, 1]
+                rec[r, R_D, i] = a1[i] - ddq_ref[i] - w[i]
         if k == n_steps:
             break
 

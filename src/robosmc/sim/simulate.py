@@ -1,223 +1,63 @@
-"""``simulate(scenario)``: one sampled-data closed-loop run (SPEC §4)."""
+"""The front door: :func:`simulate` runs one scenario, :func:`simulate_batch` many.
+
+Both take every robot kind and dispatch inside: the analytic arm runs the compiled loop
+(:mod:`robosmc.sim.drive`) and, in batches, the batched engine (:mod:`robosmc.sim.batch`);
+URDF robots run the door loop with Pinocchio (:mod:`robosmc.sim.doors`). One vocabulary
+for all of them: ``backend`` is ``"jit"`` (compiled) or ``"python"`` (the same loop source,
+readable), ``threads`` the worker threads, and a run that stops early is a value on the
+result (``status``, ``t_stop``, ``divergence``), raised on request
+(``on_divergence="raise"``). The sampled-data loop itself is described in docs/model.md §4.
+"""
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
-from typing import Any, Literal
+import numbers
+import time
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
-from robosmc._jit import kernel_codegen
-from robosmc.config import Scenario
-from robosmc.control.laws import HAS_ESTIMATE, HAS_SLIDING_VARIABLE, law_id
-from robosmc.errors import SimulationDiverged
-from robosmc.metrics import (
-    ACC_WIDTH,
-    N_METRICS,
-    first_scored_index,
-    metrics_finalize,
-    table_to_dict,
+from robosmc.config import Scenario, with_overrides
+from robosmc.errors import ConfigError
+from robosmc.sim.batch import DEFAULT_BLOCK, BatchResult, run_two_link_batch
+from robosmc.sim.drive import (
+    BACKENDS,
+    ON_DIVERGENCE,
+    Backend,
+    OnDivergence,
+    check_choice,
+    result_from_loop,
+    run_loop,
 )
-from robosmc.references import REFERENCE_KINDS
-from robosmc.rng import rng_state
-from robosmc.robots.base import Array
-from robosmc.robots.build import build_robots as _build_robots
-from robosmc.sim.loop import (
-    N_RECORDED,
-    STATUS_BOUND,
-    STATUS_OK,
-    STATUS_REASONS,
-    W_DQ,
-    W_Q,
-    advance,
-    advance_jit,
-    new_workspace,
-)
+from robosmc.sim.kernel_io import pack
+from robosmc.sim.loop import RECORDED
 from robosmc.sim.result import SimResult
 
-Backend = Literal["jit", "python"]
+
+def _check_scenario(name: str, value: Any) -> Scenario:
+    if not isinstance(value, Scenario):
+        raise TypeError(f"{name} must be a robosmc.Scenario, got {type(value).__name__}")
+    return value
 
 
-def build_robots(scenario: Scenario) -> tuple[Any, Any]:
-    """The true plant and the controller's nominal model of ``scenario``."""
-    return _build_robots(scenario.robot)
+def check_int(name: str, value: Any, low: int, high: int | None = None) -> int:
+    """``value`` as an int in ``[low, high]``; numpy integers pass, bools and floats do not."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise TypeError(f"{name} must be an int, got {type(value).__name__} {value!r}")
+    value = int(value)
+    if value < low or (high is not None and value > high):
+        bounds = f">= {low}" if high is None else f"in [{low}, {high}]"
+        raise ValueError(f"{name} must be {bounds}, got {value}")
+    return value
 
 
-@dataclass(frozen=True)
-class KernelInputs:
-    """The per-run constants of :func:`~robosmc.sim.loop.advance`, packed from a scenario."""
-
-    robot_true: Array
-    robot_nom: Array
-    law: int
-    P: Array
-    ref_kind: int
-    ref_offset: Array
-    ref_terms: Array
-    dist_terms: Array
-    q0: Array
-    dq0: Array
-    dt: float
-    n_steps: int
-    control_every: int
-    noise_std: Array
-    seed: int
-    tau_max: Array
-    filter_alpha: float
-    bound: float
-    first_scored: int
-
-    @property
-    def n(self) -> int:
-        return int(self.q0.shape[0])
-
-    def head_args(self) -> tuple:
-        """Arguments of ``advance`` before ``rng`` (every run-constant but the noise state)."""
-        return (
-            self.robot_true,
-            self.robot_nom,
-            self.law,
-            self.P,
-            self.ref_kind,
-            self.ref_offset,
-            self.ref_terms,
-            self.dist_terms,
-            self.q0,
-            self.dq0,
-            self.dt,
-            self.n_steps,
-            self.control_every,
-            self.noise_std,
-        )
-
-    def tail_args(self) -> tuple:
-        """Arguments of ``advance`` between ``rng`` and ``k_start``."""
-        return (self.tau_max, self.filter_alpha, self.bound, self.first_scored)
-
-
-def kernel_inputs(scenario: Scenario) -> KernelInputs:
-    """Pack ``scenario`` into the arrays and scalars of :func:`~robosmc.sim.loop.advance`.
-
-    The analytic arm enters as its packed parameter vector (what the compiled loop takes);
-    a URDF robot as the robot object itself (what the Pinocchio driver takes).
-    """
-    true, nominal = build_robots(scenario)
-    n = true.n
-    packed = scenario.robot.kind == "two_link"
-    sim = scenario.sim
-    dist = np.array(scenario.disturbance.terms, dtype=float).reshape(n, -1, 3)
-    dist[:, :, 0] *= scenario.disturbance.amplitude_scale
-    dist[:, :, 1] *= scenario.disturbance.frequency_scale
-    ref = scenario.reference
-    tau_max = np.full(n, np.inf) if sim.tau_max is None else np.array(sim.tau_max, dtype=float)
-    t_control = sim.dt * sim.control_every
-    alpha = 0.0 if sim.tau_filter_tc is None else math.exp(-t_control / sim.tau_filter_tc)
-    return KernelInputs(
-        robot_true=true.packed.copy() if packed else true,
-        robot_nom=nominal.packed.copy() if packed else nominal,
-        law=law_id(scenario.controller.name),
-        P=scenario.controller.gains.to_array(n),
-        ref_kind=REFERENCE_KINDS[ref.kind],
-        ref_offset=np.array(ref.offset, dtype=float),
-        ref_terms=np.array(ref.terms, dtype=float).reshape(n, -1, 3),
-        dist_terms=np.ascontiguousarray(dist),
-        q0=np.array(scenario.initial.q0, dtype=float),
-        dq0=np.array(scenario.initial.dq0, dtype=float),
-        dt=float(sim.dt),
-        n_steps=int(sim.n_steps),
-        control_every=int(sim.control_every),
-        noise_std=np.array([scenario.noise.q_std, scenario.noise.dq_std], dtype=float),
-        seed=int(scenario.noise.seed),
-        tau_max=tau_max,
-        filter_alpha=alpha,
-        bound=float(sim.state_bound),
-        first_scored=first_scored_index(sim.dt),
-    )
-
-
-EMPTY_TABLE = np.zeros((0, 3, 1))
-EMPTY_DIST_TABLE = np.zeros((0, 2, 1))
-
-
-@dataclass(frozen=True)
-class LoopOutput:
-    """What one call of the loop over a whole run leaves behind."""
-
-    status: int
-    k_next: int
-    rec: Array  # (N_RECORDED, R, n)
-    acc: Array  # (n, ACC_WIDTH)
-    work: Array  # (WORK_ROWS, n): the final (or offending) state in rows W_Q, W_DQ
-
-
-def loop_args(
-    inp: KernelInputs, *, record_every: int = 1, robots: tuple[Any, Any] | None = None
-) -> tuple[tuple, tuple[Array, Array, Array]]:
-    """The arguments of :func:`~robosmc.sim.loop.advance` for the whole horizon of ``inp``.
-
-    Parameters
-    ----------
-    inp : KernelInputs
-        The packed run.
-    record_every : int
-        Keep every ``record_every``-th sample (0: keep none, metrics only).
-    robots : (robot_true, robot_nom), optional
-        Replace the robots of ``inp`` (e.g. placeholders for a driver that serves the
-        dynamics itself).
-
-    Returns
-    -------
-    args : tuple
-        Ready for ``advance(*args)``.
-    buffers : (rec, acc, work)
-        The record (N_RECORDED, R, n), the metric sums (n, ACC_WIDTH) and the state.
-    """
-    n, n_steps = inp.n, inp.n_steps
-    n_rec = 0 if record_every == 0 else n_steps // record_every + 1
-    rec = np.empty((N_RECORDED, n_rec, n))
-    acc = np.zeros((n, ACC_WIDTH))
-    work, aux, z = new_workspace(n)
-    head = inp.head_args()
-    if robots is not None:
-        head = (*robots, *head[2:])
-    args = (
-        *head,
-        rng_state(inp.seed),
-        *inp.tail_args(),
-        0,
-        n_steps + 1,
-        EMPTY_TABLE,
-        EMPTY_DIST_TABLE,
-        max(record_every, 1),
-        rec,
-        acc,
-        work,
-        aux,
-        z,
-    )
-    return args, (rec, acc, work)
-
-
-def run_loop(inp: KernelInputs, *, backend: Backend = "jit", record_every: int = 1) -> LoopOutput:
-    """Run the loop over a whole horizon for packed inputs ``inp``.
-
-    ``backend="python"`` also accepts robot objects with ``inverse_dynamics_into`` and
-    ``forward_dynamics_into`` in place of the packed two-link parameters (any plant whose
-    dynamics are not compiled, e.g. a URDF robot).
-    """
-    if backend not in ("jit", "python"):
-        raise ValueError(f"backend must be 'jit' or 'python', got {backend!r}")
-    args, (rec, acc, work) = loop_args(inp, record_every=record_every)
-    if backend == "jit":
-        with kernel_codegen():
-            status, k_next = advance_jit(*args)
-    else:
-        status, k_next = advance(*args)
-    return LoopOutput(int(status), int(k_next), rec, acc, work)
-
-
-def simulate(scenario: Scenario, *, backend: Backend = "jit") -> SimResult:
+def simulate(
+    scenario: Scenario,
+    *,
+    backend: Backend = "jit",
+    on_divergence: OnDivergence = "return",
+) -> SimResult:
     """Run ``scenario`` and return its immutable record.
 
     Parameters
@@ -227,62 +67,221 @@ def simulate(scenario: Scenario, *, backend: Backend = "jit") -> SimResult:
     backend : {"jit", "python"}
         ``"jit"`` runs the numba-compiled loop; ``"python"`` runs the very same loop source
         as plain Python (the readable reference path; ~100x slower).
+    on_divergence : {"return", "raise"}
+        A run whose state becomes non-finite or exceeds ``scenario.sim.state_bound``:
+        returned with ``result.diverged`` set (traces up to the last sample reached, NaN
+        metrics, ``result.divergence`` says why), or raised as
+        :class:`~robosmc.errors.SimulationDiverged`.
 
     Returns
     -------
     SimResult
-
-    Raises
-    ------
-    SimulationDiverged
-        If the state becomes non-finite or exceeds ``scenario.sim.state_bound``; the message
-        names the controller, the time and the state.
 
     Examples
     --------
     >>> import robosmc
     >>> sc = robosmc.paper_scenario(controller="ctc").replace(**{"sim.t_final": 0.01})
     >>> res = robosmc.simulate(sc)
-    >>> res.q.shape
-    (101, 2)
+    >>> res.q.shape, res.diverged
+    ((101, 2), False)
     """
+    _check_scenario("scenario", scenario)
+    check_choice("backend", backend, BACKENDS)
+    check_choice("on_divergence", on_divergence, ON_DIVERGENCE)
     if scenario.robot.kind != "two_link":
-        from robosmc.sim.pinocchio_sim import simulate_robot
+        from robosmc.sim.doors.single import simulate_robot
 
-        return simulate_robot(scenario, backend="fast" if backend == "jit" else "python")
-    inp = kernel_inputs(scenario)
-    return result_from_loop(scenario, inp, run_loop(inp, backend=backend))
+        return simulate_robot(scenario, backend=backend, on_divergence=on_divergence)
+    inp = pack(scenario)
+    return result_from_loop(
+        scenario, inp, run_loop(inp, backend=backend), on_divergence=on_divergence
+    )
 
 
-def result_from_loop(scenario: Scenario, inp: KernelInputs, out: LoopOutput) -> SimResult:
-    """The :class:`SimResult` of a finished loop.
+def expand(base: Scenario, overrides: Mapping[str, Any]) -> list[Scenario]:
+    """The compact form: ``base`` with per-scenario overrides by dotted path.
 
-    Raises
-    ------
-    SimulationDiverged
-        If the loop stopped early; names the controller, the time and the state.
+    Each value is an array (or sequence) whose first axis has length B; a vector field such
+    as ``initial.q0`` takes a (B, n) array.
     """
-    name = scenario.controller.name
-    if out.status != STATUS_OK:
-        reason = STATUS_REASONS[out.status]
-        if out.status == STATUS_BOUND:
-            reason += f" = {scenario.sim.state_bound:g}"
-        raise SimulationDiverged(name, out.k_next * inp.dt, out.work[W_Q], out.work[W_DQ], reason)
-    table = np.zeros((inp.n, N_METRICS))
-    metrics_finalize(out.acc, inp.dt, table)
-    q, dq, q_ref, dq_ref, ddq_ref, tau, w, s, d_hat, d = out.rec
-    return SimResult(
-        scenario=scenario,
-        t=np.arange(inp.n_steps + 1) * inp.dt,
-        q=q,
-        dq=dq,
-        q_ref=q_ref,
-        dq_ref=dq_ref,
-        ddq_ref=ddq_ref,
-        tau=tau,
-        w=w,
-        s=s if HAS_SLIDING_VARIABLE[name] else None,
-        d_hat=d_hat if HAS_ESTIMATE[name] else None,
-        d=d,
-        loop_metrics=table_to_dict(table, HAS_ESTIMATE[name]),
+    if not overrides:
+        return [base]
+    lengths = {path: len(values) for path, values in overrides.items()}
+    if len(set(lengths.values())) != 1:
+        raise ConfigError("overrides", f"every override needs the same length, got {lengths}")
+    size = next(iter(lengths.values()))
+    return [
+        with_overrides(base, {path: values[b] for path, values in overrides.items()})
+        for b in range(size)
+    ]
+
+
+def simulate_batch(
+    scenarios: Sequence[Scenario] | Scenario,
+    overrides: Mapping[str, Any] | None = None,
+    *,
+    threads: int | None = None,
+    record_every: int = 0,
+    block: int = DEFAULT_BLOCK,
+    progress: bool = False,
+    lanes: bool | None = None,
+    on_divergence: OnDivergence = "return",
+) -> BatchResult:
+    """Run B closed-loop scenarios of one controller in parallel, for any robot kind.
+
+    The analytic arm runs in the batched engine (:mod:`robosmc.sim.batch`): every scenario
+    through the loop of a single run, compiled once per law. URDF robots run their door
+    loops in lock step, one group per distinct robot, each door served for the whole group
+    by one parallel Pinocchio call (:mod:`robosmc.sim.doors.batch`). Either way a scenario's
+    numbers equal its own :func:`simulate` run (tested).
+
+    Parameters
+    ----------
+    scenarios : sequence of Scenario, or Scenario
+        The scenarios; or a base scenario, with ``overrides``. They share the controller,
+        the reference and the time grid (``dt``, ``t_final``, ``control_every``).
+    overrides : mapping of str to array, optional
+        The compact form, ``{"robot.m2": array (B,), "initial.q0": array (B, n), ...}``.
+    threads : int, optional
+        Worker threads: numba's for the analytic arm (default: every core), Pinocchio's
+        OpenMP threads for URDF robots. Results do not depend on it.
+    record_every : int
+        Keep every ``record_every``-th sample of every signal (0: metrics only).
+    block : int
+        Analytic arm: samples per block of the shared reference/disturbance tables.
+    progress : bool
+        Print the fraction done to stderr.
+    lanes : bool, optional
+        Analytic arm: run groups of :data:`~robosmc.sim.lanes.LANES` scenarios in SIMD
+        lanes (:mod:`robosmc.sim.lanes`); default: whenever no traces are recorded.
+        Results are the same bit for bit either way.
+    on_divergence : {"return", "raise"}
+        A scenario that stops early is marked with its time and reason and the rest
+        complete; or the first is raised after the batch.
+
+    Returns
+    -------
+    BatchResult
+
+    Examples
+    --------
+    >>> import numpy as np, robosmc
+    >>> base = robosmc.paper_scenario("stismc").replace(**{"sim.t_final": 0.1})
+    >>> res = robosmc.simulate_batch(base, {"robot.m2": np.array([1.2, 1.5, 1.8])})
+    >>> res.metrics["rms"].shape
+    (3, 2)
+    """
+    import numba
+
+    if isinstance(scenarios, Scenario):
+        scenarios = expand(scenarios, overrides or {})
+    elif overrides:
+        raise ValueError("overrides go with a single base scenario")
+    elif isinstance(scenarios, str | bytes) or not isinstance(scenarios, Sequence):
+        raise TypeError(
+            f"scenarios must be a Scenario or a sequence of them, got {type(scenarios).__name__}"
+        )
+    scenarios = tuple(scenarios)
+    if not scenarios:
+        raise ValueError("simulate_batch needs at least one scenario")
+    for b, s in enumerate(scenarios):
+        _check_scenario(f"scenarios[{b}]", s)
+    if threads is not None:
+        threads = check_int("threads", threads, 1, numba.config.NUMBA_NUM_THREADS)
+    record_every = check_int("record_every", record_every, 0)
+    block = check_int("block", block, 1)
+    check_choice("on_divergence", on_divergence, ON_DIVERGENCE)
+    kinds = {s.robot.kind == "two_link" for s in scenarios}
+    if len(kinds) > 1:
+        raise ConfigError("scenarios", "a batch runs one robot kind: analytic or URDF, not both")
+    if kinds == {True}:
+        res = run_two_link_batch(
+            scenarios,
+            threads=threads,
+            record_every=record_every,
+            block=block,
+            progress=progress,
+            lanes=lanes,
+        )
+    else:
+        if lanes:
+            raise ValueError("lanes=True runs the analytic arm only")
+        res = _urdf_batch(scenarios, threads=threads, record_every=record_every)
+    return res.raise_if_diverged() if on_divergence == "raise" else res
+
+
+def _urdf_batch(scenarios: tuple[Scenario, ...], *, threads: int | None, record_every: int):
+    """URDF scenarios: door loops in lock step, one group per distinct robot section."""
+    from robosmc.robots.build import build_robots
+    from robosmc.sim.doors.batch import simulate_lock_step
+
+    first = scenarios[0]
+    for b, s in enumerate(scenarios):
+        for field, same in (
+            ("controller.name", s.controller.name == first.controller.name),
+            ("sim.dt", s.sim.dt == first.sim.dt),
+            ("sim.t_final", s.sim.n_steps == first.sim.n_steps),
+            ("sim.control_every", s.sim.control_every == first.sim.control_every),
+        ):
+            if not same:
+                raise ConfigError(
+                    f"scenarios[{b}].{field}", "must be the same for every scenario of a batch"
+                )
+    groups: dict[Any, list[int]] = {}
+    for b, s in enumerate(scenarios):
+        groups.setdefault(s.robot, []).append(b)
+    results: list[SimResult | None] = [None] * len(scenarios)
+    tic = time.perf_counter()
+    for robot_cfg, members in groups.items():
+        true, nominal = build_robots(robot_cfg)
+        runs = simulate_lock_step(
+            [scenarios[b] for b in members],
+            true,
+            nominal,
+            threads=threads,
+            record_every=record_every,
+        )
+        for b, r in zip(members, runs, strict=True):
+            results[b] = r
+    wall = time.perf_counter() - tic
+    return batch_from_results(tuple(scenarios), results, record_every, wall, threads)
+
+
+def batch_from_results(
+    scenarios: tuple[Scenario, ...],
+    results: Sequence[SimResult | None],
+    record_every: int,
+    wall: float,
+    threads: int | None,
+) -> BatchResult:
+    """A :class:`BatchResult` assembled from single results (traces NaN-padded)."""
+    runs = [r for r in results if r is not None]
+    assert len(runs) == len(scenarios)
+    B, n = len(runs), runs[0].q.shape[1] if runs[0].q.ndim == 2 else 0
+    names = list(runs[0].loop_metrics or {})
+    metrics = {m: np.stack([r.loop_metrics[m] for r in runs]) for m in names}  # type: ignore[index]
+    status = np.array([r.status for r in runs], dtype=np.int64)
+    t_stop = np.array([r.t_stop for r in runs])
+    t = traces = None
+    if record_every:
+        n_steps = scenarios[0].sim.n_steps
+        n_rec = n_steps // record_every + 1
+        t = np.arange(n_rec) * (record_every * scenarios[0].sim.dt)
+        traces = {}
+        for sig in RECORDED:
+            out = np.full((B, n_rec, n), np.nan)
+            for b, r in enumerate(runs):
+                x = getattr(r, sig)
+                if x is not None:
+                    out[b, : x.shape[0]] = x
+            traces[sig] = out
+    steps = B * scenarios[0].sim.n_steps
+    info = {
+        "wall_s": wall,
+        "threads": threads,
+        "scenario_steps_per_s": steps / wall if wall > 0 else float("inf"),
+        "lanes": 1,
+    }
+    return BatchResult(
+        scenarios, metrics, status, t_stop, tuple(r.divergence for r in runs), t, traces, info
     )

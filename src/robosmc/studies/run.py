@@ -115,7 +115,7 @@ def run_chunk(task: ChunkTask) -> dict[str, Any]:
         ``t_stop`` (B,), ``reasons`` (B,), ``wall_s`` and ``host`` (``hostname:pid``).
     """
     from robosmc.config import scenario_from_dict, with_overrides
-    from robosmc.sim.batch import simulate_batch
+    from robosmc.sim.simulate import simulate_batch
 
     tic = time.perf_counter()
     base = scenario_from_dict(task.base)

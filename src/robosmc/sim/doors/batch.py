@@ -2,14 +2,14 @@
 
 A gain sweep runs B scenarios that share the robot (one true model, one nominal model) and
 the time grid. Their loops then reach the same door at the same moment — one ``rnea`` per
-control sample, four ``aba`` per step — so :func:`simulate_batch` runs the B compiled door
-loops of :mod:`robosmc.sim.pinocchio_sim` in lock step and serves each door of all of them
+control sample, four ``aba`` per step — so :func:`simulate_lock_step` runs the B compiled door
+loops of :mod:`robosmc.sim.doors.derive` in lock step and serves each door of all of them
 with one call: ``rneaInParallel`` / ``abaInParallel`` over a ``ModelPool``, with the B
 configurations as the columns of one (n, B) matrix. That saves the Python-binding overhead
 of B separate calls (most of a 7-joint ``aba``'s 2 µs from Python) and spreads the
-rigid-body work over ``num_threads`` OpenMP threads.
+rigid-body work over ``threads`` OpenMP threads.
 
-Each scenario's result equals its own :func:`~robosmc.sim.pinocchio_sim.simulate_robot` run
+Each scenario's result equals its own :func:`~robosmc.sim.doors.single.simulate_robot` run
 to rounding (Pinocchio's batched and single calls are the same algorithm; tested).
 """
 
@@ -22,22 +22,17 @@ from typing import Any
 import numpy as np
 
 from robosmc.config import Scenario
-from robosmc.errors import SimulationDiverged
-from robosmc.sim.pinocchio_sim import (
+from robosmc.sim.doors.derive import (
     DOOR_ABA_NOM,
     DOOR_ABA_TRUE,
     DOOR_RNEA_NOM,
     DOOR_RNEA_TRUE,
-    _check_robots,
     door_loop,
 )
+from robosmc.sim.doors.single import check_robots, door_args
+from robosmc.sim.drive import LoopOutput, OnDivergence, result_from_loop
+from robosmc.sim.kernel_io import pack
 from robosmc.sim.result import SimResult
-from robosmc.sim.simulate import (
-    LoopOutput,
-    kernel_inputs,
-    loop_args,
-    result_from_loop,
-)
 
 
 def _same_grid(scenarios: Sequence[Scenario]) -> None:
@@ -52,16 +47,18 @@ def _same_grid(scenarios: Sequence[Scenario]) -> None:
             )
 
 
-def simulate_batch(
+def simulate_lock_step(
     scenarios: Sequence[Scenario],
     robot_true: Any,
     robot_nom: Any,
     *,
-    num_threads: int | None = None,
+    threads: int | None = None,
     record_every: int = 1,
-    raise_on_divergence: bool = True,
-) -> list[SimResult | SimulationDiverged]:
+    on_divergence: OnDivergence = "return",
+) -> list[SimResult]:
     """Run B scenarios on one true and one nominal model, batching the Pinocchio calls.
+
+    :func:`robosmc.simulate_batch` calls this for URDF robots, once per distinct robot.
 
     Parameters
     ----------
@@ -70,16 +67,16 @@ def simulate_batch(
         noise and initial states may differ). Sizes n of the robots.
     robot_true, robot_nom : PinocchioRobot
         The plant and the controller's model, shared by all scenarios.
-    num_threads : int, optional
+    threads : int, optional
         OpenMP threads of ``abaInParallel`` / ``rneaInParallel`` (default: the CPU count).
     record_every : int
         Keep every ``record_every``-th sample of every run (0: metrics only).
-    raise_on_divergence : bool
-        Raise the first :class:`SimulationDiverged`; otherwise return it in that slot.
+    on_divergence : {"return", "raise"}
+        A run that stops early: a value on its result, or raised (the first).
 
     Returns
     -------
-    list of SimResult (or SimulationDiverged)
+    list of SimResult
         One per scenario, in order.
     """
     import pinocchio as pin
@@ -87,12 +84,12 @@ def simulate_batch(
     if not scenarios:
         return []
     _same_grid(scenarios)
-    inputs = [kernel_inputs(sc) for sc in scenarios]
+    inputs = [pack(sc, robots=(robot_true, robot_nom)) for sc in scenarios]
     for inp in inputs:
-        _check_robots(inp, robot_true, robot_nom)
+        check_robots(inp, robot_true, robot_nom)
     b_count = len(scenarios)
     n = robot_true.n
-    threads = int(num_threads or os.cpu_count() or 1)
+    threads = int(threads or os.cpu_count() or 1)
     pool_true = pin.ModelPool(robot_true.model, b_count)
     pool_nom = pin.ModelPool(robot_nom.model, b_count)
     # Column b is scenario b; Fortran order makes each column a contiguous vector.
@@ -102,9 +99,7 @@ def simulate_batch(
     gens = []
     for b, inp in enumerate(inputs):
         outcome = np.zeros(2, dtype=np.int64)
-        args, (rec, acc, work) = loop_args(inp, record_every=record_every, robots=(0, 0))
-        args = (
-            *args,
+        doors = (
             door_q[:, b],
             door_v[:, b],
             door_u[:, b],
@@ -114,19 +109,20 @@ def simulate_batch(
             out_ddq[:, b],
             outcome,
         )
-        keep.append((args, rec, acc, work, outcome))
+        args, state, record = door_args(inp, record_every, doors)
+        keep.append((args, state, record, outcome))
         gens.append(door_loop()(*args))
 
     active = list(gens)
     while active:
-        doors = [next(g, -1) for g in active]  # -1: that loop has ended
-        if -1 in doors:  # the horizon, or a divergence
-            active = [g for g, d in zip(active, doors, strict=True) if d != -1]
-            doors = [d for d in doors if d != -1]
-            if not doors:
+        doors_now = [next(g, -1) for g in active]  # -1: that loop has ended
+        if -1 in doors_now:  # the horizon, or a divergence
+            active = [g for g, d in zip(active, doors_now, strict=True) if d != -1]
+            doors_now = [d for d in doors_now if d != -1]
+            if not doors_now:
                 break
-        door = doors[0]
-        if doors.count(door) != len(doors):  # pragma: no cover - lock step is by construction
+        door = doors_now[0]
+        if doors_now.count(door) != len(doors_now):  # pragma: no cover - lock step by design
             raise RuntimeError("batched loops left lock step")
         if door == DOOR_ABA_TRUE:
             pin.abaInParallel(threads, pool_true, door_q, door_v, door_u, out_ddq)
@@ -137,14 +133,11 @@ def simulate_batch(
         elif door == DOOR_ABA_NOM:
             pin.abaInParallel(threads, pool_nom, door_q, door_v, door_u, out_ddq)
 
-    results: list[SimResult | SimulationDiverged] = []
-    for sc, inp, (_, rec, acc, work, outcome) in zip(scenarios, inputs, keep, strict=True):
-        out = LoopOutput(int(outcome[0]), int(outcome[1]), rec, acc, work)
-        try:
-            results.append(result_from_loop(sc, inp, out))
-        except SimulationDiverged as exc:
-            if raise_on_divergence:
-                raise
-            results.append(exc)
+    results = []
+    for sc, inp, (_, state, record, outcome) in zip(scenarios, inputs, keep, strict=True):
+        out = LoopOutput(
+            int(outcome[0]), int(outcome[1]), record.rec, state.acc, state.work, record.every
+        )
+        results.append(result_from_loop(sc, inp, out, on_divergence=on_divergence))
     del gens, active, keep
     return results

@@ -1,63 +1,42 @@
-"""Closed-loop runs of Pinocchio robots: the one sampled-data loop, at Pinocchio's speed.
+"""The door loop: the one sampled-data loop, derived as a generator that pauses at each door.
 
-Two backends run :func:`robosmc.sim.loop.advance` with URDF robots
-(:class:`~robosmc.robots.pinocchio_robot.PinocchioRobot`):
-
-* ``backend="python"``: ``advance`` itself, as plain Python, the robots passed as objects
-  whose ``*_into`` methods call ``rnea`` / ``aba`` (the readable path; slow, since the loop
-  indexes arrays element by element in the interpreter);
-* ``backend="fast"`` (default): the *same source*, compiled by numba as a generator. The
-  compiled loop runs everything — reference, law, torque filter and limits, RK4 stages,
-  metrics, records — and stops at each of the two doors of DESIGN.md: it writes the door's
-  inputs into three buffers and yields which door it needs (``rnea`` of the nominal model or
-  ``aba`` of the true one). The Python driver calls Pinocchio with those buffers; the result
-  lands in Pinocchio's own ``data.tau`` / ``data.ddq``, which the compiled loop reads through
-  views when it resumes. Per step that is one ``rnea`` and four ``aba`` calls, five resumes
-  of the generator (≈ 0.05 µs each) and nothing else in the interpreter.
+URDF robots run :func:`robosmc.sim.loop.advance` compiled by numba as a generator: the
+compiled loop runs everything — reference, law, torque filter and limits, RK4 stages,
+metrics, records — and stops at each of the two doors (the nominal model's inverse dynamics
+for the controller, the true model's forward dynamics for the plant): it writes the door's
+inputs into three buffers and yields which door it needs (``rnea`` of the nominal model or
+``aba`` of the true one). The Python driver (:mod:`robosmc.sim.doors.single`,
+:mod:`robosmc.sim.doors.batch`) calls Pinocchio with those buffers; the result lands in
+Pinocchio's own ``data.tau`` / ``data.ddq``, which the compiled loop reads through views
+when it resumes. Per step that is one ``rnea`` and four ``aba`` calls, five resumes of the
+generator and nothing else in the interpreter.
 
 The generator is derived mechanically from ``advance``'s source (:func:`door_source`): each
 statement ``robot_inverse_dynamics(robot, q, dq, ddq, out)`` or
 ``robot_forward_dynamics(robot, q, dq, tau, out)`` becomes "load the inputs; ``yield`` the
 door; copy the result into ``out``", and ``return status, k`` becomes a write into an
 ``outcome`` buffer. Nothing of the loop is typed twice, so a change to the loop reaches both
-backends, and ``tests/test_pinocchio.py`` holds them together to 1e-12. The derived source is
-written once per loop version to a cache folder (``$ROBOSMC_CACHE_DIR``, default
-``~/.cache/robosmc``) so that numba can cache its compiled code between processes.
+paths, and the tests hold them together to 1e-12. The derived source is written once per
+loop version to a cache folder (``$ROBOSMC_CACHE_DIR``, default ``~/.cache/robosmc``) so that
+numba can cache its compiled code between processes.
 """
 
 from __future__ import annotations
 
 import ast
-import dataclasses
+import copy
 import hashlib
 import importlib.util
 import inspect
-import math
 import os
 import sys
 import textwrap
-import time
 import types
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
-import numpy as np
-
-from robosmc._jit import jitable
-from robosmc.config import Scenario
+from robosmc._jit import compile_kernel, jitable
 from robosmc.sim import loop as _loop
-from robosmc.sim.result import SimResult
-from robosmc.sim.simulate import (
-    KernelInputs,
-    LoopOutput,
-    kernel_inputs,
-    loop_args,
-    result_from_loop,
-    run_loop,
-)
-
-PinocchioBackend = Literal["fast", "python"]
 
 # What the compiled loop asks for at a door (the value it yields).
 DOOR_RNEA_NOM, DOOR_ABA_TRUE, DOOR_RNEA_TRUE, DOOR_ABA_NOM = 0, 1, 2, 3
@@ -140,36 +119,49 @@ class _DoorsToYields(ast.NodeTransformer):
 
 
 class _InlineViews(ast.NodeTransformer):
-    """Replace row-view aliases (``q = work[W_Q]``) by direct indexing (``work[W_Q, i]``).
+    """Replace aliases (``work = state.work``, ``q = work[W_Q]``) by what they stand for.
 
-    A numba generator saves every live array into its state at each ``yield``, reference
-    counts included; with some fifty live views that costs about 0.5 µs per yield. Indexing
-    the buffers directly leaves only the arguments live. Only aliases bound once, at the
-    top level of the function, to ``arg[index]`` are inlined.
+    A numba generator saves every live array into its state at each ``yield``; with some
+    fifty live views that costs about 0.5 µs per yield. Indexing the arguments directly
+    (``state.work[W_Q, i]``) leaves only the arguments live. Only names bound once, at the
+    top level of the function, to an attribute or a constant index of an argument (or of
+    such a name) are inlined.
     """
 
-    def __init__(self, aliases: dict[str, ast.Subscript]):
+    def __init__(self, aliases: dict[str, ast.expr]):
         self.aliases = aliases
 
     def visit_Subscript(self, node: ast.Subscript) -> Any:
         if isinstance(node.value, ast.Name) and node.value.id in self.aliases:
-            base = self.aliases[node.value.id]
-            inner = node.slice.elts if isinstance(node.slice, ast.Tuple) else [node.slice]
-            outer = base.slice.elts if isinstance(base.slice, ast.Tuple) else [base.slice]
-            index = [self.visit(e) for e in inner]
-            return ast.Subscript(
-                value=base.value,
-                slice=ast.Tuple(elts=[*outer, *index], ctx=ast.Load()),
-                ctx=node.ctx,
-            )
+            base = copy.deepcopy(self.aliases[node.value.id])
+            index = [
+                self.visit(e)
+                for e in (node.slice.elts if isinstance(node.slice, ast.Tuple) else [node.slice])
+            ]
+            if isinstance(base, ast.Subscript):  # a[i][j] -> a[i, j]
+                outer = base.slice.elts if isinstance(base.slice, ast.Tuple) else [base.slice]
+                return ast.Subscript(
+                    value=base.value,
+                    slice=ast.Tuple(elts=[*outer, *index], ctx=ast.Load()),
+                    ctx=node.ctx,
+                )
+            slice_ = index[0] if len(index) == 1 else ast.Tuple(elts=index, ctx=ast.Load())
+            return ast.Subscript(value=base, slice=slice_, ctx=node.ctx)
         self.generic_visit(node)
         return node
 
     def visit_Name(self, node: ast.Name) -> Any:
         if node.id in self.aliases and isinstance(node.ctx, ast.Load):
-            base = self.aliases[node.id]
-            return ast.Subscript(value=base.value, slice=base.slice, ctx=ast.Load())
+            return copy.deepcopy(self.aliases[node.id])
         return node
+
+
+def _root(expr: ast.expr) -> str | None:
+    while isinstance(expr, ast.Attribute | ast.Subscript):
+        if isinstance(expr, ast.Subscript) and not isinstance(expr.slice, ast.Name | ast.Constant):
+            return None
+        expr = expr.value
+    return expr.id if isinstance(expr, ast.Name) else None
 
 
 def _inline_views(fn: ast.FunctionDef) -> None:
@@ -178,7 +170,7 @@ def _inline_views(fn: ast.FunctionDef) -> None:
     for node in ast.walk(fn):
         if isinstance(node, ast.Name) and isinstance(node.ctx, ast.Store):
             stores[node.id] = stores.get(node.id, 0) + 1
-    aliases: dict[str, ast.Subscript] = {}
+    aliases: dict[str, ast.expr] = {}
     body = []
     for stmt in fn.body:
         if (
@@ -186,13 +178,12 @@ def _inline_views(fn: ast.FunctionDef) -> None:
             and len(stmt.targets) == 1
             and isinstance(stmt.targets[0], ast.Name)
             and stores.get(stmt.targets[0].id) == 1
-            and isinstance(stmt.value, ast.Subscript)
-            and isinstance(stmt.value.value, ast.Name)
-            and stmt.value.value.id in args
-            and isinstance(stmt.value.slice, ast.Name | ast.Constant)
+            and isinstance(stmt.value, ast.Attribute | ast.Subscript)
         ):
-            aliases[stmt.targets[0].id] = stmt.value
-            continue
+            value = _InlineViews(aliases).visit(copy.deepcopy(stmt.value))
+            if _root(value) in args:
+                aliases[stmt.targets[0].id] = value
+                continue
         body.append(stmt)
     fn.body = body
     _InlineViews(aliases).visit(fn)
@@ -237,7 +228,7 @@ def door_source(func: Any = None) -> str:
         - {"door_load", "door_take"}
     )
     header = [
-        f'"""Derived by robosmc.sim.pinocchio_sim from {func.__module__}.{func.__name__};'
+        f'"""Derived by robosmc.sim.doors.derive from {func.__module__}.{func.__name__};'
         ' do not edit."""',
         "",
     ]
@@ -252,7 +243,7 @@ def door_source(func: Any = None) -> str:
             names.append(name)
     if names:
         header.append(f"from {func.__module__} import {', '.join(names)}")
-    header.append("from robosmc.sim.pinocchio_sim import door_load, door_take")
+    header.append("from robosmc.sim.doors.derive import door_load, door_take")
     return "\n".join(header) + "\n\n\n" + ast.unparse(fn) + "\n"
 
 
@@ -275,13 +266,9 @@ def door_loop() -> Any:
     import numba
 
     source = door_source()
-    digest = hashlib.sha1(source.encode())
-    # numba's cache does not see changes in the functions the loop calls: key the derived
-    # file on their sources too (laws, references, disturbances, metrics, noise, loop).
-    root = Path(_loop.__file__).resolve().parent.parent
-    for dep in sorted([*root.glob("control/*.py"), *root.glob("*.py"), *root.glob("sim/loop.py")]):
-        digest.update(dep.read_bytes())
-    digest = digest.hexdigest()[:16]
+    # The file is named by its source; the compiled code's cache is keyed on the whole
+    # package as well (robosmc._jit.compile_kernel), so no edit can leave it stale.
+    digest = hashlib.sha1(source.encode()).hexdigest()[:16]
     module_name = f"_robosmc_doors_{digest}"
     path = None
     for folder in (_cache_dir(), Path(os.path.realpath(os.environ.get("TMPDIR", "/tmp")))):
@@ -303,182 +290,9 @@ def door_loop() -> Any:
         sys.modules[module_name] = module
         spec.loader.exec_module(module)
         func = getattr(module, GENERATED_NAME)
-        _GENERATOR = numba.njit(cache=True, nogil=True, _nrt=False)(func)
+        _GENERATOR = compile_kernel(func)
     else:  # pragma: no cover - no writable folder: compile without a cache
         namespace: dict[str, Any] = {}
         exec(compile(source, f"<{module_name}>", "exec"), namespace)
         _GENERATOR = numba.njit(nogil=True, _nrt=False)(namespace[GENERATED_NAME])
     return _GENERATOR
-
-
-# --------------------------------------------------------------------------- drivers
-
-
-@dataclass
-class DoorTimings:
-    """Where the time of one fast run went (filled when ``timings=`` is given)."""
-
-    loop_s: float = 0.0  # [s] the whole loop, Pinocchio calls included
-    pinocchio_s: float = 0.0  # [s] inside the rnea / aba calls (perf_counter around each)
-    n_rnea: int = 0
-    n_aba: int = 0
-
-    @property
-    def ratio(self) -> float:
-        """Whole loop over Pinocchio calls (1 = no overhead at all)."""
-        return self.loop_s / self.pinocchio_s if self.pinocchio_s > 0 else math.inf
-
-
-def _check_robots(inp: KernelInputs, robot_true: Any, robot_nom: Any) -> None:
-    for name, robot in (("robot_true", robot_true), ("robot_nom", robot_nom)):
-        if not hasattr(robot, "dynamics_views"):
-            raise TypeError(f"{name} must be a PinocchioRobot, got {type(robot).__name__}")
-        if robot.n != inp.n:
-            raise ValueError(f"{name} has n = {robot.n} joints, the scenario has {inp.n}")
-
-
-def run_loop_doors(
-    inp: KernelInputs,
-    robot_true: Any,
-    robot_nom: Any,
-    *,
-    record_every: int = 1,
-    timings: DoorTimings | None = None,
-) -> LoopOutput:
-    """Run the loop over a whole horizon with Pinocchio robots, compiled (``fast``).
-
-    Parameters
-    ----------
-    inp : KernelInputs
-        The packed run (its ``robot_true`` / ``robot_nom`` fields are ignored).
-    robot_true, robot_nom : PinocchioRobot
-        The plant (``aba``) and the controller's model (``rnea``); n joints each. They may
-        be the same object.
-    record_every : int
-        Keep every ``record_every``-th sample (0: keep none, metrics only).
-    timings : DoorTimings, optional
-        If given, filled with the loop's wall time and the time inside Pinocchio calls.
-
-    Returns
-    -------
-    LoopOutput
-        As :func:`robosmc.sim.simulate.run_loop`.
-    """
-    import pinocchio as pin
-
-    _check_robots(inp, robot_true, robot_nom)
-    n = inp.n
-    door_q, door_v, door_u = np.zeros(n), np.zeros(n), np.zeros(n)
-    outcome = np.zeros(2, dtype=np.int64)
-    m_true, d_true, true_tau, true_ddq = robot_true.dynamics_views()
-    m_nom, d_nom, nom_tau, nom_ddq = robot_nom.dynamics_views()
-    # Compiled without numba's runtime, the generator holds no references: ``args`` keeps
-    # every buffer alive until the loop is done.
-    args, (rec, acc, work) = loop_args(inp, record_every=record_every, robots=(0, 0))
-    args = (
-        *args,
-        door_q,
-        door_v,
-        door_u,
-        nom_tau,
-        nom_ddq,
-        true_tau,
-        true_ddq,
-        outcome,
-    )
-    gen = door_loop()(*args)
-    rnea, aba = pin.rnea, pin.aba
-    if timings is None:
-        for door in gen:
-            if door == DOOR_ABA_TRUE:
-                aba(m_true, d_true, door_q, door_v, door_u)
-            elif door == DOOR_RNEA_NOM:
-                rnea(m_nom, d_nom, door_q, door_v, door_u)
-            elif door == DOOR_RNEA_TRUE:
-                rnea(m_true, d_true, door_q, door_v, door_u)
-            else:
-                aba(m_nom, d_nom, door_q, door_v, door_u)
-    else:
-        perf = time.perf_counter
-        t_pin = 0.0
-        n_rnea = n_aba = 0
-        tic = perf()
-        for door in gen:
-            t0 = perf()
-            if door == DOOR_ABA_TRUE:
-                aba(m_true, d_true, door_q, door_v, door_u)
-                t_pin += perf() - t0
-                n_aba += 1
-            elif door == DOOR_RNEA_NOM:
-                rnea(m_nom, d_nom, door_q, door_v, door_u)
-                t_pin += perf() - t0
-                n_rnea += 1
-            elif door == DOOR_RNEA_TRUE:
-                rnea(m_true, d_true, door_q, door_v, door_u)
-                t_pin += perf() - t0
-                n_rnea += 1
-            else:
-                aba(m_nom, d_nom, door_q, door_v, door_u)
-                t_pin += perf() - t0
-                n_aba += 1
-        timings.loop_s += perf() - tic
-        timings.pinocchio_s += t_pin
-        timings.n_rnea += n_rnea
-        timings.n_aba += n_aba
-    del gen, args
-    return LoopOutput(int(outcome[0]), int(outcome[1]), rec, acc, work)
-
-
-def simulate_robot(
-    scenario: Scenario,
-    robot_true: Any = None,
-    robot_nom: Any = None,
-    *,
-    backend: PinocchioBackend = "fast",
-    timings: DoorTimings | None = None,
-) -> SimResult:
-    """Run ``scenario`` with Pinocchio robots and return its record.
-
-    Parameters
-    ----------
-    scenario : Scenario
-        Law, reference, disturbance, noise, initial state and timing, all of size n.
-    robot_true, robot_nom : PinocchioRobot, optional
-        The plant and the controller's model. Default: built from ``scenario.robot``
-        (:func:`robosmc.robots.build.build_robots`).
-    backend : {"fast", "python"}
-        ``"fast"``: the compiled loop, stopping at each Pinocchio call (default);
-        ``"python"``: the same loop as plain Python (readable, ~50x slower).
-    timings : DoorTimings, optional
-        ``backend="fast"`` only: filled with the loop's and Pinocchio's time.
-
-    Returns
-    -------
-    SimResult
-
-    Raises
-    ------
-    SimulationDiverged
-        If the state becomes non-finite or leaves ``scenario.sim.state_bound``.
-    """
-    inp = kernel_inputs(scenario)
-    robot_true = inp.robot_true if robot_true is None else robot_true
-    robot_nom = inp.robot_nom if robot_nom is None else robot_nom
-    _check_robots(inp, robot_true, robot_nom)
-    if backend == "fast":
-        out = run_loop_doors(inp, robot_true, robot_nom, timings=timings)
-    elif backend == "python":
-        inp = dataclasses.replace(inp, robot_true=robot_true, robot_nom=robot_nom)
-        out = run_loop(inp, backend="python")
-    else:
-        raise ValueError(f"backend must be 'fast' or 'python', got {backend!r}")
-    return result_from_loop(scenario, inp, out)
-
-
-__all__ = [
-    "DoorTimings",
-    "door_loop",
-    "door_source",
-    "run_loop_doors",
-    "simulate_robot",
-]

@@ -1,0 +1,356 @@
+"""The loop's inputs, defined once: typed records, packed from a scenario, used by every driver.
+
+:func:`robosmc.sim.loop.advance` takes its inputs as a handful of records (numba compiles
+``NamedTuple`` records as plain structs, so grouping costs nothing at run time):
+
+==============  ==========================================================================
+``law``, ``P``  the law's id (a compile-time constant in batches) and its packed gains (n, P)
+:class:`Plant`  the true and the nominal robot, the initial state, the divergence bound
+:class:`Signals` the reference and the external torque (and their per-block tables)
+:class:`Grid`   the time grid and the control period
+:class:`Sensing` what the controller measures (noise on q and dq)
+:class:`Actuation` what happens to the commanded torque (low-pass filter, saturation)
+:class:`State`  the per-run state carried from sample to sample (and scratch)
+:class:`Record` the decimated trace buffer
+==============  ==========================================================================
+
+:func:`pack` turns a :class:`~robosmc.config.Scenario` into :class:`RunInputs` (the
+run-constant records); :func:`new_state` and :func:`new_record` allocate the buffers. The
+single-run drivers, the batched engine and the Pinocchio door loop all build their calls
+here. Adding an input to the loop means adding a field to one record here, filling it in
+:func:`pack`, and reading it in the kernel; the batched engine carries each record field
+through :func:`stack_inputs`.
+
+The conventions of the time grid and the sampling are those of ``docs/model.md`` §4.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from robosmc.config import Scenario
+from robosmc.control.laws import STATE_WIDTH, law_id
+from robosmc.metrics import ACC_WIDTH, first_scored_index
+from robosmc.references import REFERENCE_KINDS
+from robosmc.rng import RNG_STATE_SIZE, rng_state
+from robosmc.robots.base import Array
+from robosmc.robots.build import build_robots
+from robosmc.robots.two_link import TwoLinkArm
+from robosmc.sim.loop import N_RECORDED, WORK_ROWS
+
+
+class Plant(NamedTuple):
+    """The robots of a run and where it starts.
+
+    ``robot_true`` / ``robot_nom`` are the analytic arm's packed parameters in compiled
+    code, or (readable path, door loop) robot objects or placeholders.
+    """
+
+    robot_true: Any
+    robot_nom: Any
+    q0: Array  # (n,) [rad]
+    dq0: Array  # (n,) [rad/s]
+    bound: float  # |q| or |dq| beyond this stop the run
+
+
+class Signals(NamedTuple):
+    """The reference (``robosmc.references``) and the external torque table (n, K, 3).
+
+    ``ref_tab`` (rows, 3, n) and ``dist_tab`` (rows, 2, n) hold precomputed values for the
+    samples of one block (empty: evaluate inline).
+    """
+
+    ref_kind: int
+    ref_offset: Array
+    ref_terms: Array
+    dist_terms: Array
+    ref_tab: Array
+    dist_tab: Array
+
+
+class Grid(NamedTuple):
+    """``t_k = k dt``, ``k = 0 … n_steps``; the law runs every ``control_every`` samples."""
+
+    dt: float
+    n_steps: int
+    control_every: int
+    first_scored: int  # first sample whose estimate error counts in the metrics
+
+
+class Sensing(NamedTuple):
+    """What the controller measures: q and dq plus Gaussian noise of these std."""
+
+    noise_std: Array  # [q_std, dq_std]
+
+
+class Actuation(NamedTuple):
+    """What becomes of the commanded torque: first-order low-pass, then saturation."""
+
+    tau_max: Array  # (n,) [N m], inf for none
+    filter_alpha: float  # pole of the low-pass per control period (0: none)
+
+
+class State(NamedTuple):
+    """Per-run state carried from sample to sample, and the loop's scratch.
+
+    ``rng`` the noise generator (:mod:`robosmc.rng`), ``acc`` (n, ACC_WIDTH) the metrics'
+    running sums, ``work`` (WORK_ROWS, n) the loop's rows (:mod:`robosmc.sim.loop`), ``aux``
+    (n, 2) the law's [s, d_hat], ``z`` (2, n, 3) the law's state and its next value.
+    """
+
+    rng: Array
+    acc: Array
+    work: Array
+    aux: Array
+    z: Array
+
+
+class Record(NamedTuple):
+    """Every ``every``-th sample of :data:`~robosmc.sim.loop.RECORDED` into ``rec``.
+
+    ``rec`` is (R, N_RECORDED, n): one sample's signals are contiguous; R = 0 keeps none.
+    """
+
+    every: int
+    rec: Array
+
+
+EMPTY_REF_TABLE = np.zeros((0, 3, 1))
+EMPTY_DIST_TABLE = np.zeros((0, 2, 1))
+
+
+@dataclass(frozen=True)
+class RunInputs:
+    """The run-constant inputs of :func:`~robosmc.sim.loop.advance`, packed from a scenario."""
+
+    law: int
+    P: Array
+    plant: Plant
+    signals: Signals
+    grid: Grid
+    sensing: Sensing
+    actuation: Actuation
+    seed: int
+
+    @property
+    def n(self) -> int:
+        """Degrees of freedom."""
+        return int(self.plant.q0.shape[0])
+
+    def replace(self, **fields: Any) -> RunInputs:
+        """A copy with record fields replaced by name (``tau_max=…``, ``robot_true=…``)."""
+        records: dict[str, Any] = {}
+        top: dict[str, Any] = {}
+        for name, value in fields.items():
+            for rec_name in ("plant", "signals", "grid", "sensing", "actuation"):
+                rec = getattr(self, rec_name)
+                if name in rec._fields:
+                    records.setdefault(rec_name, {})[name] = value
+                    break
+            else:
+                if name not in ("law", "P", "seed"):
+                    raise TypeError(f"RunInputs has no field {name!r}")
+                top[name] = value
+        new = {k: getattr(self, k)._replace(**v) for k, v in records.items()}
+        return RunInputs(**{**self.__dict__, **new, **top})
+
+
+def pack(scenario: Scenario, robots: tuple[Any, Any] | None = None) -> RunInputs:
+    """Pack ``scenario`` into the records of :func:`~robosmc.sim.loop.advance`.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The run.
+    robots : (true, nominal), optional
+        The robots, if already built (default: built from ``scenario.robot``). The analytic
+        arm enters as its packed parameter vector (what the compiled loop takes); any other
+        robot as the object itself (what the readable loop and the door loop take).
+    """
+    true, nominal = build_robots(scenario.robot) if robots is None else robots
+    n = true.n
+    packed = isinstance(true, TwoLinkArm)
+    sim = scenario.sim
+    dist = np.array(scenario.disturbance.terms, dtype=float).reshape(n, -1, 3)
+    dist[:, :, 0] *= scenario.disturbance.amplitude_scale
+    dist[:, :, 1] *= scenario.disturbance.frequency_scale
+    ref = scenario.reference
+    tau_max = np.full(n, np.inf) if sim.tau_max is None else np.array(sim.tau_max, dtype=float)
+    t_control = sim.dt * sim.control_every
+    alpha = 0.0 if sim.tau_filter_tc is None else math.exp(-t_control / sim.tau_filter_tc)
+    return RunInputs(
+        law=law_id(scenario.controller.name),
+        P=scenario.controller.gains.to_array(n),
+        plant=Plant(
+            robot_true=true.packed.copy() if packed else true,
+            robot_nom=nominal.packed.copy() if packed else nominal,
+            q0=np.array(scenario.initial.q0, dtype=float),
+            dq0=np.array(scenario.initial.dq0, dtype=float),
+            bound=float(sim.state_bound),
+        ),
+        signals=Signals(
+            ref_kind=REFERENCE_KINDS[ref.kind],
+            ref_offset=np.array(ref.offset, dtype=float),
+            ref_terms=np.array(ref.terms, dtype=float).reshape(n, -1, 3),
+            dist_terms=np.ascontiguousarray(dist),
+            ref_tab=EMPTY_REF_TABLE,
+            dist_tab=EMPTY_DIST_TABLE,
+        ),
+        grid=Grid(
+            dt=float(sim.dt),
+            n_steps=int(sim.n_steps),
+            control_every=int(sim.control_every),
+            first_scored=first_scored_index(sim.dt),
+        ),
+        sensing=Sensing(
+            noise_std=np.array([scenario.noise.q_std, scenario.noise.dq_std], dtype=float)
+        ),
+        actuation=Actuation(tau_max=tau_max, filter_alpha=alpha),
+        seed=int(scenario.noise.seed),
+    )
+
+
+def new_state(n: int, seed: int = 0, batch: tuple[int, ...] = ()) -> State:
+    """Zeroed per-run state for ``n`` joints (leading ``batch`` axes), the generator seeded.
+
+    With ``batch``, ``seed`` is ignored: the batched engine fills ``rng`` per scenario.
+    """
+    rng = np.zeros((*batch, RNG_STATE_SIZE), dtype=np.int64)
+    if not batch:
+        rng[:] = rng_state(seed)
+    return State(
+        rng=rng,
+        acc=np.zeros((*batch, n, ACC_WIDTH)),
+        work=np.zeros((*batch, WORK_ROWS, n)),
+        aux=np.zeros((*batch, n, 2)),
+        z=np.zeros((*batch, 2, n, STATE_WIDTH)),
+    )
+
+
+def n_records(n_steps: int, every: int) -> int:
+    """Samples kept by a record of every ``every``-th sample (0: none)."""
+    return 0 if every == 0 else n_steps // every + 1
+
+
+def new_record(n: int, n_steps: int, every: int, batch: tuple[int, ...] = ()) -> Record:
+    """A trace buffer keeping every ``every``-th sample (0: none) of a run of ``n_steps``."""
+    rec = np.empty((*batch, n_records(n_steps, every), N_RECORDED, n))
+    return Record(every=max(every, 1), rec=rec)
+
+
+def loop_args(
+    inp: RunInputs, state: State, record: Record, k_start: int, k_stop: int
+) -> tuple:
+    """The arguments of :func:`~robosmc.sim.loop.advance` for samples ``k_start … k_stop-1``."""
+    return (
+        inp.law,
+        inp.P,
+        inp.plant,
+        inp.signals,
+        inp.grid,
+        inp.sensing,
+        inp.actuation,
+        state,
+        record,
+        k_start,
+        k_stop,
+    )
+
+
+def whole_run_args(inp: RunInputs, record_every: int = 1) -> tuple[tuple, State, Record]:
+    """``(args, state, record)`` of one call of ``advance`` over the whole horizon of ``inp``."""
+    state = new_state(inp.n, inp.seed)
+    record = new_record(inp.n, inp.grid.n_steps, record_every)
+    return loop_args(inp, state, record, 0, inp.grid.n_steps + 1), state, record
+
+
+# --------------------------------------------------------------------------- batches
+
+
+@dataclass(frozen=True)
+class StackedInputs:
+    """The inputs of B scenarios, each per-scenario field with a leading axis of size B.
+
+    Shared by construction (checked by :func:`stack_inputs`): the law, the reference and
+    the time grid. ``dist_terms`` is padded to the largest number of terms with
+    zero-amplitude terms; ``shared_dist`` says whether every scenario has the same table.
+    """
+
+    law: int
+    P: Array  # (B, n, P)
+    plant: Plant  # fields (B, ...)
+    signals: Signals  # ref_* shared, dist_terms (B, n, K, 3)
+    grid: Grid
+    sensing: Sensing  # fields (B, ...)
+    actuation: Actuation  # fields (B, ...)
+    seeds: tuple[int, ...]
+    shared_dist: bool
+
+    @property
+    def size(self) -> int:
+        return int(self.P.shape[0])
+
+    @property
+    def n(self) -> int:
+        return int(self.P.shape[1])
+
+    def rng(self) -> Array:
+        """(B, RNG_STATE_SIZE) fresh generator states."""
+        return np.stack([rng_state(s) for s in self.seeds])
+
+
+def stack_inputs(inputs: list[RunInputs], what: list[str] | None = None) -> StackedInputs:
+    """Stack per-scenario inputs for the batched engine.
+
+    Raises
+    ------
+    ValueError
+        Naming the first field (``what[b]`` prefixes it) that must be shared but is not.
+    """
+    from robosmc.errors import ConfigError
+
+    first = inputs[0]
+    for b, inp in enumerate(inputs):
+        checks = {
+            "controller.name": inp.law == first.law,
+            "sim.dt": inp.grid.dt == first.grid.dt,
+            "sim.t_final": inp.grid.n_steps == first.grid.n_steps,
+            "sim.control_every": inp.grid.control_every == first.grid.control_every,
+            "reference": (
+                inp.signals.ref_kind == first.signals.ref_kind
+                and np.array_equal(inp.signals.ref_offset, first.signals.ref_offset)
+                and np.array_equal(inp.signals.ref_terms, first.signals.ref_terms)
+            ),
+            "robot": inp.n == first.n and inp.P.shape == first.P.shape,
+        }
+        for name, ok in checks.items():
+            if not ok:
+                where = what[b] if what else f"scenarios[{b}]"
+                raise ConfigError(
+                    f"{where}.{name}", "must be the same for every scenario of a batch"
+                )
+
+    def stack(records: list[Any]) -> Any:
+        cls = type(records[0])
+        return cls(*(np.ascontiguousarray(np.stack(f)) for f in zip(*records, strict=True)))
+
+    k_max = max(inp.signals.dist_terms.shape[1] for inp in inputs)
+    dist = np.zeros((len(inputs), first.n, k_max, 3))
+    for b, inp in enumerate(inputs):
+        dist[b, :, : inp.signals.dist_terms.shape[1]] = inp.signals.dist_terms
+    shared_dist = all(np.array_equal(d, dist[0]) for d in dist[1:])
+    return StackedInputs(
+        law=first.law,
+        P=np.ascontiguousarray(np.stack([inp.P for inp in inputs])),
+        plant=stack([inp.plant for inp in inputs]),
+        signals=first.signals._replace(dist_terms=dist),
+        grid=first.grid,
+        sensing=stack([inp.sensing for inp in inputs]),
+        actuation=stack([inp.actuation for inp in inputs]),
+        seeds=tuple(inp.seed for inp in inputs),
+        shared_dist=shared_dist,
+    )
