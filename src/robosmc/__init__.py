@@ -15,9 +15,9 @@ from robosmc.config import Scenario, load_scenario, with_overrides
 from robosmc.errors import ConfigError, RobosmcError, SimulationDiverged
 from robosmc.experiments.paper import paper_scenario
 from robosmc.robots import RobotModel, TwoLinkArm, TwoLinkParams
-from robosmc.sim.batch import BatchResult, simulate_batch
+from robosmc.sim.batch import BatchResult
 from robosmc.sim.result import SimResult
-from robosmc.sim.simulate import simulate
+from robosmc.sim.simulate import simulate, simulate_batch
 
 __version__ = package_version()
 
