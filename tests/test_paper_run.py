@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
 
@@ -15,6 +16,7 @@ from robosmc.experiments.paper import FIGURE_START, PAPER_CONTROLLERS, PAPER_STA
 from robosmc.experiments.paper_report import VERDICT_WORDS
 from robosmc.experiments.paper_run import CSV_COLUMNS, PAPER_TABLE2, start_key
 from robosmc.metrics import TABLE_METRICS, UNITS
+from robosmc.progress import Progress
 
 T_SHORT = 1.2  # [s] long enough to score the estimate (after 1 s), short enough to be fast
 EXPECTED_COLUMNS = (
@@ -166,3 +168,24 @@ def test_bad_horizon_writes_nothing(tmp_path, capsys):
     assert "sim.t_final" in capsys.readouterr().err
     assert not out.exists()
     assert list(tmp_path.iterdir()) == []
+
+
+class _Terminal(io.StringIO):
+    def isatty(self):
+        return True
+
+
+@pytest.mark.parametrize(
+    ("stream", "enabled", "shows_notes"),
+    [(_Terminal(), True, True), (io.StringIO(), True, False), (_Terminal(), False, False)],
+    ids=["terminal", "pipe", "quiet"],
+)
+def test_progress_bar_only_on_a_terminal_and_nothing_when_quiet(stream, enabled, shows_notes):
+    with Progress("robosmc paper", 2, enabled=enabled, stream=stream) as log:
+        log.say("status line")
+        log.advance(note="first run")
+        log.advance(note="second run")
+    assert log.completed == 2
+    text = stream.getvalue()
+    assert ("status line" in text) is enabled
+    assert ("first run" in text and "2/2" in text) is shows_notes
