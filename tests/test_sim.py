@@ -9,8 +9,19 @@ import pytest
 
 import robosmc
 from robosmc.errors import SimulationDiverged
+from robosmc.robots.build import build_robots
+from robosmc.sim.drive import run_loop
+from robosmc.sim.kernel_io import (
+    EMPTY_DIST_TABLE,
+    EMPTY_REF_TABLE,
+    Actuation,
+    Grid,
+    Plant,
+    RunInputs,
+    Sensing,
+    Signals,
+)
 from robosmc.sim.loop import R_Q
-from robosmc.sim.simulate import KernelInputs, run_loop
 
 
 class ForcedOscillator:
@@ -29,26 +40,28 @@ class ForcedOscillator:
 def _oscillator_run(dt: float, t_final: float = 2.0):
     """Forced oscillator with tau_ext = A sin(Ω t), started at rest at q0."""
     omega, amp, big_omega, q0 = 2.0, 3.0, 5.0, 0.7
-    inp = KernelInputs(
-        robot_true=ForcedOscillator(omega),
-        robot_nom=ForcedOscillator(omega),
+    inp = RunInputs(
         law=0,
         P=np.zeros((1, 2)),
-        ref_kind=0,
-        ref_offset=np.zeros(1),
-        ref_terms=np.zeros((1, 0, 3)),
-        dist_terms=np.array([[[amp, big_omega, 0.0]]]),
-        q0=np.array([q0]),
-        dq0=np.zeros(1),
-        dt=dt,
-        n_steps=round(t_final / dt),
-        control_every=1,
-        noise_std=np.zeros(2),
+        plant=Plant(
+            robot_true=ForcedOscillator(omega),
+            robot_nom=ForcedOscillator(omega),
+            q0=np.array([q0]),
+            dq0=np.zeros(1),
+            bound=1e6,
+        ),
+        signals=Signals(
+            ref_kind=0,
+            ref_offset=np.zeros(1),
+            ref_terms=np.zeros((1, 0, 3)),
+            dist_terms=np.array([[[amp, big_omega, 0.0]]]),
+            ref_tab=EMPTY_REF_TABLE,
+            dist_tab=EMPTY_DIST_TABLE,
+        ),
+        grid=Grid(dt=dt, n_steps=round(t_final / dt), control_every=1, first_scored=0),
+        sensing=Sensing(noise_std=np.zeros(2)),
+        actuation=Actuation(tau_max=np.full(1, np.inf), filter_alpha=0.0),
         seed=0,
-        tau_max=np.full(1, np.inf),
-        filter_alpha=0.0,
-        bound=1e6,
-        first_scored=0,
     )
     out = run_loop(inp, backend="python")
     t = t_final
@@ -56,7 +69,7 @@ def _oscillator_run(dt: float, t_final: float = 2.0):
     exact = q0 * math.cos(omega * t) + c * (
         math.sin(big_omega * t) - big_omega / omega * math.sin(omega * t)
     )
-    return out.rec[R_Q][-1, 0], exact
+    return out.rec[-1, R_Q, 0], exact
 
 
 def test_rk4_empirical_order_is_four():
@@ -82,7 +95,7 @@ def test_time_grid_and_first_control_at_zero():
     q0 = np.array(sc.initial.q0)
     gains = sc.controller.gains
     w = -np.asarray(gains.kp) * (q0 - q_ref) - np.asarray(gains.kv) * (0.0 - dq_ref)
-    _, nominal = robosmc.sim.simulate.build_robots(sc)
+    _, nominal = build_robots(sc.robot)
     np.testing.assert_allclose(res.tau[0], nominal.inverse_dynamics(q0, np.zeros(2), ddq_ref + w))
     np.testing.assert_array_equal(res.q[0], q0)
 
@@ -127,12 +140,17 @@ def test_divergence_names_controller_time_and_state():
     assert growth > 2.0
     e0 = np.max(np.abs(np.array(sc.initial.q0) - robosmc.references.paper_reference()(0.0)[0]))
     samples = math.ceil(math.log(sc.sim.state_bound / e0) / math.log(growth))
+    res = robosmc.simulate(sc)
+    assert res.diverged and 0.0 < res.t_stop <= 2 * samples * h
+    assert np.all(np.isnan(res.loop_metrics["rms"]))
     with pytest.raises(SimulationDiverged) as info:
-        robosmc.simulate(sc)
+        robosmc.simulate(sc, on_divergence="raise")
     msg = str(info.value)
     assert msg.startswith("ctc: simulation diverged at t = ")
     assert "q = [" in msg and "dq = [" in msg
-    assert 0.0 < info.value.t <= 2 * samples * h
+    assert info.value.t == res.t_stop and str(res.divergence) == msg
+    with pytest.raises(SimulationDiverged, match=r"^ctc: simulation diverged"):
+        res.raise_if_diverged()
 
 
 def test_result_is_immutable():
