@@ -231,7 +231,7 @@ def replay(spec: StudySpec, row: int) -> dict[str, Any]:
         ``row``, ``controller``, ``t`` (T,), ``e`` (T, n), ``tau`` (T, n), ``t_stop`` and
         ``metrics`` (metric → (n,)) of the replay.
     """
-    from robosmc.sim.batch import simulate_batch
+    from robosmc.sim.simulate import simulate_batch
 
     scenario = spec.sample_scenario(row)
     res = simulate_batch([scenario], record_every=1)
