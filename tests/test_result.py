@@ -90,3 +90,18 @@ def test_loading_a_file_that_is_no_saved_run_names_the_missing_entry(tmp_path):
     with pytest.raises(ConfigError) as info:
         SimResult.load(path)
     assert info.value.field == "scenario"
+
+
+def test_a_diverged_run_round_trips(tmp_path):
+    """Status, stop time, the reason and the cut traces come back; metrics stay NaN."""
+    sc = robosmc.paper_scenario("ctc").replace(
+        **{"sim.t_final": 0.5, "sim.dt": 1e-3, "controller.kp": 1.6e7, "controller.kv": 0.0}
+    )
+    res = robosmc.simulate(sc)
+    assert res.diverged and res.t.shape[0] < sc.sim.n_steps + 1
+    res.save(tmp_path / "run.npz")
+    loaded = SimResult.load(tmp_path / "run.npz")
+    assert loaded.diverged and loaded.t_stop == res.t_stop
+    assert_same_run(loaded, res)
+    with pytest.raises(type(res.divergence), match=r"^ctc: simulation diverged"):
+        loaded.raise_if_diverged()
