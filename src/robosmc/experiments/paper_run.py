@@ -219,7 +219,7 @@ def run_paper(
             )
             note = ""
             try:
-                result = simulate(sc)
+                result = simulate(sc, on_divergence="raise")
             except SimulationDiverged as exc:
                 if job.group != "literal":
                     raise

@@ -201,7 +201,7 @@ def run_scenario_file(
                 f"robosmc run: {scenario.name} — {law}, T = {sim.t_final:g} s, dt = {sim.dt:g} s"
             )
             tic = time.perf_counter()
-            results[law] = simulate(sc)
+            results[law] = simulate(sc, on_divergence="raise")
             seconds[law] = time.perf_counter() - tic
             log.advance(note=f"{law}: {seconds[law]:.2f} s")
     per_law = {law: _plain_metrics(r) for law, r in results.items()}
