@@ -1,4 +1,4 @@
-"""Scenario files: round trips, overrides and every bad input of issue 2 item 7."""
+"""Scenario files: the paper's values, round trips, overrides, robot kinds, every bad input."""
 
 from __future__ import annotations
 
@@ -10,16 +10,51 @@ import pytest
 
 import robosmc
 from robosmc.cli import main
-from robosmc.config import dump_toml, load_scenario, scenario_from_dict, with_overrides
+from robosmc.config import (
+    ExampleRobot,
+    RobotConfig,
+    Scenario,
+    TwoLinkRobot,
+    UrdfRobot,
+    convert,
+    dump_toml,
+    load_run_file,
+    load_scenario,
+    scenario_from_dict,
+    scenario_to_dict,
+    with_overrides,
+)
 from robosmc.errors import ConfigError
 from robosmc.experiments.paper import paper_toml_path
 
 PAPER_TOML = Path(str(paper_toml_path())).read_text()
 
 
-def test_paper_toml_is_the_paper_scenario():
-    expected = robosmc.paper_scenario("stismc").replace(name="paper")
-    assert load_scenario(paper_toml_path()) == expected
+# Table 1 of the paper, typed from the paper: lengths [m], masses [kg], motor inertias
+# [kg m²], gravity [m/s²], and the controller's estimated masses m̂1, m̂2 [kg].
+TABLE_1 = {
+    "l1": 1.0,
+    "l2": 0.85,
+    "m1": 0.5,
+    "m2": 1.5,
+    "J1": 5.0,
+    "J2": 5.0,
+    "g": 9.8,
+    "m1_nominal": 0.4,
+    "m2_nominal": 1.2,
+}
+
+
+def test_paper_toml_holds_table_1():
+    robot = load_scenario(paper_toml_path()).robot
+    assert robot.kind == "two_link"
+    assert {k: getattr(robot, k) for k in TABLE_1} == TABLE_1
+
+
+def test_defaults_are_the_paper_scenario():
+    paper = robosmc.paper_scenario()
+    assert Scenario(name=paper.name) == paper
+    assert load_scenario(paper_toml_path()) == Scenario(name="paper")
 
 
 def test_round_trip_through_dict_and_toml(tmp_path):
@@ -39,6 +74,56 @@ def test_overrides_by_dotted_path():
     assert sc.robot.m2 == 1.5  # frozen: the original is unchanged
     sc3 = sc.replace(**{"controller.name": "ctc"})
     assert sc3.controller.gains.as_dict() == {"kp": 25.0, "kv": 10.0}
+
+
+def test_overrides_switch_the_robot_kind_and_refuse_bad_paths():
+    sc = robosmc.paper_scenario()
+    assert with_overrides(sc, {"robot.m2": 2}).robot.m2 == 2.0  # an int becomes a float
+    with pytest.raises(ConfigError, match=r"^robot\.m22: unknown key; did you mean 'm2'\?$"):
+        with_overrides(sc, {"robot.m22": 1.0})
+    with pytest.raises(ConfigError, match=r"^robot\.urdf: is required for kind = 'urdf'$"):
+        with_overrides(sc, {"robot.kind": "urdf"})
+    with pytest.raises(ConfigError, match="not a parameter path"):
+        with_overrides(sc, {"m2": 1.0})
+
+
+@pytest.mark.parametrize("name", ["two\nlines", "tab\tand\x01control\x7f", 'quote " \\ back'])
+def test_dump_toml_round_trips_any_name(tmp_path, name):
+    sc = robosmc.paper_scenario().replace(name=name, **{"sim.tau_filter_tc": 0.01})
+    path = tmp_path / "s.toml"
+    path.write_text(dump_toml(sc.to_dict()), encoding="utf-8")
+    assert load_scenario(path) == sc
+
+
+def test_robot_kinds_are_a_tagged_union():
+    two_link = scenario_from_dict({"robot": {"m1": 0.6}}).robot  # kind defaults to two_link
+    assert isinstance(two_link, TwoLinkRobot) and two_link.kind == "two_link"
+    assert two_link == TwoLinkRobot(m1=0.6)
+    assert scenario_to_dict(Scenario(robot=two_link))["robot"]["kind"] == "two_link"
+    # A URDF robot's section alone (a scenario would load the robot to count its joints).
+    urdf = convert({"kind": "urdf", "urdf": "arm.urdf"}, RobotConfig, "robot")
+    assert isinstance(urdf, UrdfRobot) and urdf.kind == "urdf" and urdf.urdf == "arm.urdf"
+    assert urdf == UrdfRobot(urdf="arm.urdf")
+    example = convert({"kind": "example", "example": "panda"}, RobotConfig, "robot")
+    assert isinstance(example, ExampleRobot) and example.kind == "example"
+    for kind, source in (("urdf", "urdf"), ("example", "example")):
+        with pytest.raises(ConfigError) as info:
+            scenario_from_dict({"robot": {"kind": kind, source: "x", "m1": 0.5}})
+        assert str(info.value).startswith("robot.m1: unknown key")
+    with pytest.raises(ConfigError, match=r"^robot\.example: unknown key"):
+        scenario_from_dict({"robot": {"kind": "urdf", "urdf": "x", "example": "panda"}})
+    with pytest.raises(ConfigError, match=r"^robot\.kind: unknown value 'urfd'.*'urdf'\?$"):
+        scenario_from_dict({"robot": {"kind": "urfd"}})
+
+
+def test_compare_tables_name_their_path(tmp_path):
+    path = tmp_path / "c.toml"
+    path.write_text("[compare.smc]\nalpah = 1.0\n")
+    with pytest.raises(ConfigError, match=r"^compare\.smc\.alpah: unknown key; did you mean"):
+        load_run_file(path)
+    path.write_text("[compare.smc]\nalpha = 7.0\n[compare.ctc]\n")
+    run = load_run_file(path)
+    assert run.compare["smc"].alpha == 7.0 and run.compare["ctc"] == type(run.compare["ctc"])()
 
 
 BAD_INPUTS = {

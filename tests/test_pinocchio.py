@@ -20,9 +20,9 @@ from robosmc.cli import main  # noqa: E402
 from robosmc.config import (  # noqa: E402
     ControllerConfig,
     DisturbanceConfig,
+    ExampleRobot,
     InitialConfig,
     ReferenceConfig,
-    RobotConfig,
     Scenario,
     SimConfig,
     scenario_from_dict,
@@ -32,7 +32,7 @@ from robosmc.control.laws import LAW_NAMES, default_gains  # noqa: E402
 from robosmc.errors import ConfigError  # noqa: E402
 from robosmc.experiments.paper import paper_scenario  # noqa: E402
 from robosmc.robots.base import RobotModel  # noqa: E402
-from robosmc.robots.build import build_robots  # noqa: E402
+from robosmc.robots.build import build_robots, robot_dof  # noqa: E402
 from robosmc.robots.pinocchio_robot import (  # noqa: E402
     PANDA_FINGERS,
     MissingDependencyError,
@@ -63,7 +63,7 @@ def _panda_scenario(law: str = "stismc", t_final: float = 0.02):
     dist = tuple(((0.5, 1.0, 0.1 * i), (0.1, 200 * math.pi, 0.0)) for i in range(7))
     return Scenario(
         name="panda-test",
-        robot=RobotConfig(kind="example", example="panda", lock_joints=PANDA_FINGERS, g=9.81),
+        robot=ExampleRobot(example="panda", lock_joints=PANDA_FINGERS, g=9.81),
         controller=ControllerConfig(law, default_gains(law)),
         reference=ReferenceConfig("sinusoid", q_ready, terms),
         disturbance=DisturbanceConfig(terms=dist),
@@ -423,9 +423,15 @@ def _panda_file_dict(**robot):
 
 def test_scenario_dict_builds_a_seven_joint_scenario():
     scenario = scenario_from_dict(_panda_file_dict())
-    assert scenario.robot.n == 7 and scenario.controller.name == "ctc"
+    assert robot_dof(scenario.robot) == 7 and scenario.controller.name == "ctc"
     true, nominal = build_robots(scenario.robot)
     np.testing.assert_allclose(nominal.masses, 0.8 * true.masses)
+
+
+def _as_urdf(robot: dict, **fields) -> None:
+    """The robot table of a URDF robot: ``example`` goes (it is no field of that kind)."""
+    del robot["example"]
+    robot.update(kind="urdf", **fields)
 
 
 @pytest.mark.parametrize(
@@ -436,8 +442,9 @@ def test_scenario_dict_builds_a_seven_joint_scenario():
         (lambda d: d["initial"].update(q0=[0.0] * 9), "initial.q0"),
         (lambda d: d["robot"].update(lock_joints=["nope"]), "robot.lock_joints"),
         (lambda d: d["robot"].update(exampel="panda"), "robot.exampel"),
-        (lambda d: d["robot"].update(kind="urdf", example="", urdf="/no/such.urdf"), "robot.urdf"),
-        (lambda d: d["robot"].update(kind="urdf"), "robot.urdf"),
+        (lambda d: d["robot"].update(kind="urdf", urdf="/no/such.urdf"), "robot.example"),
+        (lambda d: _as_urdf(d["robot"], urdf="/no/such.urdf"), "robot.urdf"),
+        (lambda d: _as_urdf(d["robot"]), "robot.urdf"),
         (lambda d: d["robot"].update(nominal="guess"), "robot.nominal"),
     ],
 )

@@ -40,6 +40,17 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_schema(args: argparse.Namespace) -> int:
+    import json
+
+    if args.kind == "study":
+        from robosmc.studies.spec import study_json_schema as schema
+    else:
+        from robosmc.config import scenario_json_schema as schema
+    print(json.dumps(schema(), indent=2))
+    return 0
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     from robosmc.bench import main as bench_main
 
@@ -87,6 +98,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--threads", type=int, default=None, help="threads of the batched engine")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.set_defaults(func=_cmd_bench)
+
+    p = sub.add_parser("schema", help="print the JSON Schema of scenario or study files")
+    p.add_argument("kind", nargs="?", choices=("scenario", "study"), default="scenario")
+    p.set_defaults(func=_cmd_schema)
 
     _add_study_commands(sub)
     return parser

@@ -31,6 +31,7 @@ from robosmc._version import package_version
 from robosmc.config import dump_toml, load_run_file, with_controller
 from robosmc.metrics import ALL_METRICS, ESTIMATE_SETTLE_TIME, UNITS, summary
 from robosmc.progress import Progress
+from robosmc.robots.build import robot_dof
 from robosmc.sim.simulate import simulate
 from robosmc.tables import Column, Table
 
@@ -87,7 +88,7 @@ def _robot_text(scenario) -> str:
         "same": "no uncertainty",
     }[r.nominal]
     return (
-        f"robot `{source}` ({r.n} joints{locked}) through Pinocchio, "
+        f"robot `{source}` ({robot_dof(r)} joints{locked}) through Pinocchio, "
         f"nominal model: {nominal}"
     )
 

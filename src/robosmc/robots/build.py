@@ -31,7 +31,8 @@ def load_true_robot(cfg: Any) -> Any:
     """
     from robosmc.robots.pinocchio_robot import PinocchioRobot
 
-    key = (cfg.kind, cfg.urdf, cfg.example, cfg.lock_joints, cfg.armature, cfg.g)
+    source = cfg.example if cfg.kind == "example" else cfg.urdf
+    key = (cfg.kind, source, cfg.lock_joints, cfg.armature, cfg.g)
     if key not in _ROBOT_CACHE:
         kwargs: dict[str, Any] = {
             "lock_joints": cfg.lock_joints,
@@ -50,8 +51,21 @@ def load_true_robot(cfg: Any) -> Any:
     return _ROBOT_CACHE[key]
 
 
+def robot_dof(cfg: Any) -> int:
+    """Degrees of freedom of a robot section (a URDF robot is loaded once to count them).
+
+    Raises
+    ------
+    ConfigError
+        As :func:`load_true_robot`, for a URDF robot that cannot be loaded.
+    """
+    if cfg.kind == "two_link":
+        return TwoLinkArm.n
+    return load_true_robot(cfg).n
+
+
 def build_robots(cfg: Any) -> tuple[Any, Any]:
-    """``(true, nominal)`` robots of a :class:`~robosmc.config.RobotConfig`."""
+    """``(true, nominal)`` robots of a robot section (:data:`robosmc.config.RobotConfig`)."""
     if cfg.kind == "two_link":
         common = {"l1": cfg.l1, "l2": cfg.l2, "J1": cfg.J1, "J2": cfg.J2, "g": cfg.g}
         true = TwoLinkParams(m1=cfg.m1, m2=cfg.m2, **common)

@@ -63,7 +63,6 @@ its parameters, so any sample can be rerun alone (:meth:`StudySpec.sample_scenar
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import functools
 import hashlib
 import json
@@ -71,22 +70,31 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
+import msgspec
 import numpy as np
 
 from robosmc.config import (
-    SECTIONS,
+    DEFAULT_TAGS,
     Scenario,
+    _Table,
+    convert,
+    did_you_mean,
+    field_paths,
+    field_type,
+    json_schema,
     load_scenario,
     read_toml,
     scenario_from_dict,
     scenario_to_dict,
     with_overrides,
 )
+from robosmc.control.gains import GainValue
 from robosmc.control.laws import HAS_ESTIMATE, LAW_NAMES, gains_class
 from robosmc.errors import ConfigError
 from robosmc.metrics import ALL_METRICS
+from robosmc.robots.build import robot_dof
 
 FORMAT_VERSION = 1
 # Fields every scenario of one batch must share: a grid over them splits chunks per grid
@@ -103,12 +111,14 @@ SHARED_PREFIXES = (
 )
 NAMED_FACTORS = ("mass_scale", "q0_offset")
 DERIVED_FROM = {"robot.m1": "mass_scale", "robot.m2": "mass_scale", "initial.q0": "q0_offset"}
-DIST_KEYS = ("dist", "low", "high", "mean", "std", "values", "log", "per_link")
 DIST_KINDS = ("uniform", "normal", "choice")
 DEFAULT_SUMMARY_METRICS = ("rms", "iae", "tau_rms", "chattering")
-STUDY_KEYS = ("name", "base", "controllers", "seed", "chunk_size")
-TOP_KEYS = ("study", "base", "gains", "grid", "random", "summary", "tune")
+STATISTICS = ("mean", "p95", "max")
 MAX_SEED = 2**63 - 1
+
+LawName = Literal[LAW_NAMES]
+MetricName = Literal[ALL_METRICS]
+Param = float | tuple[float, ...]  # a distribution's parameter: one value or one per entry
 
 
 def _is_shared(path: str) -> bool:
@@ -116,9 +126,8 @@ def _is_shared(path: str) -> bool:
 
 
 def _unknown(where: str, key: str, valid: Sequence[str]) -> ConfigError:
-    close = difflib.get_close_matches(key, list(valid), n=1, cutoff=0.5)
-    hint = f"; did you mean {close[0]!r}?" if close else ""
-    return ConfigError(f"{where}.{key}" if where else key, f"unknown key{hint}")
+    where = f"{where}.{key}" if where else key
+    return ConfigError(where, f"unknown key{did_you_mean(key, valid)}")
 
 
 def _rewrap(prefix: str, exc: ConfigError) -> ConfigError:
@@ -199,57 +208,63 @@ class Distribution:
         return out
 
 
-def _vector(where: str, value: Any) -> tuple[float, ...]:
-    arr = value if isinstance(value, list) else [value]
-    out = []
-    for v in arr:
-        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-            raise ConfigError(where, f"must be a finite number or an array of them, got {value!r}")
-        out.append(float(v))
+class DistributionTable(_Table, frozen=True, kw_only=True):
+    """A random entry as written: ``{low, high}``, ``{mean, std}`` or ``{values}``."""
+
+    dist: Literal[DIST_KINDS] | None = None  # default: from the parameters given
+    low: Param | None = None
+    high: Param | None = None
+    mean: Param | None = None  # default 0
+    std: Param | None = None
+    values: tuple[Any, ...] | None = None
+    log: bool = False  # uniform only: log-uniform (low > 0)
+    per_link: bool = False  # mass_scale only: one factor per link
+
+
+def _vector(where: str, value: Param) -> tuple[float, ...]:
+    out = (value,) if isinstance(value, float) else value
     if not out:
         raise ConfigError(where, "must not be empty")
+    if not all(math.isfinite(v) for v in out):
+        raise ConfigError(where, f"must be finite, got {value!r}")
     return tuple(out)
 
 
-def _distribution(where: str, data: Mapping[str, Any], size: int | None) -> Distribution:
-    for key in data:
-        if key not in DIST_KEYS:
-            raise _unknown(where, key, DIST_KEYS)
-    keys = set(data) - {"dist", "log", "per_link"}
-    kind = data.get("dist")
+def _distribution(
+    where: str, table: DistributionTable, size: int | None, base: Scenario
+) -> Distribution:
+    given = {k for k in ("low", "high", "mean", "std", "values") if getattr(table, k) is not None}
+    kind = table.dist
     if kind is None:
-        if "values" in keys:
+        if "values" in given:
             kind = "choice"
-        elif keys & {"mean", "std"}:
+        elif given & {"mean", "std"}:
             kind = "normal"
         else:
             kind = "uniform"
-    if kind not in DIST_KINDS:
-        expected = ", ".join(DIST_KINDS)
-        raise ConfigError(f"{where}.dist", f"unknown distribution {kind!r}, expected {expected}")
     allowed = {"uniform": {"low", "high"}, "normal": {"mean", "std"}, "choice": {"values"}}[kind]
-    extra = keys - allowed
+    extra = given - allowed
     if extra:
         raise ConfigError(
             f"{where}.{sorted(extra)[0]}", f"not a parameter of a {kind} distribution"
         )
-    log = data.get("log", False)
-    if not isinstance(log, bool) or (log and kind != "uniform"):
-        raise ConfigError(f"{where}.log", "must be true or false, and only for low/high")
+    if table.log and kind != "uniform":
+        raise ConfigError(f"{where}.log", "only a low/high distribution is log-uniform")
     if kind == "choice":
-        values = data["values"]
-        if not isinstance(values, list) or not values:
+        if not table.values:
             raise ConfigError(f"{where}.values", "must be a non-empty array")
-        values = tuple(_normalize(where.removeprefix("random."), v) for v in values)
+        path = where.removeprefix("random.")
+        values = tuple(_normalize(base, path, v) for v in table.values)
         return Distribution("choice", values=values, size=size)
     params = {}
     for key in sorted(allowed):
-        if key not in data:
+        value = getattr(table, key)
+        if value is None:
             if key == "mean":
                 params[key] = (0.0,)
                 continue
             raise ConfigError(f"{where}.{key}", f"is required for a {kind} distribution")
-        params[key] = _vector(f"{where}.{key}", data[key])
+        params[key] = _vector(f"{where}.{key}", value)
     lengths = {len(v) for v in params.values()} - {1}
     if len(lengths) > 1:
         raise ConfigError(where, f"parameters of different lengths {sorted(lengths)}")
@@ -262,9 +277,11 @@ def _distribution(where: str, data: Mapping[str, Any], size: int | None) -> Dist
         low, high = np.asarray(params["low"]), np.asarray(params["high"])
         if np.any(low > high):
             raise ConfigError(where, f"bad bounds: low {params['low']} > high {params['high']}")
-        if log and np.any(low <= 0.0):
+        if table.log and np.any(low <= 0.0):
             raise ConfigError(f"{where}.low", "must be > 0 for a log-uniform distribution")
-        return Distribution("uniform", low=params["low"], high=params["high"], log=log, size=size)
+        return Distribution(
+            "uniform", low=params["low"], high=params["high"], log=table.log, size=size
+        )
     if np.any(np.asarray(params["std"]) < 0.0):
         raise ConfigError(f"{where}.std", f"must be >= 0, got {params['std']}")
     return Distribution("normal", mean=params["mean"], std=params["std"], size=size)
@@ -288,12 +305,36 @@ class RandomFactor:
 # --------------------------------------------------------------------------- the study
 
 
-@dataclass(frozen=True)
-class SummarySpec:
-    """What the summary shows: its metrics and the metric that ranks samples."""
+class SummarySpec(_Table, frozen=True, kw_only=True):
+    """What the summary shows (``[summary]``): its metrics and the metric that ranks samples."""
 
-    metrics: tuple[str, ...] = DEFAULT_SUMMARY_METRICS
-    primary: str = "rms"
+    metrics: tuple[MetricName, ...] = DEFAULT_SUMMARY_METRICS
+    primary: MetricName = "rms"
+
+
+class CostTable(_Table, frozen=True, kw_only=True):
+    """``[tune.cost]``: the cost of a gain set over the Monte Carlo population."""
+
+    tracking: float = 1.0  # weight of the tracking term
+    effort: float = 0.0  # weight of the effort term
+    tracking_metric: MetricName = "rms"
+    effort_metric: MetricName = "tau_rms"
+    statistic: Literal[STATISTICS] = "mean"
+    diverged_cost: float = 1e6  # the cost of a diverged sample
+
+
+class TuneTable(_Table, frozen=True, kw_only=True):
+    """``[tune]`` as written; :class:`TuneSpec` is its validated form."""
+
+    controller: LawName | None = None  # default: the study's first controller
+    # gain -> [low, high] searched
+    gains: dict[str, tuple[float, float]] = msgspec.field(default_factory=dict)
+    generations: int = 20
+    population: int | None = None  # CMA-ES population (default 4 + 3 ln d)
+    sigma: float = 0.3  # initial step, in log-gain units (or fractions of the box)
+    log: bool = True  # search log-gains
+    held_out: int = 64  # held-out random samples (after the tuning samples)
+    cost: CostTable = CostTable()
 
 
 @dataclass(frozen=True)
@@ -302,23 +343,24 @@ class TuneSpec:
 
     The cost of a gain set is ``tracking * stat(sum_j tracking_metric_j) + effort *
     stat(sum_j effort_metric_j)`` over the Monte Carlo population, ``stat`` being
-    ``statistic`` (mean, p95 or max); a diverged sample costs ``diverged_cost``.
+    ``statistic`` (mean, p95 or max); a diverged sample costs ``diverged_cost``. The
+    fields and their defaults are those of :class:`TuneTable` and :class:`CostTable`.
     """
 
     controller: str
     bounds: tuple[tuple[str, float, float], ...]  # (gain, low, high) searched
     start: tuple[float, ...]  # the start (the base's or the paper's gains)
-    generations: int = 20
-    population: int | None = None  # CMA-ES population (default 4 + 3 ln d)
-    sigma: float = 0.3  # initial step, in log-gain units (or fractions of the box)
-    log: bool = True  # search log-gains
-    held_out: int = 64  # held-out random samples (after the tuning samples)
-    tracking: float = 1.0  # weight of the tracking term
-    effort: float = 0.0  # weight of the effort term
-    tracking_metric: str = "rms"
-    effort_metric: str = "tau_rms"
-    statistic: str = "mean"
-    diverged_cost: float = 1e6
+    generations: int
+    population: int | None
+    sigma: float
+    log: bool
+    held_out: int
+    tracking: float
+    effort: float
+    tracking_metric: str
+    effort_metric: str
+    statistic: str
+    diverged_cost: float
 
 
 @dataclass(frozen=True)
@@ -528,6 +570,44 @@ class StudySpec:
 # --------------------------------------------------------------------------- parsing
 
 
+class StudyTable(_Table, frozen=True, kw_only=True):
+    """``[study]``: the study's name, base scenario, controllers and seed."""
+
+    name: str = "study"
+    base: str = "paper"  # "paper" (the shipped paper.toml) or a scenario file
+    controllers: LawName | tuple[LawName, ...] | None = None  # default: the base's law
+    seed: int = 0  # entropy of numpy.random.SeedSequence
+    chunk_size: int | None = None  # rows per Dask task (default: from the worker count)
+
+
+class StudyFile(_Table, frozen=True, kw_only=True):
+    """A study file as it is written (see the module docstring)."""
+
+    study: StudyTable = StudyTable()
+    # overrides of the base scenario, by section
+    base: dict[str, Any] = msgspec.field(default_factory=dict)
+    # gains per controller
+    gains: dict[str, dict[str, GainValue]] = msgspec.field(default_factory=dict)
+    grid: dict[str, Any] = msgspec.field(default_factory=dict)  # dotted path -> array of values
+    # samples, and dotted path or named factor -> distribution
+    random: dict[str, Any] = msgspec.field(default_factory=dict)
+    summary: SummarySpec = SummarySpec()
+    tune: TuneTable | None = None
+
+
+def study_json_schema() -> dict[str, Any]:
+    """The JSON Schema of a study file (what ``robosmc schema study`` prints)."""
+    schema = json_schema(StudyFile)
+    (dist,), defs = msgspec.json.schema_components([DistributionTable])
+    schema["$defs"].update(defs)
+    schema["$defs"]["StudyFile"]["properties"]["random"] = {
+        "type": "object",
+        "properties": {"samples": {"type": "integer", "minimum": 0}},
+        "additionalProperties": {"anyOf": [dist, {"type": "object"}]},
+    }
+    return schema
+
+
 def _flatten(where: str, data: Mapping[str, Any], leaf) -> list[tuple[str, Any]]:
     """(dotted path, value) pairs of nested tables; ``leaf(value)`` says where to stop."""
     out = []
@@ -541,15 +621,10 @@ def _flatten(where: str, data: Mapping[str, Any], leaf) -> list[tuple[str, Any]]
 
 
 def _valid_paths(base: Scenario, controllers: Sequence[str]) -> list[str]:
-    paths = []
-    for section, cls in SECTIONS.items():
-        if section == "controller":
-            continue
-        paths += [f"{section}.{f.name}" for f in dataclasses.fields(cls)]
     names: list[str] = []
     for c in controllers:
         names += [n for n in gains_class(c).names() if n not in names]
-    return paths + [f"controller.{n}" for n in names]
+    return field_paths(base) + [f"controller.{n}" for n in names]
 
 
 def _check_path(where: str, path: str, valid: Sequence[str], controllers: Sequence[str]) -> None:
@@ -565,9 +640,7 @@ def _check_path(where: str, path: str, valid: Sequence[str], controllers: Sequen
                     f"{where}.{path}", f"controller {lacking[0]!r} has no gain {path[11:]!r}"
                 )
         return
-    close = difflib.get_close_matches(path, list(valid), n=1, cutoff=0.6)
-    hint = f"; did you mean {close[0]!r}?" if close else ""
-    raise ConfigError(f"{where}.{path}", f"unknown parameter path{hint}")
+    raise ConfigError(f"{where}.{path}", f"unknown parameter path{did_you_mean(path, valid)}")
 
 
 def _table(where: str, value: Any) -> Mapping[str, Any]:
@@ -576,12 +649,9 @@ def _table(where: str, value: Any) -> Mapping[str, Any]:
     return value
 
 
-def _base_scenario(study: Mapping[str, Any], base_table: Any, root: Path | None) -> Scenario:
+def _base_scenario(ref: str, base_table: Mapping[str, Any], root: Path | None) -> Scenario:
     from robosmc.experiments.paper import paper_scenario
 
-    ref = study.get("base", "paper")
-    if not isinstance(ref, str):
-        raise ConfigError("study.base", f"must be 'paper' or a scenario file, got {ref!r}")
     if ref == "paper":
         base = paper_scenario("stismc")
     else:
@@ -592,21 +662,19 @@ def _base_scenario(study: Mapping[str, Any], base_table: Any, root: Path | None)
             base = load_scenario(path)
         except ConfigError as exc:
             raise _rewrap("study.base", exc) from None
-    if base_table is None:
+    if not base_table:
         return base
     data = scenario_to_dict(base)
-    for section, table in _table("base", base_table).items():
+    for section, table in base_table.items():
         if section == "name":
             data["name"] = table
             continue
         if section not in data:
             raise _unknown("base", section, list(data))
         table = _table(f"base.{section}", table)
-        if (
-            section == "controller"
-            and table.get("name", data["controller"]["name"]) != data["controller"]["name"]
-        ):
-            data["controller"] = {}
+        tag = DEFAULT_TAGS.get(section, ("",))[0]
+        if tag in table and table[tag] != data[section][tag]:  # a new law or robot kind
+            data[section] = {}
         data[section].update(table)
     try:
         return scenario_from_dict(data)
@@ -614,14 +682,14 @@ def _base_scenario(study: Mapping[str, Any], base_table: Any, root: Path | None)
         raise _rewrap("base", exc) from None
 
 
-def _int(where: str, value: Any, low: int = 0) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+def _int(where: str, value: int, low: int = 0) -> int:
+    if value < low:
         raise ConfigError(where, f"must be an integer >= {low}, got {value!r}")
     return value
 
 
-def _number(where: str, value: Any, low: float = -math.inf, strict: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+def _number(where: str, value: float, low: float = -math.inf, strict: bool = False) -> float:
+    if not math.isfinite(value):
         raise ConfigError(where, f"must be a finite number, got {value!r}")
     if value < low or (strict and value == low):
         raise ConfigError(where, f"must be {'>' if strict else '>='} {low}, got {value!r}")
@@ -637,36 +705,49 @@ def _field_size(base: Scenario, path: str) -> int | None:
     return len(value) if isinstance(value, tuple) else None
 
 
+def _real_valued(typ: Any) -> bool:
+    """Whether a field of type ``typ`` holds real numbers (a float, or an array of them)."""
+    info = msgspec.inspect.type_info(typ)
+    members = info.types if isinstance(info, msgspec.inspect.UnionType) else (info,)
+    return all(
+        isinstance(m, msgspec.inspect.FloatType | msgspec.inspect.NoneType)
+        or isinstance(getattr(m, "item_type", None), msgspec.inspect.FloatType)
+        for m in members
+    )
+
+
 def _parse_random(data: Mapping[str, Any], base: Scenario, valid, controllers):
     data = dict(data)
-    samples = _int("random.samples", data.pop("samples", 0))
+    samples = convert(data.pop("samples", 0), int, "random.samples")
+    samples = _int("random.samples", samples)
     factors = []
-    is_dist = lambda v: any(k in v for k in DIST_KEYS)  # noqa: E731
+    keys = DistributionTable.__struct_fields__
+    is_dist = lambda v: any(k in v for k in keys)  # noqa: E731
     for path, value in _flatten("", data, is_dist):
         where = f"random.{path}"
         if not isinstance(value, Mapping):
             example = "{ low = 0.8, high = 1.2 }"
             raise ConfigError(where, f"must be a distribution table like {example}, got {value!r}")
-        per_link = value.get("per_link", False)
+        table = convert(value, DistributionTable, where)
         if path == "mass_scale" and base.robot.kind != "two_link":
             raise ConfigError(where, "scales the two-link arm's masses; this robot has none")
         if path in NAMED_FACTORS:
-            size = 2 if (path == "mass_scale" and per_link) else None
+            size = 2 if (path == "mass_scale" and table.per_link) else None
             if path == "q0_offset":
-                size = base.robot.n
+                size = robot_dof(base.robot)
         else:
             _check_path("random", path, valid, controllers)
             if _is_shared(path):
                 raise ConfigError(
                     where, "is shared by every scenario of a batch and cannot be random; grid it"
                 )
-            if not _annotation(path).startswith(("float", "tuple[float")):
+            if not _real_valued(field_type(base, path)):
                 raise ConfigError(where, "is not a real-valued field and cannot be random")
             size = _field_size(base, path)
-        if not isinstance(per_link, bool) or (per_link and path != "mass_scale"):
+        if table.per_link and path != "mass_scale":
             raise ConfigError(f"{where}.per_link", "only mass_scale takes per_link = true/false")
-        dist = _distribution(where, value, size)
-        factors.append(RandomFactor(path, dist, per_link))
+        dist = _distribution(where, table, size, base)
+        factors.append(RandomFactor(path, dist, table.per_link))
     names = [f.name for f in factors]
     for a, b in (
         ("mass_scale", "robot.m1"),
@@ -680,31 +761,20 @@ def _parse_random(data: Mapping[str, Any], base: Scenario, valid, controllers):
     return samples, tuple(factors)
 
 
-def _annotation(path: str) -> str:
-    """The annotated type of a scenario field (``"float"`` for gains), or ``""``."""
-    section, _, key = path.partition(".")
-    if section == "controller":
-        return "float"
-    cls = SECTIONS.get(section)
-    if cls is None:
-        return ""
-    return next((str(f.type) for f in dataclasses.fields(cls) if f.name == key), "")
-
-
-def _normalize(path: str, value: Any) -> Any:
-    """One stable type per field (so every chunk's columns agree): ints of float fields
-    become floats, arrays become tuples of floats."""
-    ann = _annotation(path)
-    if ann.startswith(("int", "str")) or "str" in ann or isinstance(value, bool | str):
+def _normalize(base: Scenario, path: str, value: Any) -> Any:
+    """One stable type per field (so every chunk's columns agree): the field's own type
+    (ints of float fields become floats, arrays tuples), or ``value`` as it is when it does
+    not fit (the scenario's check then names it)."""
+    typ = field_type(base, path)
+    if typ is None:
         return value
-    if isinstance(value, list | tuple):
-        return tuple(_normalize(path, v) for v in value)
-    if isinstance(value, int):
-        return float(value)
-    return value
+    try:
+        return msgspec.convert(value, typ)
+    except msgspec.ValidationError:
+        return value
 
 
-def _parse_grid(data: Mapping[str, Any], valid, controllers) -> tuple:
+def _parse_grid(data: Mapping[str, Any], base: Scenario, valid, controllers) -> tuple:
     grid = []
     for path, values in _flatten("", data, lambda v: False):
         where = f"grid.{path}"
@@ -713,78 +783,35 @@ def _parse_grid(data: Mapping[str, Any], valid, controllers) -> tuple:
             raise ConfigError(where, f"must be an array of values, got {values!r}")
         if not values:
             raise ConfigError(where, "empty grid: give at least one value")
-        grid.append((path, tuple(_normalize(path, v) for v in values)))
+        grid.append((path, tuple(_normalize(base, path, v) for v in values)))
     return tuple(grid)
 
 
-def _parse_summary(data: Any, controllers) -> SummarySpec:
-    data = dict(_table("summary", data))
-    for key in data:
-        if key not in ("metrics", "primary"):
-            raise _unknown("summary", key, ("metrics", "primary"))
-    metrics = data.get("metrics", list(DEFAULT_SUMMARY_METRICS))
-    if not isinstance(metrics, list) or not metrics:
+def _check_summary(summary: SummarySpec, controllers) -> SummarySpec:
+    if not summary.metrics:
         raise ConfigError("summary.metrics", "must be a non-empty array of metric names")
-    for m in [*metrics, data.get("primary", "rms")]:
-        if m not in ALL_METRICS:
-            close = difflib.get_close_matches(str(m), ALL_METRICS, n=1)
-            hint = f"; did you mean {close[0]!r}?" if close else ""
-            raise ConfigError("summary.metrics", f"unknown metric {m!r}{hint}")
-    primary = data.get("primary", "rms")
-    if primary == "d_hat_error_rms" and not all(HAS_ESTIMATE[c] for c in controllers):
+    if summary.primary == "d_hat_error_rms" and not all(HAS_ESTIMATE[c] for c in controllers):
         raise ConfigError("summary.primary", "d_hat_error_rms exists for stismc only")
-    return SummarySpec(tuple(metrics), primary)
+    return summary
 
 
-TUNE_KEYS = (
-    "controller",
-    "gains",
-    "generations",
-    "population",
-    "sigma",
-    "log",
-    "held_out",
-    "cost",
-)
-COST_KEYS = (
-    "tracking",
-    "effort",
-    "tracking_metric",
-    "effort_metric",
-    "statistic",
-    "diverged_cost",
-)
-
-
-def _parse_tune(data: Any, base: Scenario, controllers: Sequence[str]) -> TuneSpec:
-    data = _table("tune", data)
-    for key in data:
-        if key not in TUNE_KEYS:
-            raise _unknown("tune", key, TUNE_KEYS)
-    controller = data.get("controller", controllers[0])
-    if controller not in LAW_NAMES:
-        raise ConfigError("tune.controller", f"unknown controller {controller!r}")
+def _parse_tune(t: TuneTable, base: Scenario, controllers: Sequence[str]) -> TuneSpec:
+    controller = t.controller or controllers[0]
     cls = gains_class(controller)
     start_gains = (
         base.controller.gains if base.controller.name == controller else cls()
     ).as_dict()
-    gains = _table("tune.gains", data.get("gains", {}))
-    if not gains:
+    if not t.gains:
         raise ConfigError("tune.gains", "name at least one gain and its bounds, k1 = [0.5, 10]")
     bounds, start = [], []
-    log = data.get("log", True)
-    if not isinstance(log, bool):
-        raise ConfigError("tune.log", f"must be true or false, got {log!r}")
-    for name, b in gains.items():
+    for name, (low, high) in t.gains.items():
         where = f"tune.gains.{name}"
         if name not in cls.names():
             raise _unknown("tune.gains", name, cls.names())
-        if not (isinstance(b, list) and len(b) == 2):
-            raise ConfigError(where, f"must be [low, high], got {b!r}")
-        low, high = _number(where, b[0]), _number(where, b[1])
+        low, high = _number(where, low), _number(where, high)
         if not low < high:
             raise ConfigError(where, f"bad bounds: low {low} must be < high {high}")
-        if log and low <= 0.0:
+        if t.log and low <= 0.0:
             raise ConfigError(where, "bounds must be > 0 for a log-gain search (or log = false)")
         x0 = start_gains[name]
         if isinstance(x0, tuple):
@@ -798,39 +825,29 @@ def _parse_tune(data: Any, base: Scenario, controllers: Sequence[str]) -> TuneSp
                 raise ConfigError(where, str(exc)) from None
         bounds.append((name, low, high))
         start.append(float(x0))
-    cost = dict(_table("tune.cost", data.get("cost", {})))
-    for key in cost:
-        if key not in COST_KEYS:
-            raise _unknown("tune.cost", key, COST_KEYS)
-    for key in ("tracking_metric", "effort_metric"):
-        m = cost.get(key)
-        if m is not None and m not in ALL_METRICS:
-            raise ConfigError(f"tune.cost.{key}", f"unknown metric {m!r}")
-    statistic = cost.get("statistic", "mean")
-    if statistic not in ("mean", "p95", "max"):
-        raise ConfigError("tune.cost.statistic", f"must be mean, p95 or max, got {statistic!r}")
-    tracking = _number("tune.cost.tracking", cost.get("tracking", 1.0), 0.0)
-    effort = _number("tune.cost.effort", cost.get("effort", 0.0), 0.0)
+    cost = t.cost
+    tracking = _number("tune.cost.tracking", cost.tracking, 0.0)
+    effort = _number("tune.cost.effort", cost.effort, 0.0)
     if tracking == 0.0 and effort == 0.0:
         raise ConfigError("tune.cost", "tracking and effort weights are both 0")
-    population = data.get("population")
+    population = t.population
     if population is not None:
         population = _int("tune.population", population, 2)
     return TuneSpec(
         controller=controller,
         bounds=tuple(bounds),
         start=tuple(start),
-        generations=_int("tune.generations", data.get("generations", 20), 1),
+        generations=_int("tune.generations", t.generations, 1),
         population=population,
-        sigma=_number("tune.sigma", data.get("sigma", 0.3), 0.0, strict=True),
-        log=log,
-        held_out=_int("tune.held_out", data.get("held_out", 64), 1),
+        sigma=_number("tune.sigma", t.sigma, 0.0, strict=True),
+        log=t.log,
+        held_out=_int("tune.held_out", t.held_out, 1),
         tracking=tracking,
         effort=effort,
-        tracking_metric=cost.get("tracking_metric", "rms"),
-        effort_metric=cost.get("effort_metric", "tau_rms"),
-        statistic=statistic,
-        diverged_cost=_number("tune.cost.diverged_cost", cost.get("diverged_cost", 1e6), 0.0),
+        tracking_metric=cost.tracking_metric,
+        effort_metric=cost.effort_metric,
+        statistic=cost.statistic,
+        diverged_cost=_number("tune.cost.diverged_cost", cost.diverged_cost, 0.0),
     )
 
 
@@ -851,60 +868,43 @@ def study_from_dict(data: Mapping[str, Any], root: str | Path | None = None) -> 
         path (with the closest valid one), an empty grid, bad bounds, a grid value or a
         sampled range the scenario rejects.
     """
-    data = _table("", data)
-    for key in data:
-        if key not in TOP_KEYS:
-            raise _unknown("", key, TOP_KEYS)
-    study = _table("study", data.get("study", {}))
-    for key in study:
-        if key not in STUDY_KEYS:
-            raise _unknown("study", key, STUDY_KEYS)
+    f = convert(_table("", data), StudyFile)
+    study = f.study
     root = Path(root) if root is not None else None
-    base = _base_scenario(study, data.get("base"), root)
-    name = study.get("name", "study")
-    if not isinstance(name, str) or not name:
-        raise ConfigError("study.name", f"must be a non-empty string, got {name!r}")
+    base = _base_scenario(study.base, f.base, root)
+    if not study.name:
+        raise ConfigError("study.name", f"must be a non-empty string, got {study.name!r}")
 
-    controllers = study.get("controllers", [base.controller.name])
+    controllers = study.controllers or (base.controller.name,)
     if isinstance(controllers, str):
-        controllers = [controllers]
-    if not isinstance(controllers, list) or not controllers:
-        raise ConfigError("study.controllers", "must be a non-empty array of controller names")
-    for c in controllers:
-        if c not in LAW_NAMES:
-            close = difflib.get_close_matches(str(c), LAW_NAMES, n=1)
-            hint = f"; did you mean {close[0]!r}?" if close else ""
-            raise ConfigError("study.controllers", f"unknown controller {c!r}{hint}")
+        controllers = (controllers,)
     if len(set(controllers)) != len(controllers):
         raise ConfigError("study.controllers", "names a controller twice")
 
     gains = []
-    for c, table in _table("gains", data.get("gains", {})).items():
+    for c, table in f.gains.items():
         if c not in controllers:
             raise ConfigError(f"gains.{c}", f"{c!r} is not one of the study's controllers")
-        items = tuple(_table(f"gains.{c}", table).items())
-        gains.append((c, tuple((k, _plain(v)) for k, v in items)))
+        gains.append((c, tuple((k, _plain(v)) for k, v in table.items())))
 
     valid = _valid_paths(base, controllers)
-    grid = _parse_grid(_table("grid", data.get("grid", {})), valid, controllers)
-    samples, factors = _parse_random(
-        _table("random", data.get("random", {})), base, valid, controllers
-    )
-    seed = _int("study.seed", study.get("seed", 0))
+    grid = _parse_grid(f.grid, base, valid, controllers)
+    samples, factors = _parse_random(f.random, base, valid, controllers)
+    seed = _int("study.seed", study.seed)
     if seed > MAX_SEED:
         raise ConfigError("study.seed", f"must be < 2**63, got {seed}")
-    chunk = study.get("chunk_size")
+    chunk = study.chunk_size
     if chunk is not None:
         chunk = _int("study.chunk_size", chunk, 1)
-    summary = _parse_summary(data.get("summary", {}), controllers)
+    summary = _check_summary(f.summary, controllers)
     tune = None
-    if "tune" in data:
+    if f.tune is not None:
         if grid:
             raise ConfigError("grid", "a tune study has no [grid]: its population is [random]")
-        tune = _parse_tune(data["tune"], base, controllers)
-        controllers = [tune.controller]
+        tune = _parse_tune(f.tune, base, controllers)
+        controllers = (tune.controller,)
     spec = StudySpec(
-        name=name,
+        name=study.name,
         base=base,
         controllers=tuple(controllers),
         gains=tuple(gains),

@@ -46,6 +46,7 @@ import numpy as np
 from robosmc._io import atomic_write_text
 from robosmc.errors import RobosmcError
 from robosmc.metrics import ALL_METRICS
+from robosmc.robots.build import robot_dof
 from robosmc.studies.spec import NAMED_FACTORS, StudySpec
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -135,7 +136,7 @@ class ChunkStore:
 
     def __post_init__(self) -> None:
         self.root = Path(self.root)
-        self._n = self.spec.base.robot.n
+        self._n = robot_dof(self.spec.base.robot)
 
     @property
     def chunk_dir(self) -> Path:
@@ -171,13 +172,13 @@ class ChunkStore:
             return
         self.root.mkdir(parents=True, exist_ok=True)
         self.chunk_dir.mkdir(exist_ok=True)
-        from robosmc import __version__
+        from robosmc._version import package_version
 
         data = {
             "name": self.spec.name,
             "fingerprint": self.spec.fingerprint,
             "n_rows": self.spec.n_rows,
-            "robosmc": __version__,
+            "robosmc": package_version(),
             "store_format": STORE_FORMAT,
             "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
             "source": str(self.spec.source) if self.spec.source else None,

@@ -31,6 +31,7 @@ from robosmc.control.laws import HAS_ESTIMATE
 from robosmc.metrics import UNITS
 from robosmc.progress import Progress
 from robosmc.robots.base import Array
+from robosmc.robots.build import robot_dof
 from robosmc.studies.spec import StudySpec
 from robosmc.studies.store import ChunkStore, column_array
 from robosmc.tables import Column, Table
@@ -47,7 +48,7 @@ def _metrics_for(spec: StudySpec, controller: str) -> list[str]:
 
 
 def _joints(spec: StudySpec) -> range:
-    return range(1, spec.base.robot.n + 1)
+    return range(1, robot_dof(spec.base.robot) + 1)
 
 
 def scores(table: pa.Table, metric: str, n: int) -> Array:
@@ -269,7 +270,7 @@ def write_report(
     out = Path(out)
     store = ChunkStore(out, spec)
     table = store.load()
-    n = spec.base.robot.n
+    n = robot_dof(spec.base.robot)
     rows = summary_rows(spec, table)
     index = _by_controller(spec, table)
     primary = spec.summary.primary

@@ -43,6 +43,7 @@ from robosmc.errors import ConfigError
 from robosmc.experiments.single import UNITS
 from robosmc.progress import Progress
 from robosmc.robots.base import Array
+from robosmc.robots.build import robot_dof
 from robosmc.studies.run import ChunkTask, TaskDone, _duration, dask_client, run_tasks
 from robosmc.studies.spec import StudySpec, TuneSpec
 
@@ -148,7 +149,7 @@ class _Evaluator:
         self.base = spec.controller_base(tune.controller)
         self.base_dict = self.base.to_dict()
         self.chunk_size = chunk_size
-        self.n = self.base.robot.n
+        self.n = robot_dof(self.base.robot)
         self.runs = 0
         self.threads = max(1, sum(client.nthreads().values()))
 
