@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
+import dataclasses
+import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from robosmc.config import Scenario
-from robosmc.errors import SimulationDiverged
+from robosmc.config import Scenario, scenario_from_dict
+from robosmc.errors import ConfigError, SimulationDiverged
 from robosmc.robots.base import Array
 
 
@@ -132,11 +134,6 @@ class SimResult:
         for each loop metric, the scalar attributes as 0-d arrays and, for a diverged run,
         ``divergence`` (the JSON of its time, state and reason).
         """
-        import dataclasses
-        import json
-
-        from robosmc.errors import SimulationDiverged
-
         entries: dict[str, Any] = {}
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)
@@ -175,12 +172,6 @@ class SimResult:
             When the file is no saved run (naming the missing entry) or its scenario is
             invalid (naming the field).
         """
-        import dataclasses
-        import json
-
-        from robosmc.config import scenario_from_dict
-        from robosmc.errors import ConfigError, SimulationDiverged
-
         path = Path(path)
         if path.suffix != ".npz":
             path = path.with_name(path.name + ".npz")
