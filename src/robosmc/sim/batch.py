@@ -48,11 +48,11 @@ from robosmc.metrics import ACC_WIDTH, ALL_METRICS, N_METRICS, TABLE_METRICS, me
 from robosmc.references import reference_into
 from robosmc.rng import RNG_STATE_SIZE
 from robosmc.robots.base import Array
-from robosmc.sim.drive import stop_reason
 from robosmc.sim.kernel_io import (
     Actuation,
     Plant,
     Record,
+    RunInputs,
     Sensing,
     Signals,
     State,
@@ -72,7 +72,7 @@ from robosmc.sim.lanes import (
     from_lanes,
     to_lanes,
 )
-from robosmc.sim.loop import RECORDED, STATUS_OK, W_DQ, W_Q, WORK_ROWS, advance
+from robosmc.sim.loop import RECORDED, STATUS_OK, W_DQ, W_Q, WORK_ROWS, advance, stop_reason
 
 DEFAULT_BLOCK = 4096  # samples per block: the shared tables stay small, whatever T is
 
@@ -202,6 +202,61 @@ def _batch_lanes(
 _batch_lanes_jit = compile_kernel(_batch_lanes, parallel=True)
 
 
+def _single_block(
+    law, features, P, plant, dist_terms, sensing, actuation, state, record, signals, grid, k0,
+    k1,
+):  # fmt: skip
+    """One scenario's samples ``k0 <= k < k1`` as a batch of one: :func:`_advance_scenario`.
+
+    Single runs of the analytic arm use it: the law and the features are compile-time
+    constants and the state lives on the stack for the whole call, as in a batch.
+    """
+    literally(law)
+    literally(features)
+    return _advance_scenario(
+        law, features, 0, P, plant, dist_terms, sensing, actuation, state, record, signals,
+        grid, k0, k1,
+    )  # fmt: skip
+
+
+_single_block_jit = compile_kernel(_single_block)
+
+
+def features_of(sensing: Sensing, actuation: Actuation) -> int:
+    """The loop features (``F_NOISE | F_LIMITS | F_FILTER``) that some scenario uses."""
+    return (
+        (F_NOISE if np.any(sensing.noise_std != 0.0) else 0)
+        | (F_LIMITS if np.any(np.isfinite(actuation.tau_max)) else 0)
+        | (F_FILTER if np.any(actuation.filter_alpha > 0.0) else 0)
+    )
+
+
+def run_single(inp: RunInputs, record_every: int = 1) -> tuple[int, int, State, Record]:
+    """The whole horizon of one analytic-arm run as a batch of one (bit for bit the loop's).
+
+    Returns ``(status, k_next, state, record)`` with the batch axis dropped.
+    """
+    stacked = stack_inputs([inp])
+    state = new_state(inp.n, batch=(1,))
+    state.rng[:] = stacked.rng()
+    record = new_record(inp.n, inp.grid.n_steps, record_every, batch=(1,))
+    features = features_of(stacked.sensing, stacked.actuation)
+    with kernel_codegen():
+        status, k_next = call_with_literals(
+            _single_block_jit,
+            (stacked.law, features),
+            stacked.P, stacked.plant, stacked.signals.dist_terms, stacked.sensing,
+            stacked.actuation, state, record, stacked.signals, stacked.grid, 0,
+            inp.grid.n_steps + 1,
+        )  # fmt: skip
+    return (
+        int(status),
+        int(k_next),
+        State(*(a[0] for a in state)),
+        Record(record.every, record.rec[0]),
+    )
+
+
 @dataclass(frozen=True)
 class BatchResult:
     """Metrics (and optional decimated traces) of B scenarios.
@@ -286,11 +341,7 @@ def run_two_link_batch(
     n_steps, dt = grid.n_steps, grid.dt
     plant, sensing, actuation = stacked.plant, stacked.sensing, stacked.actuation
     dist_terms, shared_dist = stacked.signals.dist_terms, stacked.shared_dist
-    features = (
-        (F_NOISE if np.any(sensing.noise_std != 0.0) else 0)
-        | (F_LIMITS if np.any(np.isfinite(actuation.tau_max)) else 0)
-        | (F_FILTER if np.any(actuation.filter_alpha > 0.0) else 0)
-    )
+    features = features_of(sensing, actuation)
     state = new_state(n, batch=(B,))
     state.rng[:] = stacked.rng()
     record = new_record(n, n_steps, record_every, batch=(B,))

@@ -20,17 +20,10 @@ from robosmc.control.laws import HAS_ESTIMATE, HAS_SLIDING_VARIABLE
 from robosmc.errors import SimulationDiverged
 from robosmc.metrics import N_METRICS, metrics_finalize, table_to_dict
 from robosmc.robots.base import Array
+from robosmc.sim.batch import run_single
 from robosmc.sim.kernel_io import RunInputs, whole_run_args
-from robosmc.sim.loop import (
-    RECORDED,
-    STATUS_BOUND,
-    STATUS_OK,
-    STATUS_REASONS,
-    W_DQ,
-    W_Q,
-    advance,
-    advance_jit,
-)
+from robosmc.sim.lanes import N_TWO_LINK
+from robosmc.sim.loop import RECORDED, STATUS_OK, W_DQ, W_Q, advance, advance_jit, stop_reason
 from robosmc.sim.result import SimResult
 
 Backend = Literal["jit", "python"]
@@ -60,11 +53,19 @@ class LoopOutput:
 def run_loop(inp: RunInputs, *, backend: Backend = "jit", record_every: int = 1) -> LoopOutput:
     """Run the loop over the whole horizon of ``inp``.
 
-    ``backend="python"`` also accepts robot objects with ``inverse_dynamics_into`` and
-    ``forward_dynamics_into`` in ``inp.plant`` in place of the packed two-link parameters
-    (any plant whose dynamics are not compiled, e.g. a URDF robot).
+    ``backend="jit"`` runs the analytic arm as a batch of one
+    (:func:`robosmc.sim.batch.run_single`: the law and the features it uses compiled in,
+    the state on the stack), bit for bit the same numbers as the loop compiled as it is
+    (:data:`~robosmc.sim.loop.advance_jit`, used for other packed robots).
+    ``backend="python"`` runs :func:`~robosmc.sim.loop.advance` as plain Python, and also
+    accepts robot objects with ``inverse_dynamics_into`` and ``forward_dynamics_into`` in
+    ``inp.plant`` in place of the packed two-link parameters (any plant whose dynamics are
+    not compiled, e.g. a URDF robot).
     """
     check_choice("backend", backend, BACKENDS)
+    if backend == "jit" and isinstance(inp.plant.robot_true, np.ndarray) and inp.n == N_TWO_LINK:
+        status, k_next, state, record = run_single(inp, record_every)
+        return LoopOutput(status, k_next, record.rec, state.acc, state.work, record.every)
     args, state, record = whole_run_args(inp, record_every)
     if backend == "jit":
         with kernel_codegen():
@@ -72,14 +73,6 @@ def run_loop(inp: RunInputs, *, backend: Backend = "jit", record_every: int = 1)
     else:
         status, k_next = advance(*args)
     return LoopOutput(int(status), int(k_next), record.rec, state.acc, state.work, record.every)
-
-
-def stop_reason(status: int, bound: float) -> str:
-    """Why the loop stopped, in words (status from :mod:`robosmc.sim.loop`)."""
-    reason = STATUS_REASONS[int(status)]
-    if status == STATUS_BOUND:
-        reason += f" = {bound:g}"
-    return reason
 
 
 def result_from_loop(

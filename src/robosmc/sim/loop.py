@@ -81,6 +81,14 @@ R_Q, R_DQ, R_Q_REF, R_DQ_REF, R_DDQ_REF, R_TAU, R_W, R_S, R_D_HAT, R_D = range(1
 N_RECORDED = 10
 
 
+def stop_reason(status: int, bound: float) -> str:
+    """Why the loop stopped, in words (status from :mod:`robosmc.sim.loop`)."""
+    reason = STATUS_REASONS[int(status)]
+    if status == STATUS_BOUND:
+        reason += f" = {bound:g}"
+    return reason
+
+
 @jitable
 def check_state(q, dq, bound):
     """0 if every entry of q and dq is finite and within ``bound``, else a status code.
