@@ -78,3 +78,25 @@ def test_bad_schema_kind_exits_2(capsys):
     with pytest.raises(SystemExit) as info:
         main(["schema", "robot"])
     assert info.value.code == 2
+
+
+@pytest.mark.parametrize(
+    ("data", "message"),
+    [
+        ({"studdy": {}}, "studdy: unknown key; did you mean 'study'?"),
+        ({"study": {"seed": "x"}}, "study.seed: must be an integer, got 'x'"),
+        (
+            {"summary": {"primary": "rsm"}},
+            "summary.primary: unknown value 'rsm', expected one of ",
+        ),
+        ({"random": {"samples": 2, "noise.q_std": {"hihg": 1.0}}}, "did you mean 'high'?"),
+        ({"tune": {"cost": {"statistc": "mean"}}}, "tune.cost.statistc: unknown key"),
+    ],
+)
+def test_study_errors_read_like_scenario_errors(data, message):
+    from robosmc.errors import ConfigError
+    from robosmc.studies.spec import study_from_dict
+
+    with pytest.raises(ConfigError) as info:
+        study_from_dict(data)
+    assert message in str(info.value) and "\n" not in str(info.value)

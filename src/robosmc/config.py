@@ -3,9 +3,10 @@
 A :class:`Scenario` says everything one closed-loop run needs: the robot (true and nominal,
 ``docs/model.md §1``), the controller and its gains (§3), the reference, the disturbance and
 the sensor noise (§2), the initial state and the simulation settings (§4). Every field has a
-unit and a default (the paper's, §6: ``Scenario() == robosmc.paper_scenario()``); bad input
-fails at load time with a :class:`~robosmc.errors.ConfigError` of one line that names the
-field by its dotted path, the bad value, and for an unknown key the closest valid one.
+unit and a default, the paper's (§6): ``Scenario()`` is ``robosmc.paper_scenario()`` but for
+its name. Bad input fails at load time with a :class:`~robosmc.errors.ConfigError` of one
+line that names the field by its dotted path, the bad value, and for an unknown key the
+closest valid one.
 
 Dotted paths (``"robot.m2"``, ``"controller.k1"``, ``"initial.q0"``) address fields for
 overrides (:func:`with_overrides`), sweeps and studies.
@@ -21,9 +22,9 @@ against the robot's degrees of freedom, finite values). ``robosmc schema scenari
 the JSON Schema of a scenario file (:func:`scenario_json_schema`).
 
 msgspec rather than pydantic v2 (both were measured on the shipped ``paper.toml``): msgspec
-converts the parsed file about five times faster (about 16 µs against 85 µs per scenario, the
-cost :func:`with_overrides` pays for every scenario of a batch), imports in less than half
-the time, and its frozen Structs compare and hash like the dataclasses they replace.
+converts the parsed file about five times faster (a cost :func:`with_overrides` pays for
+every scenario of a batch), imports in less than half the time, and its frozen Structs
+compare and hash like the dataclasses they replace.
 pydantic's errors are richer (location tuple, input value, error type); msgspec's are one
 message ending in the location (``Expected `float`, got `str` - at `$.sim.dt```), which one
 function here reads with one pattern; it looks the bad value up in the input and the closest
@@ -290,6 +291,9 @@ def scenario_json_schema() -> dict[str, Any]:
 def json_schema(typ: Any, optional_tags: Iterable[tuple[str, str]] = ()) -> dict[str, Any]:
     """The JSON Schema of ``typ``; the tags in ``optional_tags`` (field, tag) may be omitted."""
     schema = msgspec.json.schema(typ)
+    for prop in schema["$defs"][typ.__name__]["properties"].values():
+        if "default" in prop and prop["default"] is None:  # an omitted section
+            del prop["default"]
     for field_name, tag in optional_tags:
         for definition in schema.get("$defs", {}).values():
             prop = definition.get("properties", {}).get(field_name, {})

@@ -43,6 +43,10 @@ Study file
     metrics = ["rms", "iae", "tau_rms", "chattering"]
     primary = "rms"                # ranks samples; the worst case is replayed and plotted
 
+The file's sections are frozen msgspec Structs (:class:`StudyFile`; unknown keys are refused
+and errors read as in :mod:`robosmc.config`); ``robosmc schema study`` prints their JSON
+Schema (:func:`study_json_schema`).
+
 A random entry is a *distribution*: ``{low, high}`` uniform (``log = true``: log-uniform),
 ``{mean, std}`` normal (``mean`` defaults to 0), or ``{values = [...]}`` a uniform choice;
 ``low``, ``high``, ``mean``, ``std`` may be arrays (one value per entry of a vector field
@@ -722,7 +726,12 @@ def _parse_random(data: Mapping[str, Any], base: Scenario, valid, controllers):
     samples = _int("random.samples", samples)
     factors = []
     keys = DistributionTable.__struct_fields__
-    is_dist = lambda v: any(k in v for k in keys)  # noqa: E731
+
+    def is_dist(table: Mapping[str, Any]) -> bool:  # a table of values, not of tables
+        return any(k in table for k in keys) or not any(
+            isinstance(v, Mapping) for v in table.values()
+        )
+
     for path, value in _flatten("", data, is_dist):
         where = f"random.{path}"
         if not isinstance(value, Mapping):
@@ -878,6 +887,8 @@ def study_from_dict(data: Mapping[str, Any], root: str | Path | None = None) -> 
     controllers = study.controllers or (base.controller.name,)
     if isinstance(controllers, str):
         controllers = (controllers,)
+    if study.controllers == ():
+        raise ConfigError("study.controllers", "must be a non-empty array of controller names")
     if len(set(controllers)) != len(controllers):
         raise ConfigError("study.controllers", "names a controller twice")
 
