@@ -55,12 +55,15 @@ def run_c(lib: ctypes.CDLL, scenarios, threads: int) -> tuple[np.ndarray, np.nda
     first = inputs[0]
     sig, grid = first.signals, first.grid
     n_steps, dt = grid.n_steps, grid.dt
-    ref_tab = np.zeros((n_steps + 1, 3, 2))
-    dist_tab = np.zeros((n_steps + 1, 2, 2))
+    ref_tab = np.zeros((3, 2, n_steps + 1))
+    dist_tab = np.zeros((2, 2, n_steps + 1))
     _fill_tables_jit(
         sig.ref_kind, sig.ref_offset, sig.ref_terms, sig.dist_terms, dt, 0, n_steps + 1,
         ref_tab, dist_tab,
     )  # fmt: skip
+    # The C loop reads them sample first: (N + 1, 3, n) and (N + 1, 2, n).
+    ref_tab = np.ascontiguousarray(ref_tab.transpose(2, 0, 1))
+    dist_tab = np.ascontiguousarray(dist_tab.transpose(2, 0, 1))
     tau_ext0 = np.sum(sig.dist_terms[:, :, 0] * np.sin(sig.dist_terms[:, :, 2]), axis=1)
     p_true = np.ascontiguousarray([i.plant.robot_true[:7] for i in inputs])
     p_nom = np.ascontiguousarray(first.plant.robot_nom[:7])

@@ -1,4 +1,4 @@
-"""sin_cos against the platform's libm, and the same numbers compiled, vectorized or not."""
+"""sin_cos and exp against the platform's libm; the same numbers compiled, vectorized or not."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from numba import njit
 
-from robosmc._vmath import sin_cos
+from robosmc._vmath import exp, sin_cos
 
 
 def _close(got: float, want: float, x: float) -> bool:
@@ -64,3 +64,46 @@ def test_compiled_and_vectorized_loops_give_the_same_bits():
     np.testing.assert_array_equal(c_jit, c_py)
     if platform.machine() in ("x86_64", "AMD64"):  # packed (SIMD) multiplies: vectorized
         assert "mulpd" in compiled.inspect_asm(compiled.signatures[0])
+
+
+# --------------------------------------------------------------------------- exp
+
+
+@settings(max_examples=3000, deadline=None)
+@given(st.floats(min_value=-708.0, max_value=709.0, allow_nan=False))
+def test_exp_within_two_ulp_of_libm(x):
+    got, want = exp(x), math.exp(x)
+    assert abs(got - want) <= 2.0 * math.ulp(want)
+
+
+def test_exp_exact_values_and_range_ends():
+    assert exp(0.0) == 1.0 and exp(-0.0) == 1.0
+    assert exp(-1000.0) == 0.0 and exp(-math.inf) == 0.0
+    assert exp(1000.0) == math.inf and exp(math.inf) == math.inf
+    assert math.isnan(exp(math.nan))
+    # The power of two built from its bits: the whole range of exponents, each within 2 ulp.
+    for n in range(-1020, 1020, 7):
+        x = n * math.log(2.0)
+        if -708.0 <= x <= 709.0:
+            assert abs(exp(x) - math.exp(x)) <= 2.0 * math.ulp(math.exp(x)), n
+
+
+def _exp_loop(x, out):
+    for i in range(x.shape[0]):
+        out[i] = exp(x[i])
+
+
+def test_exp_compiled_and_vectorized_give_the_same_bits():
+    """The tables of references fill in SIMD loops: each lane must equal the Python value."""
+    x = np.concatenate(
+        [np.random.default_rng(4).uniform(-750.0, 750.0, 1003), [math.nan, math.inf, -math.inf]]
+    )
+    want = np.empty_like(x)
+    _exp_loop(x, want)
+    got = np.empty_like(x)
+    compiled = njit(error_model="numpy")(_exp_loop)  # as robosmc._jit.compile_kernel does
+    compiled(x, got)
+    np.testing.assert_array_equal(got, want)
+    if platform.machine() in ("x86_64", "AMD64"):  # packed (SIMD) divides: vectorized
+        asm = compiled.inspect_asm(compiled.signatures[0])
+        assert "divpd" in asm and ("ymm" in asm or "zmm" in asm)

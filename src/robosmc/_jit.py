@@ -174,6 +174,12 @@ def compile_kernel(func: F, *, parallel: bool = False) -> F:
     without numba's runtime (``_nrt=False``): no atomic reference counting of array views
     in the per-step loop, which otherwise costs a third of its time.
 
+    Division follows IEEE arithmetic, as numpy's does (``error_model="numpy"``): ``x / 0``
+    is ±inf or NaN, never an exception. A singular mass matrix then makes the state
+    non-finite, which the loop reports as a divergence on every compiled path; and a loop
+    that divides (the exponential of :mod:`robosmc._vmath`) stays vectorizable, where
+    Python's error model would put a zero test and a raise in it.
+
     The cache (:class:`PackageCache`) is keyed, besides numba's own key (signature, target
     CPU, the function's bytecode, numba's version), on :func:`package_stamp`: the kernels
     compile in functions from across the package, and an edit to any of them compiles the
@@ -192,7 +198,7 @@ def compile_kernel(func: F, *, parallel: bool = False) -> F:
         The compiled kernel. It keeps the plain function as ``.py_func``: that is the
         readable reference path, and tests hold the two together.
     """
-    options: dict[str, Any] = {"nogil": True, "_nrt": False}
+    options: dict[str, Any] = {"nogil": True, "_nrt": False, "error_model": "numpy"}
     if parallel:
         options["parallel"] = True
     dispatcher = njit(**options)(func)

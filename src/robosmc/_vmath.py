@@ -1,4 +1,4 @@
-"""Sine and cosine in straight-line arithmetic, so that loops over SIMD lanes vectorize.
+"""Sine, cosine and exp in straight-line arithmetic, so that loops over SIMD lanes vectorize.
 
 LLVM vectorizes a loop that calls ``math.sin`` only by calling the scalar libm routine once
 per lane (numba's SVML path needs an llvmlite built with SVML, which the PyPI wheels of
@@ -20,11 +20,21 @@ machine). ``tests/test_vmath.py`` checks the result against the platform's libm 
 where the error is absolute, at most 1e-30 |x| (1e-26 at |x| = 1e4). Beyond 2^30 the
 reduction loses accuracy (about 1e-6 at |x| = 1e10): far beyond any joint angle, and runs
 stop at ``sim.state_bound``, 1e4 by default.
+
+:func:`exp` does the same for the exponential (Cephes ``exp.c``: reduction by ln 2 in two
+parts, a Padé form on [-ln2/2, ln2/2], and the power of two built from its bits), within
+2 ulp of libm on its normal range. The references and the external torque use these
+functions, so that the tables they fill for a block of samples vectorize too.
 """
 
 from __future__ import annotations
 
+import math
+
+import llvmlite.ir as llvmir
 import numpy as np
+from numba import types
+from numba.extending import intrinsic, overload
 
 from robosmc._jit import jitable
 
@@ -93,3 +103,71 @@ def sin_cos(x: float) -> tuple[float, float]:
     s = -s if quarter >= 2.0 else s
     c = -c if (quarter == 1.0) | (quarter == 2.0) else c
     return s, c
+
+
+# exp x = 2^n exp r, x = n ln2 + r, ln 2 = _LN2_1 + _LN2_2 (the first part exact times n).
+_LOG2E = 1.4426950408889634073599
+_LN2_1 = 6.93145751953125e-1
+_LN2_2 = 1.42860682030941723212e-6
+# exp r = 1 + 2 r P(r^2) / (Q(r^2) - r P(r^2)) on |r| <= ln2 / 2 (Cephes exp.c).
+_P0 = 1.26177193074810590878e-4
+_P1 = 3.02994407707441961300e-2
+_P2 = 9.99999999999999999910e-1
+_Q0 = 3.00198505138664455042e-6
+_Q1 = 2.52448340349684104244e-3
+_Q2 = 2.27265548208155028766e-1
+_Q3 = 2.00000000000000000009e0
+_EXP_HIGH = 709.0  # beyond: inf (exp 709.78 overflows)
+_EXP_LOW = -708.0  # below: 0 (where libm gives a subnormal or 0)
+
+
+def pow2(n: float) -> float:
+    """``2 ** n`` for an integer-valued float ``n`` in [-1022, 1023], exactly.
+
+    Called from Python it is ``math.ldexp``; compiled, it builds the float from its bits
+    (no call, so that loops over it vectorize).
+    """
+    return math.ldexp(1.0, int(n)) if n == n else n
+
+
+@intrinsic
+def _double_from_bits(typingctx, bits):
+    if not isinstance(bits, types.Integer):
+        return None
+
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], llvmir.DoubleType())
+
+    return types.float64(bits), codegen
+
+
+@overload(pow2, jit_options={"forceinline": True})
+def _pow2_jit(n):
+    def impl(n):
+        return _double_from_bits((np.int64(n) + 1023) << 52)
+
+    return impl
+
+
+@jitable
+def exp(x: float) -> float:
+    """``exp x`` in branch-free arithmetic (within 2 ulp of libm for -708 <= x <= 709).
+
+    Below -708 it returns 0 (libm: a subnormal, at most 3.3e-308), above 709 inf; NaN gives
+    NaN.
+
+    Examples
+    --------
+    >>> abs(exp(1.0) - 2.718281828459045) < 1e-15
+    True
+    """
+    xc = min(max(x, _EXP_LOW), _EXP_HIGH)  # NaN stays NaN here, and is returned below
+    n = np.floor(_LOG2E * xc + 0.5)
+    r = (xc - n * _LN2_1) - n * _LN2_2
+    rr = r * r
+    p = r * ((_P0 * rr + _P1) * rr + _P2)
+    q = ((_Q0 * rr + _Q1) * rr + _Q2) * rr + _Q3
+    y = (1.0 + 2.0 * (p / (q - p))) * pow2(n)
+    y = 0.0 if x < _EXP_LOW else y
+    y = np.inf if x > _EXP_HIGH else y
+    return x if x != x else y

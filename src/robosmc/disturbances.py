@@ -15,6 +15,7 @@ import math
 import numpy as np
 
 from robosmc._jit import jitable
+from robosmc._vmath import sin_cos
 from robosmc.robots.base import Array
 
 
@@ -24,8 +25,28 @@ def sinusoid_sum_into(terms, t, out):
     for i in range(out.shape[0]):
         acc = 0.0
         for j in range(terms.shape[1]):
-            acc += terms[i, j, 0] * math.sin(terms[i, j, 1] * t + terms[i, j, 2])
+            acc += terms[i, j, 0] * sin_cos(terms[i, j, 1] * t + terms[i, j, 2])[0]
         out[i] = acc
+
+
+@jitable
+def sinusoid_sum_table_into(terms, dt, k0, shift, out):
+    """``out[:, r] = tau_ext((k0 + r + shift) dt)`` for every column r of ``out`` (n, rows).
+
+    The same sums as :func:`sinusoid_sum_into`, term by term in the same order, so every
+    value is bit for bit the one evaluated at that time alone; the loop over the rows is
+    innermost, so that it vectorizes.
+    """
+    for i in range(out.shape[0]):
+        for r in range(out.shape[1]):
+            out[i, r] = 0.0
+        for j in range(terms.shape[1]):
+            amplitude = terms[i, j, 0]
+            omega = terms[i, j, 1]
+            phase = terms[i, j, 2]
+            for r in range(out.shape[1]):
+                t = (float(k0 + r) + shift) * dt
+                out[i, r] += amplitude * sin_cos(omega * t + phase)[0]
 
 
 def paper_disturbance_terms() -> Array:

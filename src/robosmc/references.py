@@ -13,12 +13,12 @@ exponentials ``(a, λ, unused)``, for sinusoids ``(a, ω, φ)``.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from robosmc._jit import jitable
+from robosmc._vmath import exp, sin_cos
 from robosmc.robots.base import Array
 
 REF_EXPONENTIAL = 0
@@ -37,19 +37,51 @@ def reference_into(kind, offset, terms, t, q_ref, dq_ref, ddq_ref):
             a = terms[i, j, 0]
             rate = terms[i, j, 1]
             if kind == REF_EXPONENTIAL:
-                x = a * math.exp(rate * t)
+                x = a * exp(rate * t)
                 q += x
                 dq += rate * x
                 ddq += rate * rate * x
             else:
-                phase = rate * t + terms[i, j, 2]
-                s = a * math.sin(phase)
+                sin_p, cos_p = sin_cos(rate * t + terms[i, j, 2])
+                s = a * sin_p
                 q += s
-                dq += a * rate * math.cos(phase)
+                dq += a * rate * cos_p
                 ddq -= rate * rate * s
         q_ref[i] = q
         dq_ref[i] = dq
         ddq_ref[i] = ddq
+
+
+@jitable
+def reference_table_into(kind, offset, terms, dt, k0, out):
+    """The reference at ``t = (k0 + r) dt`` into ``out[:, :, r]`` (3, n, rows).
+
+    The same sums as :func:`reference_into`, term by term in the same order, so every value
+    is bit for bit the one evaluated at that time alone; the loop over the rows is
+    innermost, so that it vectorizes.
+    """
+    for i in range(out.shape[1]):
+        for r in range(out.shape[2]):
+            out[0, i, r] = offset[i]
+            out[1, i, r] = 0.0
+            out[2, i, r] = 0.0
+        for j in range(terms.shape[1]):
+            a = terms[i, j, 0]
+            rate = terms[i, j, 1]
+            shift = terms[i, j, 2]
+            if kind == REF_EXPONENTIAL:
+                for r in range(out.shape[2]):
+                    x = a * exp(rate * (float(k0 + r) * dt))
+                    out[0, i, r] += x
+                    out[1, i, r] += rate * x
+                    out[2, i, r] += rate * rate * x
+            else:
+                for r in range(out.shape[2]):
+                    sin_p, cos_p = sin_cos(rate * (float(k0 + r) * dt) + shift)
+                    s = a * sin_p
+                    out[0, i, r] += s
+                    out[1, i, r] += a * rate * cos_p
+                    out[2, i, r] -= rate * rate * s
 
 
 @dataclass(frozen=True)

@@ -19,7 +19,6 @@ grid (``dt``, ``t_final``, ``control_every``).
 from __future__ import annotations
 
 import math
-import sys
 import time
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
@@ -42,10 +41,11 @@ from robosmc._jit import (
 )
 from robosmc.config import Scenario
 from robosmc.control.laws import HAS_ESTIMATE, STATE_WIDTH
-from robosmc.disturbances import sinusoid_sum_into
+from robosmc.disturbances import sinusoid_sum_table_into
 from robosmc.errors import ConfigError, SimulationDiverged
 from robosmc.metrics import ACC_WIDTH, ALL_METRICS, N_METRICS, TABLE_METRICS, metrics_finalize
-from robosmc.references import reference_into
+from robosmc.progress import Progress
+from robosmc.references import reference_table_into
 from robosmc.rng import RNG_STATE_SIZE
 from robosmc.robots.base import Array
 from robosmc.sim.kernel_io import (
@@ -78,15 +78,17 @@ DEFAULT_BLOCK = 4096  # samples per block: the shared tables stay small, whateve
 
 
 def _fill_tables(ref_kind, ref_offset, ref_terms, dist_terms, dt, k0, k1, ref_tab, dist_tab):
-    """Reference at t_k and tau_ext at t_k + dt/2, t_k+1 for k0 <= k < k1, as the loop would."""
-    for k in range(k0, k1):
-        j = k - k0
-        reference_into(
-            ref_kind, ref_offset, ref_terms, k * dt, ref_tab[j, 0], ref_tab[j, 1], ref_tab[j, 2]
-        )
-        if dist_tab.shape[0] > 0:
-            sinusoid_sum_into(dist_terms, (k + 0.5) * dt, dist_tab[j, 0])
-            sinusoid_sum_into(dist_terms, (k + 1) * dt, dist_tab[j, 1])
+    """Reference at t_k and tau_ext at t_k + dt/2, t_k+1 for k0 <= k < k1, as the loop would.
+
+    Bit for bit the values the loop evaluates inline, with the loop over the samples
+    innermost so that it vectorizes (:func:`~robosmc.references.reference_table_into`,
+    :func:`~robosmc.disturbances.sinusoid_sum_table_into`). ``dist_tab`` empty: none.
+    """
+    rows = k1 - k0
+    reference_table_into(ref_kind, ref_offset, ref_terms, dt, k0, ref_tab[:, :, :rows])
+    if dist_tab.shape[2] > 0:
+        sinusoid_sum_table_into(dist_terms, dt, k0, 0.5, dist_tab[0, :, :rows])
+        sinusoid_sum_table_into(dist_terms, dt, k0, 1.0, dist_tab[1, :, :rows])
 
 
 _fill_tables_jit = compile_kernel(_fill_tables)
@@ -94,7 +96,20 @@ _fill_tables_jit = compile_kernel(_fill_tables)
 
 @jitable_literal
 def _advance_scenario(
-    law, features, b, P, plant, dist_terms, sensing, actuation, state, record, signals, grid, k0, k1
+    law,
+    features,
+    b,
+    P,
+    plant,
+    dist_terms,
+    sensing,
+    actuation,
+    state,
+    record,
+    signals,
+    grid,
+    k0,
+    k1,
 ):
     """``advance`` for scenario ``b`` of a batch, on stack copies of its state.
 
@@ -231,24 +246,42 @@ def features_of(sensing: Sensing, actuation: Actuation) -> int:
     )
 
 
-def run_single(inp: RunInputs, record_every: int = 1) -> tuple[int, int, State, Record]:
+def run_single(
+    inp: RunInputs, record_every: int = 1, block: int = DEFAULT_BLOCK
+) -> tuple[int, int, State, Record]:
     """The whole horizon of one analytic-arm run as a batch of one (bit for bit the loop's).
 
+    Block by block: the reference and the external torque of a block's samples are filled
+    into tables by vectorized loops (:func:`_fill_tables`), then the loop runs the block.
     Returns ``(status, k_next, state, record)`` with the batch axis dropped.
     """
     stacked = stack_inputs([inp])
-    state = new_state(inp.n, batch=(1,))
+    n, grid, signals = inp.n, stacked.grid, stacked.signals
+    state = new_state(n, batch=(1,))
     state.rng[:] = stacked.rng()
-    record = new_record(inp.n, inp.grid.n_steps, record_every, batch=(1,))
+    record = new_record(n, grid.n_steps, record_every, batch=(1,))
     features = features_of(stacked.sensing, stacked.actuation)
+    block = min(block, grid.n_steps + 1)
+    ref_tab, dist_tab = np.zeros((3, n, block)), np.zeros((2, n, block))
+    dist_terms = signals.dist_terms[0]
+    status, k_next = STATUS_OK, grid.n_steps + 1
     with kernel_codegen():
-        status, k_next = call_with_literals(
-            _single_block_jit,
-            (stacked.law, features),
-            stacked.P, stacked.plant, stacked.signals.dist_terms, stacked.sensing,
-            stacked.actuation, state, record, stacked.signals, stacked.grid, 0,
-            inp.grid.n_steps + 1,
-        )  # fmt: skip
+        for k0 in range(0, grid.n_steps + 1, block):
+            k1 = min(k0 + block, grid.n_steps + 1)
+            rt, dtab = ref_tab[:, :, : k1 - k0], dist_tab[:, :, : k1 - k0]
+            _fill_tables_jit(
+                signals.ref_kind, signals.ref_offset, signals.ref_terms, dist_terms, grid.dt,
+                k0, k1, rt, dtab,
+            )  # fmt: skip
+            status, k_next = call_with_literals(
+                _single_block_jit,
+                (stacked.law, features),
+                stacked.P, stacked.plant, signals.dist_terms, stacked.sensing,
+                stacked.actuation, state, record, signals._replace(ref_tab=rt, dist_tab=dtab),
+                grid, k0, k1,
+            )  # fmt: skip
+            if status != STATUS_OK:
+                break
     return (
         int(status),
         int(k_next),
@@ -348,8 +381,8 @@ def run_two_link_batch(
     status = np.zeros(B, dtype=np.int64)
     k_next = np.zeros(B, dtype=np.int64)
     block = min(block, n_steps + 1)
-    ref_tab = np.zeros((block, 3, n))
-    dist_tab = np.zeros((block if shared_dist else 0, 2, n))
+    ref_tab = np.zeros((3, n, block))
+    dist_tab = np.zeros((2, n, block if shared_dist else 0))
 
     if stacked.P.shape[2] > MAX_GAINS:  # pragma: no cover - no law has more gains
         lanes = False
@@ -374,23 +407,25 @@ def run_two_link_batch(
 
     signals = stacked.signals
     t_start = time.perf_counter()
-    with numba_threads(threads) as used_threads:
+    with (
+        numba_threads(threads) as used_threads,
+        Progress(f"batch of {B}", n_steps + 1, enabled=progress) as bar,
+    ):
         for k0 in range(0, n_steps + 1, block):
             k1 = min(k0 + block, n_steps + 1)
-            rt, dtab = ref_tab[: k1 - k0], dist_tab[: k1 - k0] if shared_dist else dist_tab
+            rt = ref_tab[:, :, : k1 - k0]
+            dtab = dist_tab[:, :, : k1 - k0] if shared_dist else dist_tab
             _fill_tables_jit(
                 signals.ref_kind, signals.ref_offset, signals.ref_terms, dist_terms[0], dt,
                 k0, k1, rt, dtab,
             )  # fmt: skip
             shared = (signals._replace(ref_tab=rt, dist_tab=dtab), grid, k0, k1)
-            kernel, tail = (_batch_lanes_jit, ()) if lanes else (_batch_block_jit, (status, k_next))
+            kernel, tail = (
+                (_batch_lanes_jit, ()) if lanes else (_batch_block_jit, (status, k_next))
+            )
             with kernel_codegen():
                 call_with_literals(kernel, (stacked.law, features), *per_group, *shared, *tail)
-            if progress:
-                done = k1 / (n_steps + 1)
-                print(f"\r  batch of {B}: {100 * done:5.1f} %", end="", file=sys.stderr)
-        if progress:
-            print(file=sys.stderr)
+            bar.advance(k1 - k0)
     wall = time.perf_counter() - t_start
     if lanes:
         acc = from_lanes(state_lanes.acc, B)
@@ -411,7 +446,9 @@ def run_two_link_batch(
             t_stop[b] = k_next[b] * dt
             reason = stop_reason(int(status[b]), float(plant.bound[b]))
             divergences.append(
-                SimulationDiverged(name, float(t_stop[b]), q_end[b].copy(), dq_end[b].copy(), reason)
+                SimulationDiverged(
+                    name, float(t_stop[b]), q_end[b].copy(), dq_end[b].copy(), reason
+                )
             )
     names = ALL_METRICS if HAS_ESTIMATE[name] else TABLE_METRICS
     metrics = {m: table[:, :, ALL_METRICS.index(m)] for m in names}

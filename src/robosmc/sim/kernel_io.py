@@ -60,8 +60,9 @@ class Plant(NamedTuple):
 class Signals(NamedTuple):
     """The reference (``robosmc.references``) and the external torque table (n, K, 3).
 
-    ``ref_tab`` (rows, 3, n) and ``dist_tab`` (rows, 2, n) hold precomputed values for the
-    samples of one block (empty: evaluate inline).
+    ``ref_tab`` (3, n, rows) and ``dist_tab`` (2, n, rows) hold precomputed values for the
+    samples of one block, sample last so that the loops filling them vectorize (no rows:
+    evaluate inline).
     """
 
     ref_kind: int
@@ -119,8 +120,8 @@ class Record(NamedTuple):
     rec: Array
 
 
-EMPTY_REF_TABLE = np.zeros((0, 3, 1))
-EMPTY_DIST_TABLE = np.zeros((0, 2, 1))
+EMPTY_REF_TABLE = np.zeros((3, 1, 0))
+EMPTY_DIST_TABLE = np.zeros((2, 1, 0))
 
 
 @dataclass(frozen=True)
@@ -242,9 +243,7 @@ def new_record(n: int, n_steps: int, every: int, batch: tuple[int, ...] = ()) ->
     return Record(every=max(every, 1), rec=rec)
 
 
-def loop_args(
-    inp: RunInputs, state: State, record: Record, k_start: int, k_stop: int
-) -> tuple:
+def loop_args(inp: RunInputs, state: State, record: Record, k_start: int, k_stop: int) -> tuple:
     """The arguments of :func:`~robosmc.sim.loop.advance` for samples ``k_start … k_stop-1``."""
     return (
         inp.law,

@@ -113,8 +113,8 @@ def advance_lanes(
     status_s = stack_array(status, (LANES,))
     k_next_s = stack_array(k_next, (LANES,))
     q_stop_s = stack_array(q_stop, (2, N_TWO_LINK, LANES))
-    ref_row = stack_array(ref_tab, (1, 3, N_TWO_LINK))
-    dist_rows = stack_array(ref_tab, (1, 2, N_TWO_LINK, LANES))
+    ref_row = stack_array(ref_tab, (3, N_TWO_LINK, 1))
+    dist_rows = stack_array(ref_tab, (2, N_TWO_LINK, LANES, 1))
     # Stand-ins for the features the batch does not use: constant indices, so that LLVM
     # folds their branches away (zero noise, infinite limits; alpha = 0 is a literal).
     no_noise = stack_array(noise_std, (2, 1))
@@ -148,21 +148,21 @@ def advance_lanes(
         status_s[lane] = status[b0 + lane]
         k_next_s[lane] = k_next[b0 + lane]
 
-    shared_dist = dist_tab.shape[0] > 0
+    shared_dist = dist_tab.shape[2] > 0
     for k in range(k0, k1):
         j = k - k0
         for a in range(3):
             for i in range(N_TWO_LINK):
-                ref_row[0, a, i] = ref_tab[j, a, i]
+                ref_row[a, i, 0] = ref_tab[a, i, j]
         for lane in range(n_lanes):
             if shared_dist:
                 for i in range(N_TWO_LINK):
-                    dist_rows[0, 0, i, lane] = dist_tab[j, 0, i]
-                    dist_rows[0, 1, i, lane] = dist_tab[j, 1, i]
+                    dist_rows[0, i, lane, 0] = dist_tab[0, i, j]
+                    dist_rows[1, i, lane, 0] = dist_tab[1, i, j]
             else:
                 terms = dist_terms[b0 + lane]
-                sinusoid_sum_into(terms, (k + 0.5) * dt, dist_rows[0, 0, :, lane])
-                sinusoid_sum_into(terms, (k + 1) * dt, dist_rows[0, 1, :, lane])
+                sinusoid_sum_into(terms, (k + 0.5) * dt, dist_rows[0, :, lane, 0])
+                sinusoid_sum_into(terms, (k + 1) * dt, dist_rows[1, :, lane, 0])
         # Two call sites of advance, on purpose: the set-up sample's loop over the torque's
         # terms must not appear in the vectorized loop, and a shared helper taking the
         # terms as an argument keeps it there (measured: the loop is then not vectorized).
@@ -180,7 +180,7 @@ def advance_lanes(
                     ),
                     Signals(
                         signals.ref_kind, signals.ref_offset, signals.ref_terms,
-                        dist_terms[b0 + lane], ref_row, dist_rows[:, :, :, lane],
+                        dist_terms[b0 + lane], ref_row, dist_rows[:, :, lane],
                     ),
                     grid,
                     Sensing(noise_l),
@@ -205,7 +205,7 @@ def advance_lanes(
                 Plant(rt_s[:, lane], rn_s[:, lane], q0_s[:, lane], dq0_s[:, lane], bound_s[lane]),
                 Signals(
                     signals.ref_kind, signals.ref_offset, signals.ref_terms, no_terms, ref_row,
-                    dist_rows[:, :, :, lane],
+                    dist_rows[:, :, lane],
                 ),
                 grid,
                 Sensing(noise_l),

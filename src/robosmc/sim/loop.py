@@ -121,8 +121,8 @@ def advance(law, P, plant, signals, grid, sensing, actuation, state, record, k_s
         parameters or, in Python, any object with ``*_into`` dynamics methods; the initial
         state (used when ``k_start == 0``); the divergence bound on |q| and |dq|.
     signals : Signals — the reference (:mod:`robosmc.references`), the external torque table
-        (n, K, 3) (:mod:`robosmc.disturbances`); ``ref_tab`` (k_stop - k_start, 3, n) and
-        ``dist_tab`` (k_stop - k_start, 2, n: tau_ext at t_k + dt/2 and t_k+1) precomputed
+        (n, K, 3) (:mod:`robosmc.disturbances`); ``ref_tab`` (3, n, k_stop - k_start) and
+        ``dist_tab`` (2, n, k_stop - k_start: tau_ext at t_k + dt/2 and t_k+1) precomputed
         for the block, or empty to evaluate inline.
     grid : Grid — dt, N, the control period in samples, the first scored sample.
     sensing : Sensing — [q_std, dq_std] of the measurement noise.
@@ -195,8 +195,8 @@ def advance(law, P, plant, signals, grid, sensing, actuation, state, record, k_s
     z_now = z[0]
     z_next = z[1]
     has_noise = noise_std[0] != 0.0 or noise_std[1] != 0.0
-    hoisted_ref = ref_tab.shape[0] > 0
-    hoisted_dist = dist_tab.shape[0] > 0
+    hoisted_ref = ref_tab.shape[2] > 0
+    hoisted_dist = dist_tab.shape[2] > 0
     keep = rec.shape[0] > 0
     t_control = dt * control_every
     h = 0.5 * dt
@@ -217,9 +217,9 @@ def advance(law, P, plant, signals, grid, sensing, actuation, state, record, k_s
         j = k - k_start
         if hoisted_ref:
             for i in range(n):
-                q_ref[i] = ref_tab[j, 0, i]
-                dq_ref[i] = ref_tab[j, 1, i]
-                ddq_ref[i] = ref_tab[j, 2, i]
+                q_ref[i] = ref_tab[0, i, j]
+                dq_ref[i] = ref_tab[1, i, j]
+                ddq_ref[i] = ref_tab[2, i, j]
         else:
             reference_into(ref_kind, ref_offset, ref_terms, t, q_ref, dq_ref, ddq_ref)
 
@@ -283,8 +283,8 @@ def advance(law, P, plant, signals, grid, sensing, actuation, state, record, k_s
         # RK4 stages 2-4 under the held torque.
         if hoisted_dist:
             for i in range(n):
-                tau_ext_half[i] = dist_tab[j, 0, i]
-                tau_ext_next[i] = dist_tab[j, 1, i]
+                tau_ext_half[i] = dist_tab[0, i, j]
+                tau_ext_next[i] = dist_tab[1, i, j]
         else:
             sinusoid_sum_into(dist_terms, (k + 0.5) * dt, tau_ext_half)
             sinusoid_sum_into(dist_terms, (k + 1) * dt, tau_ext_next)

@@ -17,7 +17,7 @@ from robosmc.robots.base import Array
 
 @dataclass(frozen=True)
 class SimResult:
-    """Every recorded signal of one closed-loop run (SPEC §4); arrays are read-only.
+    """Every recorded signal of one closed-loop run (docs/model.md §4); arrays are read-only.
 
     All arrays are time first, shape ``(N + 1, n)`` (``t``: ``(N + 1,)``), SI units.
 
