@@ -1,4 +1,4 @@
-"""Batched engine vs single runs in a loop vs numpy, in one run (issue 3).
+"""Batched engine vs single runs in a loop vs numpy, in one run.
 
 Run: ``python benchmarks/bench_batch.py [--batch 1024] [--threads 2] [--json]``
 (the same as ``robosmc bench --batch 1024``).

@@ -1,6 +1,6 @@
 """A Monte Carlo study on Dask beside the same work on the batched engine in one process.
 
-The issue's figure: 10,000 samples of the paper's 20 s run with the proposed law (ST-ISMC),
+The figure: 10,000 samples of the paper's 20 s run with the proposed law (ST-ISMC),
 uncertain mass, disturbance amplitude and frequency, measurement noise and initial state::
 
     python benchmarks/bench_dask.py                       # 10,000 × 20 s (minutes per path)

@@ -1,4 +1,4 @@
-"""The batched engine agrees with single runs, whatever the threads (issue 3)."""
+"""The batched engine agrees with single runs, whatever the threads."""
 
 from __future__ import annotations
 
@@ -14,8 +14,8 @@ import pytest
 
 import robosmc
 from robosmc.errors import ConfigError
-from robosmc.sim.simulate import expand
 from robosmc.sim.lanes import LANES, from_lanes, to_lanes
+from robosmc.sim.simulate import expand
 
 
 def _mixed(controller: str, b: int = 6, t_final: float = 1.2) -> list[robosmc.Scenario]:

@@ -52,8 +52,7 @@ def test_paper_toml_holds_table_1():
 
 
 def test_defaults_are_the_paper_scenario():
-    paper = robosmc.paper_scenario()
-    assert Scenario(name=paper.name) == paper
+    assert Scenario() == robosmc.paper_scenario()
     assert load_scenario(paper_toml_path()) == Scenario(name="paper")
 
 

@@ -1,4 +1,4 @@
-"""Properties of the control laws (SPEC §3)."""
+"""Properties of the control laws (docs/model.md §3)."""
 
 from __future__ import annotations
 
@@ -212,7 +212,7 @@ SAMPLES = (0, 57, 200)
 
 
 def test_estimate_in_torque_units_is_nominal_mass_matrix_times_d_hat():
-    """tau_d_hat = M0(q) d_hat (SPEC §3), M0 the eq. 17 matrix with Table 1's m̂1, m̂2."""
+    """tau_d_hat = M0(q) d_hat (docs/model.md §3), M0 the eq. 17 matrix with Table 1's m̂1, m̂2."""
     res = robosmc.simulate(robosmc.paper_scenario("stismc").replace(**{"sim.t_final": 0.02}))
     tau_hat = res.tau_d_hat
     assert np.max(np.abs(res.d_hat[SAMPLES[-1]])) > 1e-3  # a non-trivial estimate
@@ -225,7 +225,7 @@ def test_estimate_in_torque_units_is_nominal_mass_matrix_times_d_hat():
 @pytest.mark.parametrize("name", LAW_NAMES)
 def test_recorded_disturbance_is_the_true_plants_acceleration_minus_the_command(name):
     """d = ddq - ddq_ref - w with ddq from the true eq. 17 plant at t_k, the applied torque
-    and the eq. 18 disturbance; and tau = M0 (ddq_ref + w) + C0 dq + G0 (SPEC §3)."""
+    and the eq. 18 disturbance; and tau = M0 (ddq_ref + w) + C0 dq + G0 (docs/model.md §3)."""
     res = robosmc.simulate(robosmc.paper_scenario(name).replace(**{"sim.t_final": 0.02}))
     for k in SAMPLES:
         q, dq = res.q[k], res.dq[k]

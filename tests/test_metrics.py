@@ -1,4 +1,4 @@
-"""Metrics on hand-computed arrays (SPEC §5)."""
+"""Metrics on hand-computed arrays (docs/model.md §5)."""
 
 from __future__ import annotations
 

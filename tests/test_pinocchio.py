@@ -46,7 +46,7 @@ from robosmc.robots.uncertainty import (  # noqa: E402
     random_perturbation,
     scale_inertia,
 )
-from robosmc.sim import pinocchio_sim as ps  # noqa: E402
+from robosmc.sim.doors import derive, single  # noqa: E402
 from robosmc.sim.simulate import simulate  # noqa: E402
 
 RNG = np.random.default_rng(20240601)
@@ -137,7 +137,7 @@ def test_closed_loop_urdf_plant_and_model_agree_with_the_analytic_arm(law):
     reference = simulate(scenario)
     true = paper_two_link()
     nominal = scale_inertia(true, 0.8)  # m̂ = 0.8 m: Table 1's (0.4, 1.2)
-    result = ps.simulate_robot(scenario, true, nominal)
+    result = single.simulate_robot(scenario, true, nominal)
     for name in ("q", "dq", "tau", "w", "d"):
         np.testing.assert_allclose(
             getattr(result, name), getattr(reference, name), rtol=0, atol=1e-9, err_msg=name
@@ -149,8 +149,8 @@ def test_closed_loop_urdf_plant_and_model_agree_with_the_analytic_arm(law):
 def test_fast_backend_equals_the_readable_loop(panda):
     scenario = _panda_scenario("stismc", t_final=0.02)
     nominal = scale_inertia(panda, 0.8)
-    fast = ps.simulate_robot(scenario, panda, nominal, backend="fast")
-    slow = ps.simulate_robot(scenario, panda, nominal, backend="python")
+    fast = single.simulate_robot(scenario, panda, nominal, backend="jit")
+    slow = single.simulate_robot(scenario, panda, nominal, backend="python")
     for name in ("q", "dq", "tau", "w", "s", "d_hat", "d"):
         np.testing.assert_allclose(getattr(fast, name), getattr(slow, name), atol=1e-12)
     for key, value in fast.loop_metrics.items():
@@ -158,23 +158,23 @@ def test_fast_backend_equals_the_readable_loop(panda):
 
 
 def test_door_loop_is_derived_from_the_one_loop():
-    source = ps.door_source()
+    source = derive.door_source()
     assert "robot_forward_dynamics" not in source and "robot_inverse_dynamics" not in source
-    assert source.count(f"yield {ps.DOOR_ABA_TRUE}") == 4
-    assert source.count(f"yield {ps.DOOR_RNEA_NOM}") == 1
+    assert source.count(f"yield {derive.DOOR_ABA_TRUE}") == 4
+    assert source.count(f"yield {derive.DOOR_RNEA_NOM}") == 1
 
 
 def test_timings_count_every_pinocchio_call(panda):
     scenario = _panda_scenario("ctc", t_final=0.01)
-    timings = ps.DoorTimings()
-    ps.simulate_robot(scenario, panda, panda, timings=timings)
+    timings = single.DoorTimings()
+    single.simulate_robot(scenario, panda, panda, timings=timings)
     n_steps = scenario.sim.n_steps
     assert timings.n_rnea == n_steps + 1 and timings.n_aba == 4 * n_steps + 1
     assert 0 < timings.pinocchio_s < timings.loop_s
 
 
 def test_batch_equals_one_run_at_a_time(panda):
-    from robosmc.sim.pinocchio_batch import simulate_batch
+    from robosmc.sim.doors.batch import simulate_lock_step
 
     base = _panda_scenario("smc", t_final=0.01)
     nominal = scale_inertia(panda, 0.8)
@@ -182,9 +182,9 @@ def test_batch_equals_one_run_at_a_time(panda):
         with_controller(base, "smc", default_gains("smc").__class__(k1=k)) for k in (2, 5)
     ]
     scenarios.append(with_controller(base, "stismc", default_gains("stismc")))
-    batch = simulate_batch(scenarios, panda, nominal, num_threads=2)
+    batch = simulate_lock_step(scenarios, panda, nominal, threads=2)
     for sc, res in zip(scenarios, batch, strict=True):
-        one = ps.simulate_robot(sc, panda, nominal)
+        one = single.simulate_robot(sc, panda, nominal)
         np.testing.assert_allclose(res.q, one.q, atol=1e-12)
         np.testing.assert_allclose(res.tau, one.tau, atol=1e-9)
 

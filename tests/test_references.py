@@ -1,4 +1,4 @@
-"""Reference trajectories and disturbances (SPEC §2)."""
+"""Reference trajectories and disturbances (docs/model.md §2)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The sampled-data loop: integrator order, sampling semantics, divergence (SPEC §4)."""
+"""The sampled-data loop: integrator order, sampling semantics, divergence (docs/model.md §4)."""
 
 from __future__ import annotations
 
@@ -122,7 +122,7 @@ def test_torque_limit_and_filter():
 
 def sampled_pd_loop(kp: float, kv: float, h: float) -> np.ndarray:
     """The error dynamics ë = w, w = -kp e - kv ė held over h (zero-order hold): the map of
-    [e, ė] from one sample to the next (SPEC §3-4)."""
+    [e, ė] from one sample to the next (docs/model.md §3-4)."""
     plant = np.array([[1.0, h], [0.0, 1.0]])
     hold = np.array([[h * h / 2.0], [h]])
     return plant - hold @ np.array([[kp, kv]])

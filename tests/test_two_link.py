@@ -1,4 +1,4 @@
-"""Identities of the two-link arm's dynamics (SPEC §1)."""
+"""Identities of the two-link arm's dynamics (docs/model.md §1)."""
 
 from __future__ import annotations
 

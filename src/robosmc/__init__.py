@@ -1,7 +1,7 @@
 """robosmc — robust tracking control of robot manipulators.
 
 Reproduces *Design of Super Twisting Integral Sliding Mode Control for Industrial Robot
-Manipulator* exactly (as fixed by SPEC.md) and fast.
+Manipulator* exactly (as read in docs/model.md) and fast.
 
 >>> import robosmc
 >>> scenario = robosmc.paper_scenario(controller="stismc", q0=(1.0, 1.5))

@@ -148,7 +148,7 @@ def bench_batch(
     Parameters
     ----------
     b : int
-        Batch size (the issue's figure: 1024).
+        Batch size (e.g. 1024).
     t_final : float
         Horizon of every run [s] (paper: 20 s, dt = 1e-4).
     threads : int, optional

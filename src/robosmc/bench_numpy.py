@@ -1,6 +1,6 @@
 """A numpy-vectorized implementation of the paper's run, kept only as a speed baseline.
 
-This is deliberately *not* the library's maths: it re-types the two-link model (SPEC §1),
+This is deliberately *not* the library's maths: it re-types the two-link model (docs/model.md §1),
 the reference (eq. 19), the disturbance (eq. 18) and the proposed law (eq. 10–16) with
 numpy arrays of shape (B, 2), the way one would vectorize the study by hand, so that
 ``robosmc bench --batch`` can show what the batched engine gains over it. A test
@@ -20,8 +20,14 @@ from robosmc.robots.base import Array
 def numpy_batch_rms(scenarios: list[Scenario]) -> Array:
     """RMS tracking error (B, 2) of the proposed law on each scenario, numpy-vectorized."""
     s0 = scenarios[0]
-    if s0.controller.name != "stismc" or s0.robot.model != "physical":
-        raise ValueError("the numpy baseline supports the proposed law on the physical model")
+    if (
+        s0.controller.name != "stismc"
+        or s0.robot.kind != "two_link"
+        or s0.robot.model != "physical"
+    ):
+        raise ValueError(
+            "the numpy baseline supports the proposed law on the physical two-link arm"
+        )
     r = s0.robot
     m1 = np.array([s.robot.m1 for s in scenarios])
     m2 = np.array([s.robot.m2 for s in scenarios])

@@ -93,7 +93,7 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         default=None,
         metavar="B",
-        help="also benchmark the batched engine on B scenarios (issue: B = 1024)",
+        help="also benchmark the batched engine on B scenarios (e.g. 1024)",
     )
     p.add_argument("--threads", type=int, default=None, help="threads of the batched engine")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")

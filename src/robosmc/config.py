@@ -213,7 +213,7 @@ class SimConfig(_Table, frozen=True):
 class Scenario(_Table, frozen=True):
     """One closed-loop run, complete; validated on construction (:func:`validate`)."""
 
-    name: str = "scenario"
+    name: str = "paper-stismc"  # every default is the paper's: its proposed-law run
     robot: RobotConfig = TwoLinkRobot()
     controller: ControllerConfig = msgspec.field(default_factory=ControllerConfig)
     reference: ReferenceConfig = msgspec.field(default_factory=ReferenceConfig)

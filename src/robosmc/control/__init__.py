@@ -1,4 +1,4 @@
-"""Control laws: pure functions of the tracking error (SPEC §3)."""
+"""Control laws: pure functions of the tracking error (docs/model.md §3)."""
 
 from robosmc.control.ctc import CTCGains
 from robosmc.control.gains import Gains

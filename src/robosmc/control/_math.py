@@ -1,4 +1,4 @@
-"""Elementwise helpers shared by the laws (SPEC §3 conventions).
+"""Elementwise helpers shared by the laws (docs/model.md §3 conventions).
 
 ``sig(x)^a = |x|^a sign(x)``; ``sat(y) = clip(y, -1, 1)``; ``x / ‖x‖^p`` is 0 at x = 0.
 """

@@ -1,4 +1,4 @@
-"""Computed-torque control (the paper's CTC benchmark, SPEC §3).
+"""Computed-torque control (the paper's CTC benchmark, docs/model.md §3).
 
 Notes
 -----

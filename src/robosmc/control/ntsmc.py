@@ -1,4 +1,4 @@
-"""Nonsingular terminal sliding mode control (the paper's NTSMC benchmark, SPEC §3).
+"""Nonsingular terminal sliding mode control (the paper's NTSMC benchmark, docs/model.md §3).
 
 Notes
 -----

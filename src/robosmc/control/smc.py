@@ -1,4 +1,4 @@
-"""Boundary-layer sliding mode control (the paper's SMC benchmark, SPEC §3).
+"""Boundary-layer sliding mode control (the paper's SMC benchmark, docs/model.md §3).
 
 Notes
 -----

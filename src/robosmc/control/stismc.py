@@ -2,7 +2,7 @@
 
 Notes
 -----
-Paper eq. 10–16, as fixed by SPEC §3. With ``x = [e; de]``, ``ẋ = A x + B (w + d)``,
+Paper eq. 10–16, as read in docs/model.md §3. With ``x = [e; de]``, ``ẋ = A x + B (w + d)``,
 ``A = [[0, I], [0, 0]]``, ``B = [0; I]`` and ``w = u_nom + u_c``:
 
 * nominal control (the paper's η-terms, a homogeneous finite-time law)::
@@ -37,7 +37,7 @@ from robosmc.control.supertwisting import supertwisting_component, supertwisting
 
 ST_ETA1, ST_ETA2, ST_K1, ST_K2, ST_K3, ST_K4 = 0, 1, 2, 3, 4, 5
 Z_INT_UNOM, Z_V, Z_DE0 = 0, 1, 2
-# Exponents of the nominal law: α2 = 1/2, α1 = α2 / (2 - α2) = 1/3 (SPEC §3).
+# Exponents of the nominal law: α2 = 1/2, α1 = α2 / (2 - α2) = 1/3 (docs/model.md §3).
 E_POWER = 2.0 / 3.0
 DE_POWER = 0.5
 

@@ -4,7 +4,7 @@ Controllers never see a robot; they emit an acceleration command ``w`` and the s
 turns it into torque through :meth:`RobotModel.inverse_dynamics` on the *nominal* model,
 while the plant advances through :meth:`RobotModel.forward_dynamics` on the *true* model.
 
-Sign convention (SPEC §1, paper eq. 1)::
+Sign convention (docs/model.md §1, paper eq. 1)::
 
     M(q) ddq + C(q, dq) dq + G(q) = tau + tau_ext
 """

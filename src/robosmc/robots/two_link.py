@@ -3,7 +3,7 @@
 Two variants share one parameter vector:
 
 * ``"physical"`` (default): point masses at the link ends, the physically consistent model
-  of SPEC §1, for which ``dM/dt - 2 C`` is skew-symmetric (property P2).
+  of docs/model.md §1, for which ``dM/dt - 2 C`` is skew-symmetric (property P2).
 * ``"paper_literal"``: the paper's printed ``C q̇ = [-b12 q̇1² - 2 b12 q̇1 q̇2, b12 q̇2²]`` and
   ``c1 = (m1+m2) l1 cos q2 + m2 l2 cos(q1+q2)``. They violate P2 and the physics; the
   variant exists only to show what the printed equations do.

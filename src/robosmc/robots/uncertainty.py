@@ -1,4 +1,4 @@
-"""The controller's nominal model, derived from the true one (SPEC §1, eq. 2–4).
+"""The controller's nominal model, derived from the true one (docs/model.md §1, eq. 2–4).
 
 The paper's controller knows the link masses 20 % low (Table 1: m̂ = 0.8 m). For a URDF
 robot the same uncertainty is a scaling of each moving body's inertial parameters:

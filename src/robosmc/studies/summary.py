@@ -361,6 +361,21 @@ def _describe_factor(f) -> str:
     return f"`{f.name}`: {text}" + (f" — {what}" if what else "")
 
 
+def _robot_words(robot) -> str:
+    """The robot section in a few words, for every robot kind."""
+    if robot.kind == "two_link":
+        return (
+            f"the two-link arm, model `{robot.model}`, nominal masses "
+            f"({robot.m1_nominal:g}, {robot.m2_nominal:g}) kg"
+        )
+    source = (
+        f"`{robot.example}` (example-robot-data)"
+        if robot.kind == "example"
+        else (f"`{robot.urdf}`")
+    )
+    return f"the URDF robot {source}, nominal model `{robot.nominal}`"
+
+
 def _report_md(spec: StudySpec, rows, figures, worst, table) -> str:
     sim = spec.base.sim
     src = spec.source.name if spec.source else "STUDY.toml"
@@ -369,8 +384,7 @@ def _report_md(spec: StudySpec, rows, figures, worst, table) -> str:
         "",
         f"{spec.n_rows} closed-loop runs: controllers {', '.join(spec.controllers)}; "
         f"{spec.n_grid} grid point(s) × {spec.n_samples} random sample(s) each. "
-        f"T = {sim.t_final:g} s, dt = {sim.dt:g} s, robot model `{spec.base.robot.model}`, "
-        f"nominal masses ({spec.base.robot.m1_nominal:g}, {spec.base.robot.m2_nominal:g}) kg.",
+        f"T = {sim.t_final:g} s, dt = {sim.dt:g} s, {_robot_words(spec.base.robot)}.",
         "",
     ]
     if spec.grid:
