@@ -30,21 +30,22 @@ def sinusoid_sum_into(terms, t, out):
 
 
 @jitable
-def sinusoid_sum_table_into(terms, dt, k0, shift, out):
-    """``out[:, r] = tau_ext((k0 + r + shift) dt)`` for every column r of ``out`` (n, rows).
+def sinusoid_sum_table_into(terms, dt, k0, shift, rows, out):
+    """``out[:, r] = tau_ext((k0 + r + shift) dt)`` for ``r < rows`` (``out``: n, >= rows).
 
     The same sums as :func:`sinusoid_sum_into`, term by term in the same order, so every
     value is bit for bit the one evaluated at that time alone; the loop over the rows is
-    innermost, so that it vectorizes.
+    innermost, so that it vectorizes (give the whole table: its layout, known to be
+    C-contiguous, lets the stores be vector stores).
     """
     for i in range(out.shape[0]):
-        for r in range(out.shape[1]):
+        for r in range(rows):
             out[i, r] = 0.0
         for j in range(terms.shape[1]):
             amplitude = terms[i, j, 0]
             omega = terms[i, j, 1]
             phase = terms[i, j, 2]
-            for r in range(out.shape[1]):
+            for r in range(rows):
                 t = (float(k0 + r) + shift) * dt
                 out[i, r] += amplitude * sin_cos(omega * t + phase)[0]
 

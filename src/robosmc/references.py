@@ -53,15 +53,16 @@ def reference_into(kind, offset, terms, t, q_ref, dq_ref, ddq_ref):
 
 
 @jitable
-def reference_table_into(kind, offset, terms, dt, k0, out):
-    """The reference at ``t = (k0 + r) dt`` into ``out[:, :, r]`` (3, n, rows).
+def reference_table_into(kind, offset, terms, dt, k0, rows, out):
+    """The reference at ``t = (k0 + r) dt`` into ``out[:, :, r]``, ``r < rows`` (3, n, >= rows).
 
     The same sums as :func:`reference_into`, term by term in the same order, so every value
     is bit for bit the one evaluated at that time alone; the loop over the rows is
-    innermost, so that it vectorizes.
+    innermost, so that it vectorizes (give the whole table: its layout, known to be
+    C-contiguous, lets the stores be vector stores).
     """
     for i in range(out.shape[1]):
-        for r in range(out.shape[2]):
+        for r in range(rows):
             out[0, i, r] = offset[i]
             out[1, i, r] = 0.0
             out[2, i, r] = 0.0
@@ -70,13 +71,13 @@ def reference_table_into(kind, offset, terms, dt, k0, out):
             rate = terms[i, j, 1]
             shift = terms[i, j, 2]
             if kind == REF_EXPONENTIAL:
-                for r in range(out.shape[2]):
+                for r in range(rows):
                     x = a * exp(rate * (float(k0 + r) * dt))
                     out[0, i, r] += x
                     out[1, i, r] += rate * x
                     out[2, i, r] += rate * rate * x
             else:
-                for r in range(out.shape[2]):
+                for r in range(rows):
                     sin_p, cos_p = sin_cos(rate * (float(k0 + r) * dt) + shift)
                     s = a * sin_p
                     out[0, i, r] += s

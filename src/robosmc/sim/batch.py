@@ -80,15 +80,16 @@ DEFAULT_BLOCK = 4096  # samples per block: the shared tables stay small, whateve
 def _fill_tables(ref_kind, ref_offset, ref_terms, dist_terms, dt, k0, k1, ref_tab, dist_tab):
     """Reference at t_k and tau_ext at t_k + dt/2, t_k+1 for k0 <= k < k1, as the loop would.
 
-    Bit for bit the values the loop evaluates inline, with the loop over the samples
-    innermost so that it vectorizes (:func:`~robosmc.references.reference_table_into`,
+    Columns ``0 … k1 - k0 - 1`` of the whole (C-contiguous) tables. Bit for bit the values
+    the loop evaluates inline, with the loop over the samples innermost so that it
+    vectorizes (:func:`~robosmc.references.reference_table_into`,
     :func:`~robosmc.disturbances.sinusoid_sum_table_into`). ``dist_tab`` empty: none.
     """
     rows = k1 - k0
-    reference_table_into(ref_kind, ref_offset, ref_terms, dt, k0, ref_tab[:, :, :rows])
+    reference_table_into(ref_kind, ref_offset, ref_terms, dt, k0, rows, ref_tab)
     if dist_tab.shape[2] > 0:
-        sinusoid_sum_table_into(dist_terms, dt, k0, 0.5, dist_tab[0, :, :rows])
-        sinusoid_sum_table_into(dist_terms, dt, k0, 1.0, dist_tab[1, :, :rows])
+        sinusoid_sum_table_into(dist_terms, dt, k0, 0.5, rows, dist_tab[0])
+        sinusoid_sum_table_into(dist_terms, dt, k0, 1.0, rows, dist_tab[1])
 
 
 _fill_tables_jit = compile_kernel(_fill_tables)
@@ -271,7 +272,7 @@ def run_single(
             rt, dtab = ref_tab[:, :, : k1 - k0], dist_tab[:, :, : k1 - k0]
             _fill_tables_jit(
                 signals.ref_kind, signals.ref_offset, signals.ref_terms, dist_terms, grid.dt,
-                k0, k1, rt, dtab,
+                k0, k1, ref_tab, dist_tab,
             )  # fmt: skip
             status, k_next = call_with_literals(
                 _single_block_jit,
@@ -417,7 +418,7 @@ def run_two_link_batch(
             dtab = dist_tab[:, :, : k1 - k0] if shared_dist else dist_tab
             _fill_tables_jit(
                 signals.ref_kind, signals.ref_offset, signals.ref_terms, dist_terms[0], dt,
-                k0, k1, rt, dtab,
+                k0, k1, ref_tab, dist_tab,
             )  # fmt: skip
             shared = (signals._replace(ref_tab=rt, dist_tab=dtab), grid, k0, k1)
             kernel, tail = (
