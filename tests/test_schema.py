@@ -6,13 +6,12 @@ import json
 import tomllib
 from pathlib import Path
 
+import jsonschema
 import pytest
 
 from robosmc.cli import main
 from robosmc.config import SECTIONS, Scenario, scenario_to_dict
 from robosmc.experiments.paper import paper_toml_path
-
-jsonschema = pytest.importorskip("jsonschema")
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
