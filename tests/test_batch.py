@@ -38,6 +38,10 @@ def _mixed(controller: str, b: int = 6, t_final: float = 1.2) -> list[robosmc.Sc
             "initial.q0": rng.uniform([0.8, 1.3], [1.2, 1.7], (b, 2)),
             "noise.q_std": np.where(np.arange(b) % 3 == 0, 0.0, 1e-4),
             "noise.seed": np.arange(b),
+            # Torque limits that bind on some, and a filter (some of them all but off): every
+            # feature of the loop is compiled in, the same kernels for every test here.
+            "sim.tau_max": np.where((np.arange(b) % 3 == 1)[:, None], [120.0, 8.0], [1e6, 1e6]),
+            "sim.tau_filter_tc": np.where(np.arange(b) % 2 == 1, 1e-3, 1e-9),
         },
     )
 
@@ -219,7 +223,7 @@ VECTORIZED_PROBE = """
 import re, numpy as np, robosmc
 from robosmc.sim import batch
 base = robosmc.paper_scenario("stismc").replace(**{"sim.t_final": 0.01})
-batch.simulate_batch(base, {"robot.m2": np.full(9, 1.5)}, lanes=True)
+robosmc.simulate_batch(base, {"robot.m2": np.full(9, 1.5)}, lanes=True)
 asm = "".join(batch._batch_lanes_jit.inspect_asm(s) for s in batch._batch_lanes_jit.signatures)
 print(len(re.findall(r"\\bv(?:mul|add|sub|div)pd\\s+%[yz]mm", asm)))
 """

@@ -51,11 +51,12 @@ def assert_metrics_equal_single(batch_metrics: dict, b: int, single: robosmc.Sim
         np.testing.assert_allclose(batch_metrics[name][b], value, rtol=1e-12, atol=0)
 
 
-@pytest.mark.parametrize("limits", [False, True], ids=["noise", "noise+limits+filter"])
+# Noise, torque limits and the filter all on: the kernels that tests/test_batch.py compiles
+# for its mixed batches (one per law), so this file adds no compile time of its own.
 @pytest.mark.parametrize("control_every", [3, 10])
 @pytest.mark.parametrize("controller", robosmc.control.LAW_NAMES)
-def test_batch_and_lanes_equal_single_runs(controller, control_every, limits):
-    base, overrides = batch_inputs(controller, control_every, limits)
+def test_batch_and_lanes_equal_single_runs(controller, control_every):
+    base, overrides = batch_inputs(controller, control_every, limits=True)
     scalar = robosmc.simulate_batch(base, overrides, lanes=False, record_every=1)
     lanes = robosmc.simulate_batch(base, overrides, lanes=True)
     assert scalar.size == lanes.size == B
@@ -75,7 +76,7 @@ def test_batch_and_lanes_equal_single_runs(controller, control_every, limits):
 
 def test_the_control_period_changes_the_run():
     """The torque is held over the period: a batch at c = 10 is not the batch at c = 1."""
-    base, overrides = batch_inputs("stismc", 10, False)
+    base, overrides = batch_inputs("stismc", 10, True)
     held = robosmc.simulate_batch(base, overrides, record_every=1, lanes=False)
     tau = held.traces["tau"]
     for k0 in range(0, tau.shape[1] - 10, 10):

@@ -167,3 +167,30 @@ def test_numpy_integers_are_integers():
         [short("ctc", 0.01)], threads=np.int64(1), record_every=np.int32(2)
     )
     assert res.traces["q"].shape == (1, 51, 2)
+
+
+# --------------------------------------------------------------------------- URDF studies
+
+
+def test_a_study_of_a_urdf_robot_runs_on_dask_and_matches_direct_runs(tmp_path):
+    """Studies run through the one simulate_batch, so URDF robots run in them too."""
+    from robosmc.config import dump_toml, scenario_to_dict
+    from robosmc.studies.run import run_study
+    from robosmc.studies.spec import load_study
+    from robosmc.studies.store import ChunkStore, column_array
+
+    base = urdf_twin(short("smc", 0.02))
+    (tmp_path / "base.toml").write_text(dump_toml(scenario_to_dict(base)), encoding="utf-8")
+    (tmp_path / "study.toml").write_text(
+        '[study]\nname = "urdf"\nbase = "base.toml"\ncontrollers = ["smc"]\nseed = 1\n\n'
+        '[random]\nsamples = 3\n"disturbance.amplitude_scale" = { low = 0.5, high = 2.0 }\n',
+        encoding="utf-8",
+    )
+    spec = load_study(tmp_path / "study.toml")
+    assert spec.n_rows == 3 and spec.base.robot.kind == "urdf"
+    run_study(spec, tmp_path / "out", workers=1, progress=False, report=False)
+    table = ChunkStore(tmp_path / "out", spec).load()
+    for r in range(spec.n_rows):
+        direct = robosmc.simulate(spec.sample_scenario(r)).loop_metrics["rms"]
+        stored = [column_array(table, f"rms_j{j + 1}")[r] for j in range(2)]
+        np.testing.assert_allclose(stored, direct, rtol=1e-12)

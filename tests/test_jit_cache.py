@@ -25,11 +25,11 @@ _PROBE = """
 import json
 import numpy as np
 import robosmc
-from robosmc.sim import loop
+from robosmc.sim import batch
 
 scenario = robosmc.paper_scenario("ctc").replace(**{"sim.t_final": 0.05})
 compiled = robosmc.simulate(scenario)
-stats = loop.advance_jit.stats
+stats = batch._single_block_jit.stats  # the kernel of the analytic arm's single runs
 out = {
     "package": robosmc.__file__,
     "tau": compiled.tau.tolist(),

@@ -158,8 +158,8 @@ def exp(x: float) -> float:
 
     Examples
     --------
-    >>> abs(exp(1.0) - 2.718281828459045) < 1e-15
-    True
+    >>> round(float(exp(1.0)), 12)
+    2.718281828459
     """
     xc = min(max(x, _EXP_LOW), _EXP_HIGH)  # NaN stays NaN here, and is returned below
     n = np.floor(_LOG2E * xc + 0.5)

@@ -111,10 +111,9 @@ def _mc_scenarios(b: int, t_final: float, seed: int = 0) -> list:
 
     rng = np.random.default_rng(seed)
     base = paper_scenario("stismc").replace(**{"sim.t_final": t_final})
-    return expand(
-        base,
-        {"robot.m1": 0.5 * rng.uniform(0.8, 1.2, b), "robot.m2": 1.5 * rng.uniform(0.8, 1.2, b)},
-    )
+    m1, m2 = base.robot.m1, base.robot.m2
+    factors = rng.uniform(0.8, 1.2, (2, b))
+    return expand(base, {"robot.m1": m1 * factors[0], "robot.m2": m2 * factors[1]})
 
 
 def peak_rss_mb() -> float:

@@ -53,7 +53,7 @@ from robosmc.disturbances import paper_disturbance_terms
 from robosmc.errors import ConfigError
 from robosmc.references import REFERENCE_KINDS, paper_reference
 from robosmc.robots.build import robot_dof
-from robosmc.robots.two_link import VARIANTS
+from robosmc.robots.two_link import VARIANTS, TwoLinkParams
 
 NOMINAL_KINDS = ("scale", "random", "same")
 
@@ -94,19 +94,24 @@ class _Robot(_Table, frozen=True, kw_only=True):
         return self.__struct_config__.tag  # type: ignore[return-value]
 
 
+_TABLE_1 = TwoLinkParams.paper_true()
+_TABLE_1_NOMINAL = TwoLinkParams.paper_nominal()
+
+
 class TwoLinkRobot(_Robot, frozen=True, kw_only=True, tag_field="kind", tag="two_link"):
     """The paper's two-link arm, true and nominal (``docs/model.md §1``, Table 1)."""
 
+    # Defaults: Table 1, whose one home is robosmc.robots.two_link.TwoLinkParams.
     model: Literal[VARIANTS] = "physical"  # "physical" or "paper_literal" (eq. 17 as printed)
-    l1: float = 1.0  # [m] length of link 1
-    l2: float = 0.85  # [m] length of link 2
-    m1: float = 0.5  # [kg] true mass of link 1
-    m2: float = 1.5  # [kg] true mass of link 2
-    J1: float = 5.0  # [kg m²] motor 1 inertia
-    J2: float = 5.0  # [kg m²] motor 2 inertia
-    g: float = 9.8  # [m/s²] gravity
-    m1_nominal: float = 0.4  # [kg] estimated mass of link 1 (m̂1)
-    m2_nominal: float = 1.2  # [kg] estimated mass of link 2 (m̂2)
+    l1: float = _TABLE_1.l1  # [m] length of link 1
+    l2: float = _TABLE_1.l2  # [m] length of link 2
+    m1: float = _TABLE_1.m1  # [kg] true mass of link 1
+    m2: float = _TABLE_1.m2  # [kg] true mass of link 2
+    J1: float = _TABLE_1.J1  # [kg m²] motor 1 inertia
+    J2: float = _TABLE_1.J2  # [kg m²] motor 2 inertia
+    g: float = _TABLE_1.g  # [m/s²] gravity
+    m1_nominal: float = _TABLE_1_NOMINAL.m1  # [kg] estimated mass of link 1 (m̂1)
+    m2_nominal: float = _TABLE_1_NOMINAL.m2  # [kg] estimated mass of link 2 (m̂2)
 
 
 class _PinocchioRobot(_Robot, frozen=True, kw_only=True):

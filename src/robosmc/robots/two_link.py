@@ -34,6 +34,11 @@ P_L1, P_L2, P_M1, P_M2, P_J1, P_J2, P_G, P_LITERAL = range(8)
 N_PARAMS = 8
 
 
+# Table 1's estimated masses [kg] (m̂1, m̂2), 20 % below the true ones: the nominal model.
+M1_NOMINAL = 0.4
+M2_NOMINAL = 1.2
+
+
 @dataclass(frozen=True)
 class TwoLinkParams:
     """Physical parameters of the two-link arm (paper Table 1).
@@ -80,7 +85,7 @@ class TwoLinkParams:
     @classmethod
     def paper_nominal(cls) -> TwoLinkParams:
         """The controller's model of Table 1 (m̂1 = 0.4 kg, m̂2 = 1.2 kg)."""
-        return cls(m1=0.4, m2=1.2)
+        return cls(m1=M1_NOMINAL, m2=M2_NOMINAL)
 
     def scaled_masses(self, factor: float) -> TwoLinkParams:
         """A copy with both link masses multiplied by ``factor``."""

@@ -224,11 +224,10 @@ def _single_block(
 ):  # fmt: skip
     """One scenario's samples ``k0 <= k < k1`` as a batch of one: :func:`_advance_scenario`.
 
-    Single runs of the analytic arm use it: the law and the features are compile-time
-    constants and the state lives on the stack for the whole call, as in a batch.
+    Single runs of the analytic arm use it: the state lives on the stack for the whole
+    call, as in a batch. ``law`` and ``features`` are plain arguments here (one compiled
+    kernel serves every single run; the batched kernels make them compile-time constants).
     """
-    literally(law)
-    literally(features)
     return _advance_scenario(
         law, features, 0, P, plant, dist_terms, sensing, actuation, state, record, signals,
         grid, k0, k1,
@@ -274,12 +273,10 @@ def run_single(
                 signals.ref_kind, signals.ref_offset, signals.ref_terms, dist_terms, grid.dt,
                 k0, k1, ref_tab, dist_tab,
             )  # fmt: skip
-            status, k_next = call_with_literals(
-                _single_block_jit,
-                (stacked.law, features),
-                stacked.P, stacked.plant, signals.dist_terms, stacked.sensing,
-                stacked.actuation, state, record, signals._replace(ref_tab=rt, dist_tab=dtab),
-                grid, k0, k1,
+            status, k_next = _single_block_jit(
+                stacked.law, features, stacked.P, stacked.plant, signals.dist_terms,
+                stacked.sensing, stacked.actuation, state, record,
+                signals._replace(ref_tab=rt, dist_tab=dtab), grid, k0, k1,
             )  # fmt: skip
             if status != STATUS_OK:
                 break
@@ -456,7 +453,7 @@ def run_two_link_batch(
     traces = None
     t = None
     if record_every:
-        t = np.arange(record.rec.shape[1]) * (record_every * dt)
+        t = np.arange(0, n_steps + 1, record_every) * dt  # t_k = k dt, every k kept
         traces = {sig: record.rec[:, :, j] for j, sig in enumerate(RECORDED)}
     info = {
         "wall_s": wall,

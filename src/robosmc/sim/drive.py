@@ -54,9 +54,10 @@ def run_loop(inp: RunInputs, *, backend: Backend = "jit", record_every: int = 1)
     """Run the loop over the whole horizon of ``inp``.
 
     ``backend="jit"`` runs the analytic arm as a batch of one
-    (:func:`robosmc.sim.batch.run_single`: the law and the features it uses compiled in,
-    the state on the stack), bit for bit the same numbers as the loop compiled as it is
-    (:data:`~robosmc.sim.loop.advance_jit`, used for other packed robots).
+    (:func:`robosmc.sim.batch.run_single`: the state on the stack, the reference and the
+    external torque from tables filled per block by vectorized loops), bit for bit the
+    same numbers as the loop compiled as it is (:data:`~robosmc.sim.loop.advance_jit`,
+    used for other packed robots).
     ``backend="python"`` runs :func:`~robosmc.sim.loop.advance` as plain Python, and also
     accepts robot objects with ``inverse_dynamics_into`` and ``forward_dynamics_into`` in
     ``inp.plant`` in place of the packed two-link parameters (any plant whose dynamics are
@@ -107,7 +108,7 @@ def result_from_loop(
     traces = {sig: out.rec[:n_kept, j] for j, sig in enumerate(RECORDED)}
     return SimResult(
         scenario=scenario,
-        t=np.arange(n_kept) * (out.every * inp.grid.dt),
+        t=np.arange(0, n_kept * out.every, out.every) * inp.grid.dt,  # t_k = k dt
         q=traces["q"],
         dq=traces["dq"],
         q_ref=traces["q_ref"],

@@ -266,7 +266,7 @@ def batch_from_results(
     if record_every:
         n_steps = scenarios[0].sim.n_steps
         n_rec = n_steps // record_every + 1
-        t = np.arange(n_rec) * (record_every * scenarios[0].sim.dt)
+        t = np.arange(0, n_steps + 1, record_every) * scenarios[0].sim.dt
         traces = {}
         for sig in RECORDED:
             out = np.full((B, n_rec, n), np.nan)
