@@ -194,3 +194,12 @@ def test_a_study_of_a_urdf_robot_runs_on_dask_and_matches_direct_runs(tmp_path):
         direct = robosmc.simulate(spec.sample_scenario(r)).loop_metrics["rms"]
         stored = [column_array(table, f"rms_j{j + 1}")[r] for j in range(2)]
         np.testing.assert_allclose(stored, direct, rtol=1e-12)
+
+
+def test_a_singular_mass_matrix_is_a_divergence_not_an_exception():
+    """Compiled kernels divide as IEEE arithmetic does: M singular gives a non-finite state."""
+    sc = short("ctc", 0.01, **{"robot.m1": 1e-300, "robot.m2": 1e-300})
+    sc = sc.replace(**{"robot.J1": 0.0, "robot.J2": 0.0})
+    res = robosmc.simulate(sc)
+    assert res.diverged and "non-finite" in str(res.divergence)
+    assert res.t_stop == pytest.approx(sc.sim.dt)
