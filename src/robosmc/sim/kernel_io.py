@@ -27,6 +27,7 @@ The conventions of the time grid and the sampling are those of ``docs/model.md``
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
@@ -265,6 +266,30 @@ def whole_run_args(inp: RunInputs, record_every: int = 1) -> tuple[tuple, State,
     state = new_state(inp.n, inp.seed)
     record = new_record(inp.n, inp.grid.n_steps, record_every)
     return loop_args(inp, state, record, 0, inp.grid.n_steps + 1), state, record
+
+
+# What every scenario of a batch shares: the time grid always (a batch runs in lock step),
+# the law where the batch compiles one loop for it.
+GRID_FIELDS: dict[str, Any] = {
+    "sim.dt": lambda s: s.sim.dt,
+    "sim.t_final": lambda s: s.sim.n_steps,
+    "sim.control_every": lambda s: s.sim.control_every,
+}
+BATCH_FIELDS: dict[str, Any] = {"controller.name": lambda s: s.controller.name, **GRID_FIELDS}
+
+
+def check_shared(scenarios: Sequence[Scenario], fields: dict[str, Any] = BATCH_FIELDS) -> None:
+    """Refuse, naming ``scenarios[b].<field>``, a scenario that differs from the first in
+    one of ``fields`` (dotted path → value of a scenario)."""
+    from robosmc.errors import ConfigError
+
+    first = scenarios[0]
+    for b, s in enumerate(scenarios):
+        for name, value in fields.items():
+            if value(s) != value(first):
+                raise ConfigError(
+                    f"scenarios[{b}].{name}", "must be the same for every scenario of a batch"
+                )
 
 
 # --------------------------------------------------------------------------- batches

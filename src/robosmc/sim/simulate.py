@@ -30,7 +30,7 @@ from robosmc.sim.drive import (
     result_from_loop,
     run_loop,
 )
-from robosmc.sim.kernel_io import pack
+from robosmc.sim.kernel_io import check_shared, pack
 from robosmc.sim.loop import RECORDED
 from robosmc.sim.result import SimResult
 
@@ -215,18 +215,7 @@ def _urdf_batch(scenarios: tuple[Scenario, ...], *, threads: int | None, record_
     from robosmc.robots.build import build_robots
     from robosmc.sim.doors.batch import simulate_lock_step
 
-    first = scenarios[0]
-    for b, s in enumerate(scenarios):
-        for field, same in (
-            ("controller.name", s.controller.name == first.controller.name),
-            ("sim.dt", s.sim.dt == first.sim.dt),
-            ("sim.t_final", s.sim.n_steps == first.sim.n_steps),
-            ("sim.control_every", s.sim.control_every == first.sim.control_every),
-        ):
-            if not same:
-                raise ConfigError(
-                    f"scenarios[{b}].{field}", "must be the same for every scenario of a batch"
-                )
+    check_shared(scenarios)
     groups: dict[Any, list[int]] = {}
     for b, s in enumerate(scenarios):
         groups.setdefault(s.robot, []).append(b)
@@ -257,7 +246,7 @@ def batch_from_results(
     """A :class:`BatchResult` assembled from single results (traces NaN-padded)."""
     runs = [r for r in results if r is not None]
     assert len(runs) == len(scenarios)
-    B, n = len(runs), runs[0].q.shape[1] if runs[0].q.ndim == 2 else 0
+    B, n = len(runs), runs[0].q.shape[1]
     names = list(runs[0].loop_metrics or {})
     metrics = {m: np.stack([r.loop_metrics[m] for r in runs]) for m in names}  # type: ignore[index]
     status = np.array([r.status for r in runs], dtype=np.int64)

@@ -31,20 +31,8 @@ from robosmc.sim.doors.derive import (
 )
 from robosmc.sim.doors.single import check_robots, door_args
 from robosmc.sim.drive import LoopOutput, OnDivergence, result_from_loop
-from robosmc.sim.kernel_io import pack
+from robosmc.sim.kernel_io import GRID_FIELDS, check_shared, pack
 from robosmc.sim.result import SimResult
-
-
-def _same_grid(scenarios: Sequence[Scenario]) -> None:
-    first = scenarios[0].sim
-    for i, sc in enumerate(scenarios[1:], start=1):
-        s = sc.sim
-        if (s.dt, s.n_steps, s.control_every) != (first.dt, first.n_steps, first.control_every):
-            raise ValueError(
-                f"scenario {i} has another time grid (dt, n_steps, control_every) = "
-                f"{(s.dt, s.n_steps, s.control_every)} than scenario 0 "
-                f"{(first.dt, first.n_steps, first.control_every)}; a batch runs in lock step"
-            )
 
 
 def simulate_lock_step(
@@ -83,7 +71,7 @@ def simulate_lock_step(
 
     if not scenarios:
         return []
-    _same_grid(scenarios)
+    check_shared(scenarios, GRID_FIELDS)
     inputs = [pack(sc, robots=(robot_true, robot_nom)) for sc in scenarios]
     for inp in inputs:
         check_robots(inp, robot_true, robot_nom)
