@@ -193,6 +193,53 @@ class NoiseConfig(_Table, frozen=True):
     seed: int = 0  # seed of numpy.random.default_rng
 
 
+# --------------------------------------------------------------------------- hardware
+# The non-idealities of real hardware (docs/model.md §7, docs/hardware.md), each off by
+# default. A per-joint field takes one value per joint or one number for every joint.
+
+MAX_DELAY = 8  # [control samples] the longest measurement or actuation delay
+DQ_ESTIMATORS = ("exact", "difference", "filtered", "levant")  # sensing.dq_estimator
+PerJoint = float | tuple[float, ...]
+
+
+class FrictionConfig(_Table, frozen=True):
+    """Joint friction of the plant, unknown to the controller (docs/model.md §7).
+
+    tau_f = b dq + (f_c + (f_s - f_c) exp(-(dq / v_s)^2)) tanh(dq / v_eps) per joint, every
+    coefficient (b, f_c, f_s) times ``scale``.
+    """
+
+    scale: float = 1.0  # [-] multiplies viscous, coulomb and breakaway (0: no friction)
+    viscous: PerJoint = 0.0  # [N m s/rad] b >= 0
+    coulomb: PerJoint = 0.0  # [N m] f_c >= 0
+    breakaway: PerJoint | None = None  # [N m] f_s >= f_c (None: = coulomb, no Stribeck peak)
+    stribeck_velocity: PerJoint = 0.1  # [rad/s] v_s > 0
+    smoothing_velocity: PerJoint = 1e-3  # [rad/s] v_eps > 0, width of the tanh at dq = 0
+
+
+class SensingConfig(_Table, frozen=True):
+    """What the controller measures (docs/model.md §7): q + noise -> encoder -> delay -> dq.
+
+    The order is fixed: the plant's q plus the Gaussian noise of ``[noise]``, quantized by
+    the encoder, delayed, then differentiated by ``dq_estimator``.
+    """
+
+    encoder_counts: int | tuple[int, ...] = 0  # [counts/rev] per joint (0: ideal, no rounding)
+    delay: int = 0  # [control samples] the controller at t_k sees the measurement of t_{k-d}
+    dq_estimator: Literal[DQ_ESTIMATORS] = "exact"  # "exact", "difference", "filtered", "levant"
+    dq_cutoff: float = 50.0  # [Hz] cutoff of the "filtered" estimator's low-pass
+    levant_lipschitz: float = 100.0  # [rad/s³] "levant": bound L on |d³q/dt³|
+
+
+class ActuationConfig(_Table, frozen=True):
+    """What becomes of the commanded torque (docs/model.md §7), in this order: transport
+    delay, motor lag, rate limit, then the saturation ``sim.tau_max``."""
+
+    delay: int = 0  # [control samples] the torque applied at t_k is the one computed at t_{k-d}
+    motor_tc: float | None = None  # [s] time constant T_m of the motor's first-order lag
+    rate_limit: PerJoint | None = None  # [N m/s] bound on |dtau/dt| per joint (None: none)
+
+
 class InitialConfig(_Table, frozen=True):
     """Initial state of the plant (the paper's figures: q0 = (1.0, 1.5), dq0 = 0)."""
 
@@ -207,7 +254,7 @@ class SimConfig(_Table, frozen=True):
     dt: float = 1e-4  # [s] plant step; N = round(T / dt)
     control_every: int = 1  # control period = control_every * dt
     tau_max: tuple[float, ...] | None = None  # [N m] per-joint torque limit (clip)
-    tau_filter_tc: float | None = None  # [s] time constant of a low-pass on tau
+    tau_filter_tc: float | None = None  # [s] the former name of actuation.motor_tc
     state_bound: float = 1e4  # |q|, |dq| beyond this stop the run as diverged
 
     @property
@@ -224,6 +271,9 @@ class Scenario(_Table, frozen=True):
     reference: ReferenceConfig = msgspec.field(default_factory=ReferenceConfig)
     disturbance: DisturbanceConfig = msgspec.field(default_factory=DisturbanceConfig)
     noise: NoiseConfig = msgspec.field(default_factory=NoiseConfig)
+    friction: FrictionConfig = msgspec.field(default_factory=FrictionConfig)
+    sensing: SensingConfig = msgspec.field(default_factory=SensingConfig)
+    actuation: ActuationConfig = msgspec.field(default_factory=ActuationConfig)
     initial: InitialConfig = msgspec.field(default_factory=InitialConfig)
     sim: SimConfig = msgspec.field(default_factory=SimConfig)
 
@@ -246,6 +296,9 @@ SECTIONS: dict[str, Any] = {
     "reference": ReferenceConfig,
     "disturbance": DisturbanceConfig,
     "noise": NoiseConfig,
+    "friction": FrictionConfig,
+    "sensing": SensingConfig,
+    "actuation": ActuationConfig,
     "initial": InitialConfig,
     "sim": SimConfig,
 }
@@ -398,6 +451,72 @@ def validate(s: Scenario) -> None:
     if sim.tau_filter_tc is not None:
         _positive("sim.tau_filter_tc", sim.tau_filter_tc)
     _positive("sim.state_bound", sim.state_bound)
+    validate_hardware(s, n)
+
+
+def per_joint(value: Any, n: int) -> np.ndarray:
+    """A per-joint field as an array (n,): one number broadcasts to every joint."""
+    return np.broadcast_to(np.asarray(value, dtype=float), (n,)).copy()
+
+
+def _per_joint(path: str, value: Any, n: int, low: float, strict: bool = False) -> np.ndarray:
+    arr = _shape(path, value, () if np.ndim(value) == 0 else (n,))
+    if np.any(arr <= low) if strict else np.any(arr < low):
+        raise ConfigError(path, f"must be {'>' if strict else '>='} {low:g}, got {value!r}")
+    return per_joint(arr, n)
+
+
+def _delay(path: str, value: Any) -> None:
+    _whole(path, value, 0)
+    if value > MAX_DELAY:
+        raise ConfigError(path, f"must be at most {MAX_DELAY} control samples, got {value!r}")
+
+
+def validate_hardware(s: Scenario, n: int) -> None:
+    """The rules of ``[friction]``, ``[sensing]`` and ``[actuation]`` (docs/model.md §7)."""
+    f = s.friction
+    _positive("friction.scale", f.scale, strict=False)
+    _per_joint("friction.viscous", f.viscous, n, 0.0)
+    coulomb = _per_joint("friction.coulomb", f.coulomb, n, 0.0)
+    if f.breakaway is not None:
+        breakaway = _per_joint("friction.breakaway", f.breakaway, n, 0.0)
+        if np.any(breakaway < coulomb):
+            raise ConfigError(
+                "friction.breakaway", f"must be >= coulomb = {f.coulomb!r}, got {f.breakaway!r}"
+            )
+    _per_joint("friction.stribeck_velocity", f.stribeck_velocity, n, 0.0, strict=True)
+    _per_joint("friction.smoothing_velocity", f.smoothing_velocity, n, 0.0, strict=True)
+
+    m = s.sensing
+    counts = m.encoder_counts
+    if isinstance(counts, bool) or not all(
+        isinstance(c, int) and not isinstance(c, bool) for c in np.ravel(counts).tolist()
+    ):
+        raise ConfigError("sensing.encoder_counts", f"must be integers, got {counts!r}")
+    _per_joint("sensing.encoder_counts", counts, n, 0.0)
+    _delay("sensing.delay", m.delay)
+    if m.dq_estimator not in DQ_ESTIMATORS:
+        raise ConfigError("sensing.dq_estimator", choice_message(m.dq_estimator, DQ_ESTIMATORS))
+    _positive("sensing.dq_cutoff", m.dq_cutoff)
+    nyquist = 0.5 / (s.sim.dt * s.sim.control_every)
+    if m.dq_estimator == "filtered" and m.dq_cutoff > nyquist:
+        raise ConfigError(
+            "sensing.dq_cutoff",
+            f"must be at most the Nyquist frequency of the control rate, {nyquist:g} Hz,"
+            f" got {m.dq_cutoff!r}",
+        )
+    _positive("sensing.levant_lipschitz", m.levant_lipschitz)
+
+    a = s.actuation
+    _delay("actuation.delay", a.delay)
+    if a.motor_tc is not None:
+        _positive("actuation.motor_tc", a.motor_tc)
+        if s.sim.tau_filter_tc is not None:
+            raise ConfigError(
+                "sim.tau_filter_tc", "is the former name of actuation.motor_tc: set only one"
+            )
+    if a.rate_limit is not None:
+        _per_joint("actuation.rate_limit", a.rate_limit, n, 0.0, strict=True)
 
 
 def validate_robot(r: RobotConfig) -> int:
