@@ -15,11 +15,12 @@ The schema
 ----------
 Each section is a frozen :class:`msgspec.Struct` with ``forbid_unknown_fields=True``; the
 robot is a union tagged by ``kind`` (:class:`TwoLinkRobot`, :class:`UrdfRobot`,
-:class:`ExampleRobot`), the controller section of a file a union tagged by ``name`` of one
-Struct per law, generated from the law's gain class. msgspec converts and type-checks a
-parsed file in one pass; :func:`validate` adds the domain rules (masses > 0, dt > 0, shapes
-against the robot's degrees of freedom, finite values). ``robosmc schema scenario`` prints
-the JSON Schema of a scenario file (:func:`scenario_json_schema`).
+:class:`ExampleRobot`, :class:`MujocoRobot`), the controller section of a file a union
+tagged by ``name`` of one Struct per law, generated from the law's gain class. msgspec
+converts and type-checks a parsed file in one pass; :func:`validate` adds the domain rules
+(masses > 0, dt > 0, shapes against the robot's degrees of freedom, finite values).
+``robosmc schema scenario`` prints the JSON Schema of a scenario file
+(:func:`scenario_json_schema`).
 
 msgspec rather than pydantic v2 (both were measured on the shipped ``paper.toml``): msgspec
 converts the parsed file about five times faster (a cost :func:`with_overrides` pays for
@@ -139,8 +140,29 @@ class ExampleRobot(_PinocchioRobot, frozen=True, kw_only=True, tag_field="kind",
     example: str
 
 
-# A MuJoCo robot (kind = "mujoco") joins this union as one more tagged Struct.
-RobotConfig = TwoLinkRobot | UrdfRobot | ExampleRobot
+MUJOCO_INTEGRATORS = ("model", "RK4", "Euler", "implicit", "implicitfast")
+MUJOCO_DISABLE = ("contact", "limit", "damping", "frictionloss", "spring")
+
+
+class MujocoRobot(_PinocchioRobot, frozen=True, kw_only=True, tag_field="kind", tag="mujoco"):
+    """A plant simulated by MuJoCo (``docs/robots.md``, "MuJoCo as the plant").
+
+    At most one of ``mjcf``, ``urdf`` and ``example`` names the model; none: the paper's
+    two-link arm (``robots/data/two_link.xml``, Table 1). The controller's nominal model is
+    Pinocchio on the matching URDF (``urdf``, ``example``, ``nominal_urdf``, the paper's
+    arm), else MuJoCo's ``mj_inverse`` on a copy of the model with the nominal masses. The
+    fields inherited from the URDF robots (``lock_joints`` … ``g``) mean the same here.
+    """
+
+    mjcf: str = ""  # MJCF file (relative: from the scenario file's folder)
+    urdf: str = ""  # URDF file that MuJoCo compiles (and Pinocchio loads as the nominal)
+    example: str = ""  # example-robot-data robot by name (its URDF), e.g. "panda"
+    nominal_urdf: str = ""  # with mjcf: the same robot as URDF, for a Pinocchio nominal
+    integrator: Literal[MUJOCO_INTEGRATORS] = "model"  # "model": the file's own
+    disable: tuple[Literal[MUJOCO_DISABLE], ...] = ()  # model features to switch off
+
+
+RobotConfig = TwoLinkRobot | UrdfRobot | ExampleRobot | MujocoRobot
 
 # --------------------------------------------------------------------------- other sections
 
@@ -530,9 +552,16 @@ def validate_robot(r: RobotConfig) -> int:
         for name in ("J1", "J2"):
             _positive(f"robot.{name}", getattr(r, name), strict=False)
         return robot_dof(r)
-    source = "urdf" if isinstance(r, UrdfRobot) else "example"
-    if not getattr(r, source):
-        raise ConfigError(f"robot.{source}", f"is required for kind = {r.kind!r}")
+    if isinstance(r, MujocoRobot):
+        given = [f for f in ("mjcf", "urdf", "example") if getattr(r, f)]
+        if len(given) > 1:
+            raise ConfigError(f"robot.{given[1]}", f"give at most one of {', '.join(given)}")
+        if r.nominal_urdf and not r.mjcf:
+            raise ConfigError("robot.nominal_urdf", "goes with robot.mjcf only")
+    else:
+        source = "urdf" if isinstance(r, UrdfRobot) else "example"
+        if not getattr(r, source):
+            raise ConfigError(f"robot.{source}", f"is required for kind = {r.kind!r}")
     _positive("robot.mass_scale_nominal", r.mass_scale_nominal)
     _positive("robot.perturbation_low", r.perturbation_low)
     _positive("robot.perturbation_high", r.perturbation_high)
@@ -735,10 +764,11 @@ def _read_toml(path: str | Path) -> dict[str, Any]:
     path = Path(path)
     data = read_toml(path)
     robot = data.get("robot")
-    if isinstance(robot, dict) and isinstance(robot.get("urdf"), str) and robot["urdf"]:
-        urdf = Path(robot["urdf"]).expanduser()
-        if not urdf.is_absolute():
-            robot["urdf"] = str((path.parent / urdf).resolve())
+    for key in ("urdf", "mjcf", "nominal_urdf"):
+        if isinstance(robot, dict) and isinstance(robot.get(key), str) and robot[key]:
+            file = Path(robot[key]).expanduser()
+            if not file.is_absolute():
+                robot[key] = str((path.parent / file).resolve())
     return data
 
 

@@ -8,6 +8,9 @@
   inertia by ``mass_scale_nominal`` (the paper's 0.8); ``"random"`` draws one factor per body
   in ``[perturbation_low, perturbation_high]`` from ``perturbation_seed``; ``"same"`` is the
   true model (no uncertainty).
+* ``kind = "mujoco"``: a :class:`~robosmc.robots.mujoco_robot.MujocoModel` plant and the
+  nominal model of :func:`~robosmc.robots.mujoco_robot.build_mujoco_robots` (Pinocchio on the
+  matching URDF, or MuJoCo's ``mj_inverse`` for an MJCF alone).
 """
 
 from __future__ import annotations
@@ -61,6 +64,10 @@ def robot_dof(cfg: Any) -> int:
     """
     if cfg.kind == "two_link":
         return TwoLinkArm.n
+    if cfg.kind == "mujoco":
+        from robosmc.robots.mujoco_robot import load_plant
+
+        return load_plant(cfg).n
     return load_true_robot(cfg).n
 
 
@@ -71,6 +78,10 @@ def build_robots(cfg: Any) -> tuple[Any, Any]:
         true = TwoLinkParams(m1=cfg.m1, m2=cfg.m2, **common)
         nominal = TwoLinkParams(m1=cfg.m1_nominal, m2=cfg.m2_nominal, **common)
         return TwoLinkArm(true, cfg.model), TwoLinkArm(nominal, cfg.model)
+    if cfg.kind == "mujoco":
+        from robosmc.robots.mujoco_robot import build_mujoco_robots
+
+        return build_mujoco_robots(cfg)
     from robosmc.robots.uncertainty import random_perturbation, scale_inertia
 
     true = load_true_robot(cfg)
