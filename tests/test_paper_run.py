@@ -20,7 +20,8 @@ from robosmc.progress import Progress
 
 T_SHORT = 1.2  # [s] long enough to score the estimate (after 1 s), short enough to be fast
 EXPECTED_COLUMNS = (
-    "q0_1,q0_2,controller,joint,rms,l2,iae,itae,iae_sum,itae_sum,tau_rms,tau_max,chattering"
+    "q0_1,q0_2,controller,joint,rms,l2,iae,itae,iae_sum,itae_sum,tau_rms,tau_max,chattering,"
+    "chatter_hf,chatter_tv"
 )
 
 

@@ -52,6 +52,7 @@ from robosmc.control.gains import Gains, GainValue
 from robosmc.control.laws import LAW_NAMES, gains_class
 from robosmc.disturbances import paper_disturbance_terms
 from robosmc.errors import ConfigError
+from robosmc.metrics import DEFAULT_CHATTER_CUTOFF
 from robosmc.references import REFERENCE_KINDS, paper_reference
 from robosmc.robots.build import robot_dof
 from robosmc.robots.two_link import VARIANTS, TwoLinkParams
@@ -278,6 +279,7 @@ class SimConfig(_Table, frozen=True):
     tau_max: tuple[float, ...] | None = None  # [N m] per-joint torque limit (clip)
     tau_filter_tc: float | None = None  # [s] the former name of actuation.motor_tc
     state_bound: float = 1e4  # |q|, |dq| beyond this stop the run as diverged
+    chatter_cutoff: float = DEFAULT_CHATTER_CUTOFF  # [Hz] f_h of the chatter_hf metric
 
     @property
     def n_steps(self) -> int:
@@ -473,6 +475,12 @@ def validate(s: Scenario) -> None:
     if sim.tau_filter_tc is not None:
         _positive("sim.tau_filter_tc", sim.tau_filter_tc)
     _positive("sim.state_bound", sim.state_bound)
+    _positive("sim.chatter_cutoff", sim.chatter_cutoff)
+    if sim.chatter_cutoff >= 0.5 / sim.dt:
+        raise ConfigError(
+            "sim.chatter_cutoff",
+            f"must be below the Nyquist frequency 1 / (2 dt) = {0.5 / sim.dt:g} Hz",
+        )
     validate_hardware(s, n)
 
 

@@ -10,6 +10,8 @@
 ``tau_rms``    RMS of the applied torque [N m]
 ``tau_max``    peak ``|tau_i|`` [N m]
 ``chattering`` total variation ``Σ_k |tau_i,k+1 - tau_i,k|`` [N m] (depends on dt!)
+``chatter_hf`` RMS of tau's content above ``sim.chatter_cutoff`` [N m] (converges in dt)
+``chatter_tv`` ``Σ_j |tau_i(t_j) - tau_i(t_j-1)| / T`` over the control samples [N m/s]
 =============  =====================================================================
 
 For the proposed law also ``d_hat_error_rms``: the RMS of ``d_hat - d`` after 1 s.
@@ -20,6 +22,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -88,6 +91,18 @@ METRIC_RECORDS: tuple[Metric, ...] = (
         depends_on_dt=True,
     ),
     Metric(
+        "chatter_hf",
+        "N m",
+        "root mean square of the applied torque's content above sim.chatter_cutoff",
+        "τ RMS above f_h",
+    ),
+    Metric(
+        "chatter_tv",
+        "N m/s",
+        "total variation of the torque over the control samples, per second",
+        "TV(τ)/T at T_c",
+    ),
+    Metric(
         "d_hat_error_rms",
         "rad/s²",
         "root mean square of d_hat - d after ESTIMATE_SETTLE_TIME",
@@ -111,8 +126,10 @@ UNITS: dict[str, str] = {m.name: m.unit for m in METRIC_RECORDS}
     M_TAU_RMS,
     M_TAU_MAX,
     M_CHATTERING,
+    M_CHATTER_HF,
+    M_CHATTER_TV,
     M_D_HAT_ERROR_RMS,
-) = range(10)
+) = range(12)
 N_METRICS = len(ALL_METRICS)
 ESTIMATE_SETTLE_TIME = 1.0  # [s] d_hat - d is scored from this time on
 
@@ -130,8 +147,51 @@ ESTIMATE_SETTLE_TIME = 1.0  # [s] d_hat - d is scored from this time on
     A_SUM_EST2,
     A_N_EST,
     A_N,
-) = range(12)
-ACC_WIDTH = 12
+    A_HP_LAST,
+    A_SUM_HP2,
+    A_TV_CONTROL,
+    A_TAU_CONTROL_LAST,
+) = range(16)
+ACC_WIDTH = 16
+DEFAULT_CHATTER_CUTOFF = 200.0  # [Hz] f_h of chatter_hf: twice the paper's 100 Hz ripple
+
+
+class MetricRate(NamedTuple):
+    """What :func:`metrics_update` needs of the time grid (the loop passes its ``Grid``).
+
+    ``control_every`` samples make one control period; ``chatter_pole`` is the pole of the
+    discrete high-pass of ``chatter_hf`` (:func:`chatter_pole`).
+    """
+
+    control_every: int
+    chatter_pole: float
+
+
+def chatter_pole(cutoff: float, dt: float) -> float:
+    """The pole ``a`` of the high-pass ``H(z) = (1 + a)/2 · (1 - z⁻¹)/(1 - a z⁻¹)``.
+
+    The first-order high-pass ``s / (s + 2π f_h)`` discretised at step ``dt`` by the
+    bilinear transform prewarped at ``f_h`` (docs/model.md §5): with ``t = tan(π f_h dt)``,
+    ``a = (1 - t) / (1 + t)``. At a frequency f the gain is then
+    ``|H| = t_f / sqrt(t_f² + t²)``, ``t_f = tan(π f dt)``: exactly ``1/√2`` at ``f_h``, at
+    every step; 0 at DC and 1 at the Nyquist frequency. The pole equals the exact
+    (zero-order-hold) pole ``exp(-2π f_h dt)`` to ``O((f_h dt)³)``.
+
+    Parameters
+    ----------
+    cutoff : float
+        ``f_h`` [Hz], below the Nyquist frequency ``1 / (2 dt)``.
+    dt : float
+        The plant step [s].
+
+    Examples
+    --------
+    >>> a = chatter_pole(200.0, 1e-4)
+    >>> abs(a - math.exp(-2 * math.pi * 200.0 * 1e-4)) < 1e-3
+    True
+    """
+    t = math.tan(math.pi * cutoff * dt)
+    return (1.0 - t) / (1.0 + t)
 
 
 @jitable
@@ -144,25 +204,42 @@ def first_scored_index(dt: float, settle: float = ESTIMATE_SETTLE_TIME) -> int:
 
 
 @jitable
-def metrics_update(acc, k, e, tau, est_err, scored):
+def metrics_update(acc, k, e, tau, est_err, scored, rate):
     """Add sample ``k`` (error e, torque tau, estimate error est_err) to the running sums.
 
     ``acc`` is (n, ACC_WIDTH), zero before the first sample; ``scored`` says whether the
-    estimate error counts at this sample (t_k >= ESTIMATE_SETTLE_TIME).
+    estimate error counts at this sample (t_k >= ESTIMATE_SETTLE_TIME); ``rate`` has the
+    fields of :class:`MetricRate` (the loop passes its time grid): sample k is a control
+    sample when ``k % rate.control_every == 0``.
+
+    The high-pass of ``chatter_hf`` runs here, one step per sample:
+    ``y_k = a y_k-1 + (1 + a)/2 (tau_k - tau_k-1)``, at rest at the first sample
+    (``y_0 = 0``). Written with selects instead of branches on the data, so that the
+    batched engine's lane loop vectorizes through it.
     """
+    first = k == 0
+    control = k % rate.control_every == 0
+    pole = rate.chatter_pole
+    gain = 0.5 * (1.0 + pole)
     for i in range(e.shape[0]):
         ae = abs(e[i])
         acc[i, A_SUM_E2] += e[i] * e[i]
         acc[i, A_SUM_ABS_E] += ae
         acc[i, A_SUM_K_ABS_E] += k * ae
-        if k == 0:
+        if first:
             acc[i, A_ABS_E_FIRST] = ae
-        else:
-            acc[i, A_TV_TAU] += abs(tau[i] - acc[i, A_TAU_LAST])
+        du = 0.0 if first else tau[i] - acc[i, A_TAU_LAST]
+        acc[i, A_TV_TAU] += abs(du)
+        y = pole * acc[i, A_HP_LAST] + gain * du
+        acc[i, A_HP_LAST] = y
+        acc[i, A_SUM_HP2] += y * y
+        dc = 0.0 if first | (not control) else tau[i] - acc[i, A_TAU_CONTROL_LAST]
+        acc[i, A_TV_CONTROL] += abs(dc)
+        acc[i, A_TAU_CONTROL_LAST] = tau[i] if control else acc[i, A_TAU_CONTROL_LAST]
         acc[i, A_ABS_E_LAST] = ae
         acc[i, A_SUM_TAU2] += tau[i] * tau[i]
-        if abs(tau[i]) > acc[i, A_MAX_ABS_TAU]:
-            acc[i, A_MAX_ABS_TAU] = abs(tau[i])
+        big = abs(tau[i]) > acc[i, A_MAX_ABS_TAU]
+        acc[i, A_MAX_ABS_TAU] = abs(tau[i]) if big else acc[i, A_MAX_ABS_TAU]
         acc[i, A_TAU_LAST] = tau[i]
         if scored:
             acc[i, A_SUM_EST2] += est_err[i] * est_err[i]
@@ -182,6 +259,8 @@ def metrics_finalize(acc, dt, out):
     * iae = dt (Σ |e| - (|e_0| + |e_N|)/2) — the trapezoid rule;
     * itae = dt² (Σ k |e| - N |e_N| / 2) — the trapezoid rule on t |e| (zero at t = 0);
     * tau_rms, tau_max = max |tau|, chattering = Σ |tau_k+1 - tau_k|;
+    * chatter_hf = sqrt(Σ y² / (N+1)), y the high-passed tau (:func:`metrics_update`);
+    * chatter_tv = Σ_j |tau(t_j) - tau(t_j-1)| / (N dt), t_j the control samples;
     * d_hat_error_rms over the scored samples (NaN when none was scored).
     """
     for i in range(acc.shape[0]):
@@ -198,15 +277,17 @@ def metrics_finalize(acc, dt, out):
         out[i, M_TAU_RMS] = math.sqrt(acc[i, A_SUM_TAU2] / n_samples)
         out[i, M_TAU_MAX] = acc[i, A_MAX_ABS_TAU]
         out[i, M_CHATTERING] = acc[i, A_TV_TAU]
+        out[i, M_CHATTER_HF] = math.sqrt(acc[i, A_SUM_HP2] / n_samples)
+        out[i, M_CHATTER_TV] = acc[i, A_TV_CONTROL] / (last * dt)
         if acc[i, A_N_EST] > 0.0:
             out[i, M_D_HAT_ERROR_RMS] = math.sqrt(acc[i, A_SUM_EST2] / acc[i, A_N_EST])
         else:
             out[i, M_D_HAT_ERROR_RMS] = math.nan
 
 
-def _accumulate_arrays(e, tau, est_err, first_scored, dt, acc, out):
+def _accumulate_arrays(e, tau, est_err, first_scored, dt, rate, acc, out):
     for k in range(e.shape[0]):
-        metrics_update(acc, k, e[k], tau[k], est_err[k], k >= first_scored)
+        metrics_update(acc, k, e[k], tau[k], est_err[k], k >= first_scored, rate)
     metrics_finalize(acc, dt, out)
 
 
@@ -219,11 +300,15 @@ def metric_table(
     dt: float = 1.0,
     est_err: Array | None = None,
     first_scored: int = 0,
+    control_every: int = 1,
+    cutoff: float = DEFAULT_CHATTER_CUTOFF,
 ) -> Array:
     """Every metric of time-first arrays, shape (n, N_METRICS), columns :data:`ALL_METRICS`.
 
     The same :func:`metrics_update` / :func:`metrics_finalize` kernels run inside the
     simulation loop, so single runs, batches and recorded arrays agree exactly.
+    ``control_every`` and ``cutoff`` [Hz] are those of the run (``sim.control_every``,
+    ``sim.chatter_cutoff``); ``chatter_hf`` is NaN unless ``cutoff < 1 / (2 dt)``.
     """
     e = np.ascontiguousarray(e, dtype=float)
     if e.ndim == 1:
@@ -233,9 +318,10 @@ def metric_table(
     est = np.ascontiguousarray(est_err, dtype=float) if scored else np.zeros_like(e)
     n = e.shape[1]
     acc, out = np.zeros((n, ACC_WIDTH)), np.zeros((n, N_METRICS))
-    _accumulate_arrays_jit(
-        e, tau, est, first_scored if scored else e.shape[0] + 1, float(dt), acc, out
-    )
+    pole = chatter_pole(cutoff, dt) if 0.0 < cutoff < 0.5 / dt else math.nan
+    rate = MetricRate(control_every=int(control_every), chatter_pole=pole)
+    first = first_scored if scored else e.shape[0] + 1
+    _accumulate_arrays_jit(e, tau, est, first, float(dt), rate, acc, out)
     return out
 
 
@@ -304,5 +390,9 @@ def summary(result) -> dict[str, Array]:
     (['chattering', 'iae', 'iae_sum'], (2,))
     """
     est = None if result.d_hat is None else result.d_hat - result.d
-    table = metric_table(result.e, result.tau, result.dt, est, first_scored_index(result.dt))
+    sim = result.scenario.sim
+    first = first_scored_index(result.dt)
+    table = metric_table(
+        result.e, result.tau, result.dt, est, first, sim.control_every, sim.chatter_cutoff
+    )
     return table_to_dict(table, est is not None)

@@ -35,7 +35,7 @@ import numpy as np
 
 from robosmc.config import Scenario
 from robosmc.control.laws import STATE_WIDTH, law_id
-from robosmc.metrics import ACC_WIDTH, first_scored_index
+from robosmc.metrics import ACC_WIDTH, chatter_pole, first_scored_index
 from robosmc.references import REFERENCE_KINDS
 from robosmc.rng import RNG_STATE_SIZE, rng_state
 from robosmc.robots.base import Array
@@ -81,6 +81,7 @@ class Grid(NamedTuple):
     n_steps: int
     control_every: int
     first_scored: int  # first sample whose estimate error counts in the metrics
+    chatter_pole: float = 0.0  # the chatter_hf high-pass pole (robosmc.metrics.chatter_pole)
 
 
 class Sensing(NamedTuple):
@@ -207,6 +208,7 @@ def pack(scenario: Scenario, robots: tuple[Any, Any] | None = None) -> RunInputs
             n_steps=int(sim.n_steps),
             control_every=int(sim.control_every),
             first_scored=first_scored_index(sim.dt),
+            chatter_pole=chatter_pole(sim.chatter_cutoff, sim.dt),
         ),
         sensing=Sensing(
             noise_std=np.array([scenario.noise.q_std, scenario.noise.dq_std], dtype=float)
@@ -274,6 +276,7 @@ GRID_FIELDS: dict[str, Any] = {
     "sim.dt": lambda s: s.sim.dt,
     "sim.t_final": lambda s: s.sim.n_steps,
     "sim.control_every": lambda s: s.sim.control_every,
+    "sim.chatter_cutoff": lambda s: s.sim.chatter_cutoff,
 }
 BATCH_FIELDS: dict[str, Any] = {"controller.name": lambda s: s.controller.name, **GRID_FIELDS}
 
@@ -344,6 +347,7 @@ def stack_inputs(inputs: list[RunInputs], what: list[str] | None = None) -> Stac
             "sim.dt": inp.grid.dt == first.grid.dt,
             "sim.t_final": inp.grid.n_steps == first.grid.n_steps,
             "sim.control_every": inp.grid.control_every == first.grid.control_every,
+            "sim.chatter_cutoff": inp.grid.chatter_pole == first.grid.chatter_pole,
             "reference": (
                 inp.signals.ref_kind == first.signals.ref_kind
                 and np.array_equal(inp.signals.ref_offset, first.signals.ref_offset)

@@ -263,7 +263,7 @@ def advance(law, P, plant, signals, grid, sensing, actuation, state, record, k_s
         for i in range(n):
             e_true[i] = q[i] - q_ref[i]
             est_err[i] = aux[i, 1] - (a1[i] - ddq_ref[i] - w[i])
-        metrics_update(acc, k, e_true, tau, est_err, k >= first_scored)
+        metrics_update(acc, k, e_true, tau, est_err, k >= first_scored, grid)
         if keep and k % record_every == 0:
             r = k // record_every
             for i in range(n):
