@@ -28,7 +28,10 @@ import pytest
 SRC = Path(__file__).resolve().parents[1] / "src"
 
 LAYERS = [
-    ("_jit", "_vmath", "_version", "_io", "errors", "progress", "tables", "robots.base"),
+    (
+        *("_jit", "_vmath", "_version", "_io", "errors", "limits"),
+        *("progress", "tables", "robots.base"),
+    ),
     ("rng", "references", "disturbances", "metrics", "control", "robots"),
     ("config",),
     ("sim.loop", "sim.result"),

@@ -52,6 +52,7 @@ from robosmc.control.gains import Gains, GainValue
 from robosmc.control.laws import LAW_NAMES, gains_class
 from robosmc.disturbances import paper_disturbance_terms
 from robosmc.errors import ConfigError
+from robosmc.limits import check_steps
 from robosmc.metrics import DEFAULT_CHATTER_CUTOFF
 from robosmc.references import REFERENCE_KINDS, paper_reference
 from robosmc.robots.build import robot_dof
@@ -467,6 +468,8 @@ def validate(s: Scenario) -> None:
     _positive("sim.t_final", sim.t_final)
     if sim.t_final < sim.dt:
         raise ConfigError("sim.t_final", f"must be at least one step dt = {sim.dt}")
+    default = SimConfig()
+    check_steps(sim.t_final, sim.dt, default.t_final, default.dt)
     _whole("sim.control_every", sim.control_every, 1)
     if sim.tau_max is not None:
         arr = _shape("sim.tau_max", sim.tau_max, (n,))

@@ -71,6 +71,7 @@ import functools
 import hashlib
 import json
 import math
+import statistics
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -97,6 +98,13 @@ from robosmc.config import (
 from robosmc.control.gains import GainValue
 from robosmc.control.laws import HAS_ESTIMATE, LAW_NAMES, gains_class
 from robosmc.errors import ConfigError
+from robosmc.limits import (
+    MAX_ROWS,
+    MAX_STUDY_STEPS,
+    check_count,
+    check_memory,
+    count_text,
+)
 from robosmc.metrics import ALL_METRICS
 from robosmc.robots.build import robot_dof
 
@@ -119,6 +127,9 @@ DIST_KINDS = ("uniform", "normal", "choice")
 DEFAULT_SUMMARY_METRICS = ("rms", "iae", "tau_rms", "chattering")
 STATISTICS = ("mean", "p95", "max")
 MAX_SEED = 2**63 - 1
+FULL_GRID_CHECK = 256  # grids up to this many points are checked point by point
+NORMAL_MISS = 1e-6  # a normal factor's checked range holds every draw but with this probability
+ROW_BYTES = 4096  # memory of one row while a study runs: its task description and table row
 
 LawName = Literal[LAW_NAMES]
 MetricName = Literal[ALL_METRICS]
@@ -259,6 +270,8 @@ def _distribution(
             raise ConfigError(f"{where}.values", "must be a non-empty array")
         path = where.removeprefix("random.")
         values = tuple(_normalize(base, path, v) for v in table.values)
+        if path in NAMED_FACTORS:  # a factor, or one per entry
+            values = tuple(convert(v, Param, f"{where}.values") for v in values)
         return Distribution("choice", values=values, size=size)
     params = {}
     for key in sorted(allowed):
@@ -487,7 +500,13 @@ class StudySpec:
 
     def overrides(self, g: int, draw: Mapping[str, Any] | None) -> dict[str, Any]:
         """The dotted-path overrides of grid point ``g`` with the factors ``draw``."""
-        over = self.grid_point(g)
+        return self.point_overrides(self.grid_point(g), draw)
+
+    def point_overrides(
+        self, point: Mapping[str, Any], draw: Mapping[str, Any] | None
+    ) -> dict[str, Any]:
+        """The overrides of a grid point given by its values (``point``) with ``draw``."""
+        over = dict(point)
         if draw is None:
             return over
         base = self.base
@@ -554,11 +573,16 @@ class StudySpec:
 
     @functools.cached_property
     def fingerprint(self) -> str:
-        """SHA-256 of :meth:`to_dict` minus the name: equal studies give equal rows."""
+        """SHA-256 of :meth:`to_dict` minus the name: equal studies give equal rows.
+
+        Everything that decides what row ``k`` is enters in order: the controllers' order
+        (their rows' place), the grid's paths and values, the random factors, the seed.
+        """
         data = self.to_dict()
         data.pop("name")
         for scen in data["controllers"].values():
             scen.pop("name", None)
+        data["controller_order"] = list(self.controllers)  # the keys above get sorted
         text = json.dumps(data, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(text.encode()).hexdigest()
 
@@ -931,13 +955,132 @@ def study_from_dict(data: Mapping[str, Any], root: str | Path | None = None) -> 
     return validate_study(spec)
 
 
-def validate_study(spec: StudySpec) -> StudySpec:
-    """Check that every row the study expands to is a valid scenario, before any work.
+def _rejection(
+    bases: Mapping[str, Scenario], over: Mapping[str, Any]
+) -> tuple[str, ConfigError] | None:
+    """The first controller whose base refuses ``over``, and why (None: every one takes it)."""
+    for c, base in bases.items():
+        try:
+            with_overrides(base, over)
+        except ConfigError as exc:
+            return c, exc
+    return None
 
-    Each controller's base, every grid point, and the range (elementwise minimum and
-    maximum) of every sampled field over all samples are passed through
-    :func:`~robosmc.config.with_overrides`; the scenario's own checks apply (masses > 0,
-    noise std >= 0, gamma in (1, 2), ...). Returns ``spec``.
+
+def _reason(exc: ConfigError) -> str:
+    return str(exc).removeprefix(f"{exc.field}: ")
+
+
+def _axis_points(spec: StudySpec) -> list[dict[str, Any]]:
+    """Every grid point when there are at most :data:`FULL_GRID_CHECK`, else the axes: grid
+    point 0 and, for each path, each of its values with the other paths at their first."""
+    if spec.n_grid <= FULL_GRID_CHECK:
+        return [spec.grid_point(g) for g in range(spec.n_grid)]
+    first = spec.grid_point(0)
+    points = [first]
+    for path, values in spec.grid:
+        points += [{**first, path: v} for v in values[1:]]
+    return points
+
+
+def normal_reach(n_draws: int) -> float:
+    """The ``z`` such that ``n_draws`` normal draws all lie within ``mean ± z std`` but with
+    probability :data:`NORMAL_MISS` (a union bound over the draws)."""
+    return -statistics.NormalDist().inv_cdf(NORMAL_MISS / (2 * max(n_draws, 1)))
+
+
+def _extremes(dist: Distribution, z: float) -> list[Any]:
+    """The values that bound every draw of ``dist`` (componentwise; see :func:`normal_reach`)."""
+    if dist.kind == "choice":
+        return list(dict.fromkeys(dist.values))
+    if dist.kind == "uniform":
+        low, high = np.asarray(dist.low), np.asarray(dist.high)
+    else:
+        mean, std = np.asarray(dist.mean), np.asarray(dist.std)
+        low, high = mean - z * std, mean + z * std
+    shape = (1,) if dist.size is None else (dist.size,)
+    out = []
+    for v in (low, high):
+        v = np.broadcast_to(v, shape)
+        out.append(float(v[0]) if dist.size is None else tuple(float(x) for x in v))
+    return out
+
+
+def _max_steps(spec: StudySpec) -> int:
+    """The most plant steps of one row (the grid may vary ``sim.t_final`` and ``sim.dt``)."""
+    grid = dict(spec.grid)
+    t_final = max(grid.get("sim.t_final", (spec.base.sim.t_final,)))
+    dt = min(grid.get("sim.dt", (spec.base.sim.dt,)))
+    return max(1, round(t_final / dt))
+
+
+def check_size(spec: StudySpec) -> None:
+    """Refuse a study beyond the limits of :mod:`robosmc.limits`, in O(parameters).
+
+    The rows (:data:`~robosmc.limits.MAX_ROWS`), the plant steps of the whole study
+    (:data:`~robosmc.limits.MAX_STUDY_STEPS`) and the memory of the rows' descriptions and
+    table (:data:`ROW_BYTES` each) while it runs; a tune study counts its runs per
+    generation and over every generation.
+
+    Raises
+    ------
+    ConfigError
+        Naming the field that makes the study large and the estimate.
+    """
+    steps = _max_steps(spec)
+    n_c, G, R = len(spec.controllers), spec.n_grid, spec.n_samples
+    if spec.tune is None:
+        field = "random.samples" if R >= G else "grid"
+        rows = spec.n_rows
+        laws = f"{n_c} controller{'s' if n_c > 1 else ''}"
+        what = f"{laws} × {count_text(G)} grid points × {count_text(R)} samples"
+        check_count(field, rows, MAX_ROWS, f"{what} = {count_text(rows)} rows")
+        check_count(
+            field,
+            rows * steps,
+            MAX_STUDY_STEPS,
+            f"{count_text(rows)} rows × {count_text(steps)} steps = "
+            f"{count_text(rows * steps)} plant steps in the study",
+        )
+        check_memory(field, rows * ROW_BYTES, f"a study of {count_text(rows)} rows")
+        return
+    t = spec.tune
+    population = t.population or default_population(len(t.bounds))
+    per_gen = population * spec.samples
+    field = "tune.population" if population > spec.samples else "random.samples"
+    what = f"tune.population {count_text(population)} × {count_text(spec.samples)} samples"
+    check_count(field, per_gen, MAX_ROWS, f"{what} = {count_text(per_gen)} runs per generation")
+    check_count("tune.held_out", t.held_out, MAX_ROWS, f"{count_text(t.held_out)} held-out runs")
+    runs = t.generations * per_gen + spec.samples + 2 * t.held_out
+    field = "tune.generations" if t.generations > max(population, spec.samples) else field
+    check_count(
+        field,
+        runs * steps,
+        MAX_STUDY_STEPS,
+        f"{count_text(runs)} runs × {count_text(steps)} steps = "
+        f"{count_text(runs * steps)} plant steps in the study",
+    )
+    check_memory(
+        field, max(per_gen, t.held_out) * ROW_BYTES, f"{count_text(per_gen)} runs per generation"
+    )
+
+
+def default_population(dim: int) -> int:
+    """CMA-ES's default population for ``dim`` gains, ``4 + floor(3 ln dim)`` (cmaes')."""
+    return 4 + math.floor(3 * math.log(max(dim, 1)))
+
+
+def validate_study(spec: StudySpec) -> StudySpec:
+    """Check, before any work, that the study fits the limits and its rows are valid scenarios.
+
+    In O(parameters), whatever the number of rows: each controller's base; every grid point
+    (or, beyond :data:`FULL_GRID_CHECK` points, each value of each grid path with the other
+    paths at their first value); the size (:func:`check_size`); and the values that bound
+    every sample's draw of each random factor, passed through
+    :func:`~robosmc.config.with_overrides` — the low and high of a uniform, each choice,
+    ``mean ± z std`` of a normal (``z`` from :func:`normal_reach` for the study's draws) —
+    where a named factor acts on every grid value of its field. The scenario's own checks
+    apply (masses > 0, noise std >= 0, gamma in (1, 2), ...). Returns ``spec``.
     """
     if spec.n_rows == 0:  # pragma: no cover - every size is >= 1
         raise ConfigError("study", "expands to no rows")
@@ -947,51 +1090,36 @@ def validate_study(spec: StudySpec) -> StudySpec:
             bases[c] = spec.controller_base(c)
         except ConfigError as exc:
             raise _rewrap(f"gains.{c}", exc) from None
-    for g in range(spec.n_grid):
-        point = spec.grid_point(g)
-        for c, base in bases.items():
-            try:
-                with_overrides(base, point)
-            except ConfigError as exc:
-                raise ConfigError(
-                    f"grid.{exc.field}" if exc.field else "grid",
-                    f"value {point.get(exc.field)!r} rejected for {c}: "
-                    + str(exc).removeprefix(f"{exc.field}: "),
-                ) from None
-    if spec.samples:
-        n_check = spec.samples + (spec.tune.held_out if spec.tune else 0)
-        columns: dict[str, list] = {}
-        # Named factors act on the grid's value of their field: check every grid point then.
-        scaled = {"robot.m1", "robot.m2", "initial.q0"} & set(spec.grid_paths)
-        grid_points = range(spec.n_grid) if scaled else (0,)
-        for r in range(n_check):
-            draw = spec.draw(r)
-            for g in grid_points:
-                for path, value in spec.overrides(g, draw).items():
-                    if path in spec.grid_paths or path == "noise.seed":
-                        continue
-                    columns.setdefault(path, []).append(value)
-        for path, values in columns.items():
-            if isinstance(values[0], str | bool) or not all(
-                isinstance(v, int | float | tuple) for v in values
-            ):
-                extremes = list(dict.fromkeys(values))
-            else:
-                arr = np.asarray(values, dtype=float)
-                extremes = [_plain(arr.min(axis=0)), _plain(arr.max(axis=0))]
-            for value in extremes:
-                for c, base in bases.items():
-                    try:
-                        with_overrides(base, {path: value})
-                    except ConfigError as exc:
-                        names = {f.name for f in spec.random}
-                        origin = DERIVED_FROM.get(path)
-                        where = origin if origin in names else path
+    for point in _axis_points(spec):
+        if bad := _rejection(bases, point):
+            c, exc = bad
+            raise ConfigError(
+                f"grid.{exc.field}" if exc.field else "grid",
+                f"value {point.get(exc.field)!r} rejected for {c}: {_reason(exc)}",
+            )
+    check_size(spec)
+    if not spec.samples:
+        return spec
+    n_draws = spec.samples + (spec.tune.held_out if spec.tune else 0)
+    z = normal_reach(n_draws)
+    first = spec.grid_point(0)
+    grid = dict(spec.grid)
+    for factor in spec.random:
+        derived = [p for p, origin in DERIVED_FROM.items() if origin == factor.name]
+        points = [first] + [{**first, p: v} for p in derived for v in grid.get(p, ())]
+        note = f" (mean ± {z:.3g} std, the reach of {n_draws} draws)"
+        note = note if factor.dist.kind == "normal" else ""
+        for value in _extremes(factor.dist, z):
+            for point in points:
+                over = spec.point_overrides(point, {factor.name: value})
+                for path in derived or [factor.name]:
+                    if bad := _rejection(bases, {path: over[path]}):
+                        c, exc = bad
                         raise ConfigError(
-                            f"random.{where}",
-                            f"gives {path} = {value!r}, rejected for {c}: "
-                            + str(exc).removeprefix(f"{exc.field}: "),
-                        ) from None
+                            f"random.{factor.name}",
+                            f"gives {path} = {over[path]!r}{note}, rejected for {c}: "
+                            f"{_reason(exc)}",
+                        )
     return spec
 
 
