@@ -12,7 +12,7 @@ or inside a function):
 4. ``sim.kernel_io``, ``sim.lanes`` (the loop's inputs, the SIMD kernel)
 5. ``sim.drive``, ``sim.batch``, ``sim.doors`` (the drivers)
 6. ``sim.simulate`` (the front door)
-7. ``plots``, ``experiments``, ``bench_numpy``
+7. ``plots``, ``animate``, ``experiments``, ``bench_numpy``
 8. ``studies``, ``bench``
 9. ``cli``
 10. the package root ``robosmc`` (the public names), imported by nothing inside the package.
@@ -38,7 +38,7 @@ LAYERS = [
     ("sim.kernel_io", "sim.lanes"),
     ("sim.drive", "sim.batch", "sim.doors"),
     ("sim.simulate", "sim"),
-    ("plots", "experiments", "bench_numpy"),
+    ("plots", "animate", "experiments", "bench_numpy"),
     ("studies", "bench"),
     ("cli",),
 ]

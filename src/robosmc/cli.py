@@ -24,11 +24,13 @@ class _Parser(argparse.ArgumentParser):
 def _cmd_paper(args: argparse.Namespace) -> int:
     from robosmc.experiments.paper_run import run_paper
 
+    animate = _animate_options(args)
     run_paper(
         args.out,
         t_final=args.t_final,
         refine=not args.no_refine,
         progress=not args.quiet,
+        animate=animate,
     )
     return 0
 
@@ -36,8 +38,48 @@ def _cmd_paper(args: argparse.Namespace) -> int:
 def _cmd_run(args: argparse.Namespace) -> int:
     from robosmc.experiments.single import run_scenario_file
 
-    run_scenario_file(args.scenario, args.out, progress=not args.quiet)
+    animate = _animate_options(args)
+    run_scenario_file(args.scenario, args.out, progress=not args.quiet, animate=animate)
     return 0
+
+
+def _add_animate_arguments(p: argparse.ArgumentParser) -> None:
+    """``--animate`` and its knobs (robosmc.animate); a knob implies ``--animate``."""
+    from robosmc.animate import DEFAULT_FPS, DEFAULT_MAX_FRAMES, FORMATS
+
+    g = p.add_argument_group("animation (implied by any --animate-* option)")
+    g.add_argument(
+        "--animate",
+        action="store_true",
+        help="also write animation.gif, the arm following its reference, into report.md",
+    )
+    g.add_argument(
+        "--animate-fps",
+        type=float,
+        metavar="FPS",
+        help=f"frames per second (default {DEFAULT_FPS:g})",
+    )
+    g.add_argument(
+        "--animate-frames",
+        type=int,
+        metavar="N",
+        help=f"most frames; a longer run plays faster (default {DEFAULT_MAX_FRAMES})",
+    )
+    g.add_argument("--animate-format", choices=FORMATS, help="gif (default) or mp4 (needs ffmpeg)")
+
+
+def _animate_options(args: argparse.Namespace):
+    """The AnimationOptions the arguments ask for, or None; validated before any run."""
+    knobs = {
+        "fps": args.animate_fps,
+        "max_frames": args.animate_frames,
+        "format": args.animate_format,
+    }
+    if not args.animate and all(v is None for v in knobs.values()):
+        return None
+    from robosmc.animate import AnimationOptions
+
+    return AnimationOptions(**{k: v for k, v in knobs.items() if v is not None})
 
 
 def _cmd_schema(args: argparse.Namespace) -> int:
@@ -71,12 +113,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--t-final", type=float, default=20.0, help="horizon [s] (paper: 20)")
     p.add_argument("--no-refine", action="store_true", help="skip the dt = 1e-5 check")
     p.add_argument("--quiet", action="store_true", help="no progress output")
+    _add_animate_arguments(p)
     p.set_defaults(func=_cmd_paper)
 
     p = sub.add_parser("run", help="run one scenario TOML file (or its [compare.<law>] laws)")
     p.add_argument("scenario", type=Path, help="scenario file (.toml)")
     p.add_argument("--out", type=Path, required=True, help="output folder")
     p.add_argument("--quiet", action="store_true", help="no progress output")
+    _add_animate_arguments(p)
     p.set_defaults(func=_cmd_run)
 
     p = sub.add_parser("bench", help="measure speed against a baseline in the same run")

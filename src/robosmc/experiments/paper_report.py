@@ -802,6 +802,7 @@ def render_report(
     verdicts: Sequence[Claim],
     figure_files: Iterable[str],
     version: str,
+    animation: Sequence[str] = (),
 ) -> str:
     """The markdown text of ``report.md``.
 
@@ -815,6 +816,9 @@ def render_report(
         The figure file names, relative to the report, in the order to show them.
     version : str
         The package version that ran the experiment.
+    animation : sequence of str
+        Markdown lines embedding the animation of the proposed law's run
+        (:func:`robosmc.animate.report_lines`), shown after the figures; none by default.
 
     Returns
     -------
@@ -882,6 +886,9 @@ def render_report(
     md += [f"## Figures (from q(0) = {FIGURE_START}, dq(0) = 0, as in the paper)", ""]
     for name in figure_files:
         md += [f"![{name}]({name})", ""]
+    if animation:
+        md += [f"## Animation: {label_of(PROPOSED_LAW)} from q(0) = {FIGURE_START}", ""]
+        md += animation
 
     md += [
         "## Side note: the `paper_literal` model",

@@ -8,6 +8,8 @@ eq. 18 disturbance, eq. 19 trajectory), then:
   estimate's error, the dt-refinement check, the ``paper_literal`` side runs, the computed
   verdicts on the paper's claims and the full configuration of every run;
 - ``fig2.png`` … ``fig9.png``: the paper's figures from the figures' start q(0) = (1.0, 1.5);
+- ``animation.gif`` (with ``animate``, ``--animate``): the proposed law's run from the
+  figures' start, the arm following its reference (:mod:`robosmc.animate`);
 - ``report.md``: our Table 2 beside the paper's, the figures, the refinement check, and
   plain statements, computed from the numbers, of where we agree with the paper and where
   we do not.
@@ -32,7 +34,9 @@ import numpy as np
 
 from robosmc._io import atomic_output_dir
 from robosmc._version import package_version
+from robosmc.animate import AnimationOptions, animate_run, report_lines
 from robosmc.config import Scenario, with_overrides
+from robosmc.control.laws import PROPOSED_LAW
 from robosmc.errors import SimulationDiverged
 from robosmc.experiments.paper import (
     FIGURE_START,
@@ -160,6 +164,7 @@ def run_paper(
     refine: bool = True,
     refine_dt: float = 1e-5,
     progress: bool = True,
+    animate: AnimationOptions | None = None,
 ) -> dict[str, Any]:
     """Run the paper's experiment and write its table, figures, metrics and report.
 
@@ -180,6 +185,9 @@ def run_paper(
     progress : bool
         Status lines on stderr, and on a terminal a bar with one line per run (its
         elapsed time). The table goes to stdout either way.
+    animate : AnimationOptions, optional
+        Also write an animation of the proposed law's run from the figures' start
+        (``animation.gif``, :mod:`robosmc.animate`) and embed it in ``report.md``.
 
     Returns
     -------
@@ -285,6 +293,11 @@ def run_paper(
             for name, fig in figures.items():
                 save_figure(fig, stage / f"{name}.png")
                 figure_files.append(f"{name}.png")
+            animation: list[str] = []
+            if animate is not None:
+                proposed = next(r for r in figure_results if r.controller == PROPOSED_LAW)
+                anim = animate_run(proposed, stage / animate.filename, animate)
+                animation = report_lines(anim)
             del figures, figure_results
             figure_seconds = time.perf_counter() - tic
             data["timing_s"] = {"simulation": run_seconds, "figures": figure_seconds}
@@ -293,9 +306,12 @@ def run_paper(
                 json.dumps(data, indent=1, allow_nan=True) + "\n", encoding="utf-8"
             )
             (stage / "report.md").write_text(
-                render_report(res, verdicts, figure_files, version), encoding="utf-8"
+                render_report(res, verdicts, figure_files, version, animation),
+                encoding="utf-8",
             )
             written = ["table2.csv", "metrics.json", "report.md", *figure_files]
+            if animate is not None:
+                written.append(animate.filename)
         out = Path(out)
         total = time.perf_counter() - t0
         log.say(

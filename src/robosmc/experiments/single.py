@@ -13,7 +13,9 @@ Writes into the output folder (atomically: on failure nothing is written):
   repeated with ``robosmc run scenario.toml``;
 - ``tracking.png``, ``errors.png``, ``torque.png`` (and ``estimate.png`` for a law that
   estimates the disturbance), from :func:`robosmc.plots.plot_run`;
-- ``report.md``: the metrics table and the figures.
+- ``animation.gif`` (with ``animate``, ``--animate``): every law's arm following the
+  reference, from :func:`robosmc.animate.animate_run`;
+- ``report.md``: the metrics table and the figures (and the animation).
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ import numpy as np
 
 from robosmc._io import atomic_output_dir
 from robosmc._version import package_version
+from robosmc.animate import AnimationOptions, animate_run, report_lines
 from robosmc.config import dump_toml, load_run_file, with_controller
 from robosmc.metrics import ALL_METRICS, ESTIMATE_SETTLE_TIME, UNITS, summary
 from robosmc.progress import Progress
@@ -93,7 +96,12 @@ def _robot_text(scenario) -> str:
     )
 
 
-def _report(scenario, metrics: dict[str, list[float | None]], figures: list[str]) -> str:
+def _report(
+    scenario,
+    metrics: dict[str, list[float | None]],
+    figures: list[str],
+    animation: tuple[str, ...] = (),
+) -> str:
     sim = scenario.sim
     md = [
         f"# robosmc run — {scenario.name}",
@@ -113,11 +121,17 @@ def _report(scenario, metrics: dict[str, list[float | None]], figures: list[str]
     ]
     for name in figures:
         md += [f"![{name}]({name})", ""]
+    md += animation
     return "\n".join(md)
 
 
 def _compare_report(
-    scenario, laws: dict[str, Any], metrics: dict[str, dict], seconds: dict, figures: list[str]
+    scenario,
+    laws: dict[str, Any],
+    metrics: dict[str, dict],
+    seconds: dict,
+    figures: list[str],
+    animation: tuple[str, ...] = (),
 ) -> str:
     sim = scenario.sim
     md = [
@@ -148,6 +162,7 @@ def _compare_report(
     ]
     for name in figures:
         md += [f"![{name}]({name})", ""]
+    md += animation
     return "\n".join(md)
 
 
@@ -160,7 +175,11 @@ def _plain_metrics(result) -> dict[str, list[float | None]]:
 
 
 def run_scenario_file(
-    path: str | Path, out: str | Path, *, progress: bool = True
+    path: str | Path,
+    out: str | Path,
+    *,
+    progress: bool = True,
+    animate: AnimationOptions | None = None,
 ) -> dict[str, Any]:
     """Run one scenario TOML file and write its metrics, figures and report into ``out``.
 
@@ -175,6 +194,9 @@ def run_scenario_file(
     progress : bool
         A line on stderr when each run starts and at the end (and a bar on a terminal).
         The metrics table goes to stdout either way.
+    animate : AnimationOptions, optional
+        Also write an animation of every law's arm following the reference
+        (``animation.gif``, :mod:`robosmc.animate`) and embed it in ``report.md``.
 
     Returns
     -------
@@ -223,6 +245,10 @@ def run_scenario_file(
         for name, fig in plot_run(list(results.values())).items():
             save_figure(fig, stage / f"{name}.png")
             figure_files.append(f"{name}.png")
+        animation: tuple[str, ...] = ()
+        if animate is not None:
+            anim = animate_run(list(results.values()), stage / animate.filename, animate)
+            animation = ("## Animation", "", *report_lines(anim))
         n_samples = int(next(iter(results.values())).t.shape[0])
         if single:
             data = {
@@ -239,7 +265,7 @@ def run_scenario_file(
                 },
                 "scenario": scenario_dict,
             }
-            report = _report(scenario, metrics, figure_files)
+            report = _report(scenario, metrics, figure_files, animation)
         else:
             data = {
                 "package": "robosmc",
@@ -252,12 +278,14 @@ def run_scenario_file(
                 "seconds": seconds,
                 "scenario": scenario_dict,
             }
-            report = _compare_report(scenario, laws, per_law, seconds, figure_files)
+            report = _compare_report(scenario, laws, per_law, seconds, figure_files, animation)
         (stage / "metrics.json").write_text(json.dumps(data, indent=1) + "\n", encoding="utf-8")
         (stage / "metrics.csv").write_text(metrics_table(per_law).to_csv(), encoding="utf-8")
         (stage / "scenario.toml").write_text(dump_toml(scenario_dict), encoding="utf-8")
         (stage / "report.md").write_text(report, encoding="utf-8")
         written = ["metrics.json", "metrics.csv", "scenario.toml", "report.md", *figure_files]
+        if animate is not None:
+            written.append(animate.filename)
     out = Path(out)
     Progress("robosmc run", enabled=progress).say(
         f"done in {sum(seconds.values()):.2f} s; wrote {out}"
