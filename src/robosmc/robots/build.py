@@ -82,15 +82,18 @@ def build_robots(cfg: Any) -> tuple[Any, Any]:
         from robosmc.robots.mujoco_robot import build_mujoco_robots
 
         return build_mujoco_robots(cfg)
+    true = load_true_robot(cfg)
+    return true, nominal_model(true, cfg)
+
+
+def nominal_model(true: Any, cfg: Any) -> Any:
+    """The controller's model of a Pinocchio robot ``true`` by ``cfg.nominal`` (see above)."""
     from robosmc.robots.uncertainty import random_perturbation, scale_inertia
 
-    true = load_true_robot(cfg)
     if cfg.nominal == "scale":
-        nominal = scale_inertia(true, cfg.mass_scale_nominal)
-    elif cfg.nominal == "random":
-        nominal = random_perturbation(
+        return scale_inertia(true, cfg.mass_scale_nominal)
+    if cfg.nominal == "random":
+        return random_perturbation(
             true, cfg.perturbation_low, cfg.perturbation_high, seed=cfg.perturbation_seed
         )
-    else:
-        nominal = true.__copy__()
-    return true, nominal
+    return true.__copy__()

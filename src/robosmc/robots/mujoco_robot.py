@@ -115,8 +115,6 @@ def two_link_mjcf(params: TwoLinkParams | None = None) -> str:
     params : TwoLinkParams, optional
         Default: the true plant of Table 1, as shipped in ``robots/data/two_link.xml``.
     """
-    from robosmc.config import SimConfig
-
     p = params if params is not None else TwoLinkParams.paper_true()
     c = math.sqrt(0.5)
     r = repr
@@ -128,7 +126,7 @@ def two_link_mjcf(params: TwoLinkParams | None = None) -> str:
     motor inertias J1, J2 as joint armature, no limits, no damping.
   -->
   <compiler angle="radian" autolimits="true"/>
-  <option gravity="0 0 {r(-p.g)}" timestep="{r(SimConfig().dt)}" integrator="RK4"/>
+  <option gravity="0 0 {r(-p.g)}" integrator="RK4"/>
   <worldbody>
     <body name="base" quat="{r(c)} {r(c)} 0 0">
       <body name="link1">
@@ -634,30 +632,28 @@ def nominal_source(cfg: Any) -> str:
     return "Pinocchio on robots/data/two_link.urdf (Table 1)"
 
 
-def _pinocchio_twin(cfg: Any) -> Any:
-    """The URDF section whose Pinocchio robots mirror ``cfg`` (None: an MJCF-only model)."""
-    from robosmc.config import ExampleRobot, UrdfRobot
-    from robosmc.robots.pinocchio_robot import two_link_urdf_path
+def _pinocchio_true(cfg: Any) -> Any:
+    """The Pinocchio robot that mirrors ``cfg``'s plant (None: an MJCF-only model)."""
+    from robosmc.robots.pinocchio_robot import PinocchioRobot, two_link_urdf_path
 
-    common = {
+    kwargs: dict[str, Any] = {
         "lock_joints": cfg.lock_joints,
-        "armature": cfg.armature,
-        "nominal": cfg.nominal,
-        "mass_scale_nominal": cfg.mass_scale_nominal,
-        "perturbation_low": cfg.perturbation_low,
-        "perturbation_high": cfg.perturbation_high,
-        "perturbation_seed": cfg.perturbation_seed,
-        "g": cfg.g,
+        "armature": cfg.armature or None,
+        "gravity": (0.0, 0.0, -cfg.g),
     }
-    if cfg.example:
-        return ExampleRobot(example=cfg.example, **common)
-    if cfg.urdf or cfg.nominal_urdf:
-        return UrdfRobot(urdf=cfg.urdf or cfg.nominal_urdf, **common)
+    try:
+        if cfg.example:
+            return PinocchioRobot.from_example(cfg.example, **kwargs)
+        if cfg.urdf or cfg.nominal_urdf:
+            return PinocchioRobot.from_urdf(cfg.urdf or cfg.nominal_urdf, **kwargs)
+    except ConfigError as exc:
+        field = "nominal_urdf" if cfg.nominal_urdf and exc.field == "urdf" else exc.field
+        raise ConfigError(f"robot.{field}", str(exc).split(": ", 1)[-1]) from None
     if cfg.mjcf:
         return None
     params = TwoLinkParams.paper_true()  # the shipped MJCF's J1, J2 (tested)
-    common["armature"] = cfg.armature or (params.J1, params.J2)
-    return UrdfRobot(urdf=str(two_link_urdf_path()), **common)
+    kwargs["armature"] = cfg.armature or (params.J1, params.J2)
+    return PinocchioRobot.from_urdf(two_link_urdf_path(), name="two_link", **kwargs)
 
 
 def build_mujoco_robots(cfg: Any) -> tuple[MujocoModel, Any]:
@@ -675,11 +671,11 @@ def build_mujoco_robots(cfg: Any) -> tuple[MujocoModel, Any]:
     ConfigError
         For a model that does not load, or a URDF whose joints differ from the plant's.
     """
-    from robosmc.robots.build import build_robots
+    from robosmc.robots.build import nominal_model
     from robosmc.robots.uncertainty import draw_factors
 
     plant = load_plant(cfg)
-    twin = _pinocchio_twin(cfg)
+    twin = _pinocchio_true(cfg)
     if twin is None:
         rigid = plant.rigid_body()
         if cfg.nominal == "scale":
@@ -690,7 +686,7 @@ def build_mujoco_robots(cfg: Any) -> tuple[MujocoModel, Any]:
             )
             return plant, rigid.scaled(f)
         return plant, rigid
-    _, nominal = build_robots(twin)
+    nominal = nominal_model(twin, cfg)
     if tuple(nominal.joint_names) != plant.joint_names:
         field = "robot.nominal_urdf" if cfg.nominal_urdf else "robot"
         raise ConfigError(

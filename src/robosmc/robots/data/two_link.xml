@@ -6,7 +6,7 @@
     motor inertias J1, J2 as joint armature, no limits, no damping.
   -->
   <compiler angle="radian" autolimits="true"/>
-  <option gravity="0 0 -9.8" timestep="0.0001" integrator="RK4"/>
+  <option gravity="0 0 -9.8" integrator="RK4"/>
   <worldbody>
     <body name="base" quat="0.7071067811865476 0.7071067811865476 0 0">
       <body name="link1">
