@@ -11,7 +11,7 @@ or inside a function):
 3. ``sim.loop``, ``sim.result``
 4. ``sim.kernel_io``, ``sim.lanes`` (the loop's inputs, the SIMD kernel)
 5. ``sim.drive``, ``sim.batch``, ``sim.doors`` (the drivers)
-6. ``sim.simulate`` (the front door)
+6. ``sim.simulate`` (the front door), ``controller`` (the law stepped by an outside loop)
 7. ``plots``, ``animate``, ``experiments``, ``bench_numpy``
 8. ``studies``, ``bench``
 9. ``cli``
@@ -37,7 +37,7 @@ LAYERS = [
     ("sim.loop", "sim.result"),
     ("sim.kernel_io", "sim.lanes"),
     ("sim.drive", "sim.batch", "sim.doors"),
-    ("sim.simulate", "sim"),
+    ("sim.simulate", "sim", "controller"),
     ("plots", "animate", "experiments", "bench_numpy"),
     ("studies", "bench"),
     ("cli",),

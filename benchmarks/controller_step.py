@@ -1,0 +1,118 @@
+"""``Controller.step`` from Python beside ``simulate``'s cost per sample, in one run.
+
+Run: ``python benchmarks/controller_step.py [--steps 100000] [--repeat 5] [--t-final 1]``
+
+For the paper's two-link arm (the law and the nominal model compiled in) and the 7-joint
+Panda of ``examples/panda.toml`` (Pinocchio's ``rnea`` between two kernel calls), prints:
+
+1. ``ctrl.step(t, q, dq)`` called from a Python loop, per call (best of ``--repeat`` loops of
+   ``--steps`` calls, on the states of a recorded run so that the law sees realistic
+   errors); targets: ≤ 5 µs for the two-link arm, ≤ 10 µs for the Panda;
+2. the same control samples by the kernel's entry point alone (no argument checks);
+3. ``robosmc.simulate`` of the same scenario, per sample (warm, best of ``--repeat``):
+   what one sample of the compiled loop costs, plant and metrics included.
+
+Every figure comes from the same process, so the ratios hold on any machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+
+import robosmc
+from robosmc.config import load_run_file
+from robosmc.controller import MODE_LAW, MODE_STEP, MODE_TORQUE, Controller
+
+PANDA = Path(__file__).resolve().parent.parent / "examples" / "panda.toml"
+TARGET_US = {"two-link": 5.0, "panda": 10.0}
+
+
+def _best(fn, repeat: int) -> float:
+    best = float("inf")
+    for _ in range(repeat):
+        tic = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - tic)
+    return best
+
+
+def measure(name: str, scenario, steps: int, repeat: int) -> dict[str, float]:
+    """Per-call and per-sample times [µs] of one scenario."""
+    res = robosmc.simulate(scenario)  # compiles (or loads) the loop; its states feed the steps
+    n_samples = scenario.sim.n_steps + 1
+    loop_s = _best(lambda: robosmc.simulate(scenario), repeat)
+
+    ctrl = Controller.from_scenario(scenario)
+    period = ctrl.control_period
+    rows = np.arange(steps) % res.q.shape[0]
+    q = np.ascontiguousarray(res.q[rows])
+    dq = np.ascontiguousarray(res.dq[rows])
+    times = [k * period for k in range(steps)]
+    step = ctrl.step
+
+    def run_steps() -> None:
+        ctrl.reset(0.0, q[0], dq[0])
+        for k in range(steps):
+            step(times[k], q[k], dq[k])
+
+    step_s = _best(run_steps, repeat)
+
+    kernel, fixed = ctrl._kernel, ctrl._fixed
+    rnea = ctrl._rnea
+
+    def run_kernel() -> None:
+        ctrl.reset(0.0, q[0], dq[0])
+        if rnea is None:
+            for k in range(steps):
+                kernel(MODE_STEP, times[k], q[k], dq[k], *fixed)
+        else:
+            fn, model, data = rnea
+            qm, dqm, ddq = ctrl._qm, ctrl._dqm, ctrl._ddq_cmd
+            for k in range(steps):
+                kernel(MODE_LAW, times[k], q[k], dq[k], *fixed)
+                fn(model, data, qm, dqm, ddq)
+                kernel(MODE_TORQUE, times[k], q[k], dq[k], *fixed)
+
+    kernel_s = _best(run_kernel, repeat)
+    return {
+        "step_us": step_s / steps * 1e6,
+        "kernel_us": kernel_s / steps * 1e6,
+        "simulate_sample_us": loop_s / n_samples * 1e6,
+        "target_us": TARGET_US[name],
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=100_000, help="calls per timed loop")
+    parser.add_argument("--repeat", type=int, default=5, help="timed loops; the best counts")
+    parser.add_argument("--t-final", type=float, default=1.0, help="horizon of simulate [s]")
+    args = parser.parse_args(argv)
+    horizon = {"sim.t_final": args.t_final}
+    cases = {"two-link": robosmc.paper_scenario("stismc").replace(**horizon)}
+    try:
+        import pinocchio  # noqa: F401
+    except ImportError:
+        print("panda: skipped (needs the [robots] extra: Pinocchio, example-robot-data)")
+    else:
+        cases["panda"] = load_run_file(PANDA).scenario.replace(**horizon)
+    print(f"{'robot':<10} {'step':>9} {'kernel':>9} {'simulate':>10} {'target':>8}")
+    print(f"{'':<10} {'µs/call':>9} {'µs/call':>9} {'µs/sample':>10} {'µs':>8}")
+    for name, scenario in cases.items():
+        r = measure(name, scenario, args.steps, args.repeat)
+        flag = "ok" if r["step_us"] <= r["target_us"] else "over"
+        print(
+            f"{name:<10} {r['step_us']:>9.2f} {r['kernel_us']:>9.2f} "
+            f"{r['simulate_sample_us']:>10.2f} {r['target_us']:>8.1f}  {flag}"
+        )
+    print("step: ctrl.step from a Python loop; kernel: its compiled calls alone;")
+    print("simulate: one sample of the compiled loop (plant, RK4 and metrics included)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,684 @@
+"""The control law of a scenario as an object that someone else's loop steps.
+
+:class:`Controller` runs the control sample of the sampled-data loop (docs/model.md §3, §4,
+§7) on measurements handed to it, at the times handed to it: a real robot's fixed-rate
+loop, a MuJoCo plant, a test harness. It types none of the maths again: one small kernel,
+:func:`controller_sample`, calls the very functions :func:`robosmc.sim.loop.advance` calls
+at a control sample — the dq estimator (:func:`robosmc.sim.stages.measure`), the reference
+(:func:`~robosmc.references.reference_into`), the law
+(:func:`~robosmc.control.laws.law_init`, :func:`~robosmc.control.laws.law_step`), the
+nominal inverse dynamics of the analytic arm
+(:func:`~robosmc.robots.dispatch.robot_inverse_dynamics`), the torque limit
+(:func:`robosmc.sim.stages.actuate`) — and the loop's state check
+(:func:`~robosmc.sim.loop.check_state`). Any other nominal robot's inverse dynamics runs
+between two calls of that kernel (``pinocchio.rnea`` into the nominal model's own data, as
+in the door loop of :mod:`robosmc.sim.doors`, or the robot's ``inverse_dynamics_into``).
+
+Which stages are the controller's (:func:`split_stages`, docs/controller.md):
+
+* the controller's: the reference, the law and its states, the nominal model, the control
+  period (the law's integrators advance by ``control_every · dt`` per step), the dq
+  estimator (``sensing.dq_estimator``) and the torque limit (``sim.tau_max``);
+* the sensor's: measurement noise (``[noise]``), encoder quantization
+  (``sensing.encoder_counts``), measurement delay (``sensing.delay``);
+* the plant's: the true robot, the external torque (``[disturbance]``), friction
+  (``[friction]``), and the actuator: transport delay, motor lag (``actuation.motor_tc``,
+  formerly ``sim.tau_filter_tc``), rate limit.
+
+Stepped against the project's own plant (RK4 under the zero-order hold on the scenario's
+grid, the sensor's and the actuator's stages of :func:`split_stages` around it), the
+torques and the trajectory equal :func:`robosmc.simulate`'s to 1e-12 for every law
+(``tests/test_controller.py``).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+from numba import typeof
+
+from robosmc._jit import compile_kernel, jitable, kernel_codegen
+from robosmc.config import DQ_ESTIMATORS, Scenario, load_scenario
+from robosmc.control.laws import LAWS, STATE_WIDTH, law_init, law_step
+from robosmc.references import reference_into
+from robosmc.rng import RNG_STATE_SIZE
+from robosmc.robots.base import Array
+from robosmc.robots.build import build_robots
+from robosmc.robots.dispatch import robot_inverse_dynamics
+from robosmc.robots.two_link import TwoLinkArm
+from robosmc.sim.kernel_io import NO_JOINTS, Actuation, RunInputs, Sensing, pack
+from robosmc.sim.loop import STATUS_OK, check_state
+from robosmc.sim.stages import ACTUATOR_ROWS, SENSOR_ROWS, actuate, measure
+
+# What one call of the kernel does.
+MODE_STEP, MODE_LAW, MODE_TORQUE = 0, 1, 2
+# Why a call was refused (nothing of the state is changed then).
+CALL_OK, CALL_NONFINITE, CALL_NOT_RESET, CALL_T_NONFINITE, CALL_T_NOT_AFTER = range(5)
+# Rows of the controller's vectors (size n each).
+(
+    C_QM,
+    C_DQM,
+    C_Q_REF,
+    C_DQ_REF,
+    C_DDQ_REF,
+    C_E,
+    C_DE,
+    C_W,
+    C_DDQ_CMD,
+    C_TAU_CMD,
+    C_TAU,
+) = range(11)
+N_ROWS = 11
+# Scalars of the state: reset done, control samples since, the time of the last call.
+S_READY, S_COUNT, S_T = range(3)
+N_SCALARS = 3
+# The head of the constants: the control period [s]; the dq estimator: on, its index into
+# DQ_ESTIMATORS, the "filtered" low-pass gain, Levant's gains (3).
+K_T_CONTROL, K_ESTIMATOR_ON, K_ESTIMATOR, K_LOWPASS, K_LEVANT = range(5)
+N_HEAD = K_LEVANT + 3
+DQ_EXACT = DQ_ESTIMATORS.index("exact")
+
+
+class StageSplit(NamedTuple):
+    """The hardware stages of a scenario (docs/model.md §7), split at the controller.
+
+    ``controller_sensing`` / ``controller_actuation``: what :class:`Controller` runs (the
+    dq estimator; the torque limit); ``sensor`` / ``actuator``: what the sensor and the
+    plant do around it (noise, encoder, measurement delay; transport delay, motor lag,
+    rate limit, and the motor's own saturation at the same limit). Records of
+    :mod:`robosmc.sim.kernel_io` for :func:`robosmc.sim.stages.measure` and
+    :func:`robosmc.sim.stages.actuate`: a loop that applies ``sensor`` to the plant's
+    state before :meth:`Controller.step` and ``actuator`` to its torque after it closes
+    the loop of :func:`robosmc.simulate`.
+    """
+
+    controller_sensing: Sensing
+    controller_actuation: Actuation
+    sensor: Sensing
+    actuator: Actuation
+
+
+def split_stages(inp: RunInputs) -> StageSplit:
+    """Split the sensing and actuation records of a packed run (:func:`pack`) at the
+    controller (:class:`StageSplit`)."""
+    sensing = inp.sensing
+    controller_sensing, controller_actuation = constant_views(*pack_constants(inp))[:2]
+    return StageSplit(
+        controller_sensing=controller_sensing,
+        controller_actuation=controller_actuation,
+        sensor=sensing._replace(
+            on=bool(np.any(sensing.resolution > 0.0) or sensing.delay > 0), estimator=DQ_EXACT
+        ),
+        actuator=inp.actuation,
+    )
+
+
+@jitable
+def constant_views(consts, n, n_gains, n_terms):
+    """The run-constant inputs in ``consts``, as records and views: ``(sensing, actuation,
+    ref_offset, ref_terms, P, robot_nom)``.
+
+    ``sensing`` and ``actuation`` are the controller's stages (records of
+    :mod:`robosmc.sim.kernel_io`): the dq estimator alone, no noise, no encoder, no delay;
+    the torque limit alone. The one layout of the buffer (:func:`pack_constants`): the
+    head (``K_T_CONTROL`` …), the torque limit (n), zeros (n + 2), the reference's offset
+    (n) and terms (n, n_terms, 3), the packed gains (n, n_gains), the analytic arm's packed
+    nominal parameters (the rest; none for another robot).
+    """
+    o = N_HEAD
+    tau_max = consts[o : o + n]
+    o += n
+    zeros = consts[o : o + n + 2]
+    o += n + 2
+    ref_offset = consts[o : o + n]
+    o += n
+    ref_terms = consts[o : o + n * n_terms * 3].reshape((n, n_terms, 3))
+    o += n * n_terms * 3
+    P = consts[o : o + n * n_gains].reshape((n, n_gains))
+    o += n * n_gains
+    sensing = Sensing(
+        zeros[0:2],
+        consts[K_ESTIMATOR_ON] != 0.0,
+        zeros[2:],
+        0,
+        int(consts[K_ESTIMATOR]),
+        consts[K_LOWPASS],
+        consts[K_LEVANT : K_LEVANT + 3],
+    )
+    actuation = Actuation(tau_max, 0.0, False, 0, zeros[0:0])
+    return sensing, actuation, ref_offset, ref_terms, P, consts[o:]
+
+
+def pack_constants(inp: RunInputs) -> tuple[Array, int, int, int]:
+    """``(consts, n, n_gains, n_terms)``: the buffer of :func:`constant_views` for a run."""
+    n, sensing = inp.n, inp.sensing
+    robot_nom = inp.plant.robot_nom
+    robot_nom = robot_nom if isinstance(robot_nom, np.ndarray) else NO_JOINTS
+    ref_terms = inp.signals.ref_terms
+    n_gains, n_terms = inp.P.shape[1], ref_terms.shape[1]
+    size = N_HEAD + 3 * n + 2 + 3 * n * n_terms + n * n_gains + robot_nom.shape[0]
+    consts = np.zeros(size)
+    consts[K_T_CONTROL] = inp.grid.dt * inp.grid.control_every
+    consts[K_ESTIMATOR_ON] = sensing.estimator != DQ_EXACT
+    consts[K_ESTIMATOR] = sensing.estimator
+    consts[K_LOWPASS] = sensing.lowpass
+    consts[K_LEVANT : K_LEVANT + 3] = sensing.levant
+    _, actuation, ref_offset, terms, P, robot = constant_views(consts, n, n_gains, n_terms)
+    actuation.tau_max[:] = inp.actuation.tau_max
+    ref_offset[:] = inp.signals.ref_offset
+    terms[...] = ref_terms
+    P[...] = inp.P
+    robot[:] = robot_nom
+    return consts, n, n_gains, n_terms
+
+
+@jitable
+def state_views(state, n):
+    """The controller's state in ``state``, as views: ``(z, aux, rows, sens, act, scalars)``.
+
+    ``z`` (2, n, STATE_WIDTH) the law's state and its next value, ``aux`` (n, 2) the
+    law's [s, d_hat], ``rows`` (N_ROWS, n) the vectors of a control sample, ``sens``
+    (SENSOR_ROWS, n) and ``act`` (ACTUATOR_ROWS, n) the state of the dq estimator and of
+    the torque limit (:mod:`robosmc.sim.stages`), ``scalars`` (N_SCALARS,) the flag, the
+    count of control samples and the time of the last call.
+    """
+    o = 0
+    z = state[o : o + 2 * n * STATE_WIDTH].reshape((2, n, STATE_WIDTH))
+    o += 2 * n * STATE_WIDTH
+    aux = state[o : o + 2 * n].reshape((n, 2))
+    o += 2 * n
+    rows = state[o : o + N_ROWS * n].reshape((N_ROWS, n))
+    o += N_ROWS * n
+    sens = state[o : o + SENSOR_ROWS * n].reshape((SENSOR_ROWS, n))
+    o += SENSOR_ROWS * n
+    act = state[o : o + ACTUATOR_ROWS * n].reshape((ACTUATOR_ROWS, n))
+    o += ACTUATOR_ROWS * n
+    return z, aux, rows, sens, act, state[o : o + N_SCALARS]
+
+
+def state_size(n: int) -> int:
+    """Entries of the buffer of :func:`state_views`."""
+    return 2 * n * STATE_WIDTH + 2 * n + (N_ROWS + SENSOR_ROWS + ACTUATOR_ROWS) * n + N_SCALARS
+
+
+def controller_sample(
+    mode,
+    t,
+    q,
+    dq,
+    law,
+    ref_kind,
+    n_gains,
+    n_terms,
+    consts,
+    state,
+    tau_nom,
+    rng,
+):
+    """One control sample, or a part of it, on the controller's buffers (docs/model.md §4).
+
+    The statements of the control sample of :func:`robosmc.sim.loop.advance`, in its
+    order: the dq estimator (:func:`~robosmc.sim.stages.measure`), the reference, the
+    errors ``e = q_m - q_ref``, ``de = dq_m - dq_ref``, the law (started by
+    :func:`~robosmc.control.laws.law_init` at the first sample after a reset) over the
+    control period, ``ddq_cmd = ddq_ref + w``, the nominal inverse dynamics
+    ``tau = M0 ddq_cmd + C0 dq_m + G0`` (eq. 3), the torque limit
+    (:func:`~robosmc.sim.stages.actuate`).
+
+    Parameters
+    ----------
+    mode : int
+        ``MODE_STEP``: the whole sample, the analytic arm ``robot_nom`` compiled in;
+        ``MODE_LAW``: up to ``ddq_cmd`` (the caller then computes the inverse dynamics into
+        ``tau_nom``); ``MODE_TORQUE``: the torque limit of ``tau_nom``.
+    t : float
+        Time of the measurement [s].
+    q, dq : array (n,)
+        The measurement, as the sensor gives it (any strides).
+    law : int
+        The law's id (:mod:`robosmc.control.laws`).
+    ref_kind : int
+        The reference's kind (:mod:`robosmc.references`).
+    n_gains, n_terms : int
+        Columns of the packed gains; terms per joint of the reference.
+    consts : array
+        The run-constant inputs (:func:`constant_views`).
+    state : array
+        The controller's state (:func:`state_views`).
+    tau_nom : array (n,)
+        ``MODE_TORQUE``: the inverse dynamics computed by the caller.
+    rng : array
+        A generator state (:mod:`robosmc.rng`), unused: the controller draws no noise.
+
+    Returns
+    -------
+    int
+        ``CALL_OK``, or why the call was refused, before anything was written.
+    """
+    n = q.shape[0]
+    views = constant_views(consts, n, n_gains, n_terms)
+    sensing, actuation, ref_offset, ref_terms, P, robot_nom = views
+    z, aux, rows, sens, act, scalars = state_views(state, n)
+    qm = rows[C_QM]
+    dqm = rows[C_DQM]
+    q_ref = rows[C_Q_REF]
+    dq_ref = rows[C_DQ_REF]
+    ddq_ref = rows[C_DDQ_REF]
+    e = rows[C_E]
+    de = rows[C_DE]
+    w = rows[C_W]
+    ddq_cmd = rows[C_DDQ_CMD]
+    tau_cmd = rows[C_TAU_CMD]
+    tau = rows[C_TAU]
+    z_now = z[0]
+    z_next = z[1]
+    t_control = consts[K_T_CONTROL]
+
+    if mode == MODE_TORQUE:
+        for i in range(n):
+            tau_cmd[i] = tau_nom[i]
+        actuate(actuation, int(scalars[S_COUNT]) - 1, tau_cmd, act, tau)
+        return CALL_OK
+    if not np.isfinite(t):
+        return CALL_T_NONFINITE
+    if check_state(q, dq, np.inf) != STATUS_OK:
+        return CALL_NONFINITE
+    if scalars[S_READY] == 0.0:
+        return CALL_NOT_RESET
+    c = int(scalars[S_COUNT])
+    if t < scalars[S_T] or (t == scalars[S_T] and c > 0):
+        return CALL_T_NOT_AFTER
+    scalars[S_T] = t
+    scalars[S_COUNT] = c + 1
+    measure(sensing, c, t_control, q, dq, rng, sens, qm, dqm)
+    reference_into(ref_kind, ref_offset, ref_terms, t, q_ref, dq_ref, ddq_ref)
+    for i in range(n):
+        e[i] = qm[i] - q_ref[i]
+        de[i] = dqm[i] - dq_ref[i]
+    if c == 0:
+        law_init(law, P, e, de, z_now)
+    law_step(law, P, z_now, e, de, t_control, w, z_next, aux)
+    for i in range(n):
+        for j in range(z_now.shape[1]):
+            z_now[i, j] = z_next[i, j]
+        ddq_cmd[i] = ddq_ref[i] + w[i]
+    if mode == MODE_LAW:
+        return CALL_OK
+    robot_inverse_dynamics(robot_nom, qm, dqm, ddq_cmd, tau_cmd)
+    actuate(actuation, c, tau_cmd, act, tau)
+    return CALL_OK
+
+
+controller_sample_jit = compile_kernel(controller_sample)
+
+_F8 = np.dtype(np.float64)
+_REFUSALS = {
+    CALL_NOT_RESET: (RuntimeError, "step before reset: call reset(t, q, dq) first"),
+    CALL_T_NONFINITE: (ValueError, "t must be finite"),
+}
+
+
+def _entry_point(dispatcher: Any, args: tuple) -> Any:
+    """The compiled entry of ``dispatcher`` for the types of ``args`` (called once before).
+
+    Calling it skips numba's type dispatch (about a microsecond per call); it checks no
+    types, so every call must pass arguments of exactly these types.
+    """
+    key = tuple(typeof(a) for a in args)
+    for signature, compiled in dispatcher.overloads.items():
+        if tuple(signature) == key:
+            return compiled.entry_point
+    return dispatcher  # pragma: no cover - numba compiled it under other types
+
+
+class Controller:
+    """The law of a scenario, stepped by an outside loop (docs/controller.md).
+
+    Build it with :meth:`from_scenario`; then ``reset(t0, q, dq)`` once and
+    ``tau = step(t, q, dq)`` at every control sample. The law, its gains, the nominal
+    model, the reference, the control period ``control_every · dt``, the dq estimator and
+    the torque limit are the scenario's; the sensor's and the plant's stages (noise,
+    encoder, delays, motor lag, rate limit, friction, the disturbance, the true robot) are
+    not the controller's and are left to the loop that steps it (:func:`split_stages`).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The run whose controller this is.
+    nominal : robot, optional
+        The controller's model in place of the scenario's nominal robot, of the scenario's
+        size: a :class:`~robosmc.robots.two_link.TwoLinkArm` (compiled in), a
+        :class:`~robosmc.robots.pinocchio_robot.PinocchioRobot` (``rnea``), or any object
+        with ``n`` and ``inverse_dynamics_into(q, dq, ddq, out)``.
+
+    Notes
+    -----
+    ``step`` allocates nothing for float64 vectors of size n (any strides) and returns the
+    same read-only array every call: the torque of the latest step, overwritten by the
+    next (copy it to keep it). The first :meth:`reset` compiles the kernel, or loads it
+    from numba's on-disk cache, and runs it once on a scratch state; later calls only run
+    it. (Pinocchio's ``rnea`` binding itself returns a new array per call, freed at once.)
+    """
+
+    def __init__(self, scenario: Scenario, *, nominal: Any = None) -> None:
+        if not isinstance(scenario, Scenario):
+            raise TypeError(f"scenario must be a robosmc.Scenario, got {type(scenario).__name__}")
+        n = len(scenario.initial.q0)
+        if nominal is None:
+            nominal = build_robots(scenario.robot)[1]
+        elif not (hasattr(nominal, "inverse_dynamics_into") and hasattr(nominal, "n")):
+            raise TypeError(
+                "nominal must be a robot with n and inverse_dynamics_into, "
+                f"got {type(nominal).__name__}"
+            )
+        if nominal.n != n:
+            raise ValueError(f"nominal has n = {nominal.n} joints, the scenario has {n}")
+        inp = pack(scenario, robots=(nominal, nominal))
+        split = split_stages(inp)
+        self._scenario = scenario
+        self._law = LAWS[scenario.controller.name]
+        self._n = n
+        self._shape = (n,)
+        self._nominal = nominal
+        self._split = split
+        # One buffer holds every piece of state, so that a snapshot is one copy.
+        self._buffer = np.zeros(state_size(n))
+        self._z, self._aux, rows, _, _, self._scalars = state_views(self._buffer, n)
+        self._rows = rows
+        view = self._read_only
+        self._tau = view(rows[C_TAU])
+        self._w = view(rows[C_W])
+        self._q_ref, self._dq_ref = view(rows[C_Q_REF]), view(rows[C_DQ_REF])
+        self._ddq_ref = view(rows[C_DDQ_REF])
+        self._qm, self._dqm = view(rows[C_QM]), view(rows[C_DQM])
+        self._s = view(self._aux[:, 0]) if self._law.has_sliding_variable else None
+        self._d_hat = view(self._aux[:, 1]) if self._law.has_estimate else None
+        # The inverse dynamics: compiled in (the analytic arm), or between two calls.
+        self._inverse: Any = None
+        self._rnea: Any = None
+        tau_nom = rows[C_TAU_CMD]
+        if hasattr(nominal, "dynamics_views"):
+            import pinocchio as pin
+
+            model, data, tau_nom, _ = nominal.dynamics_views()
+            self._rnea = (pin.rnea, model, data)
+        elif not isinstance(nominal, TwoLinkArm):
+            self._inverse = nominal.inverse_dynamics_into
+        self._compiled_in = self._rnea is None and self._inverse is None
+        consts, _, n_gains, n_terms = pack_constants(inp)
+        self._ddq_cmd = rows[C_DDQ_CMD]
+        self._tau_nom = tau_nom
+        self._fixed = (
+            inp.law,
+            int(inp.signals.ref_kind),
+            n_gains,
+            n_terms,
+            consts,
+            self._buffer,
+            tau_nom,
+            np.zeros(RNG_STATE_SIZE, dtype=np.int64),
+        )
+        t_control = float(consts[K_T_CONTROL])
+        self._t_control = t_control
+        self._kernel: Any = controller_sample_jit
+        self._fast = False
+
+    # ------------------------------------------------------------------ construction
+
+    @classmethod
+    def from_scenario(cls, scenario: Scenario | str | Path, *, nominal: Any = None) -> Controller:
+        """The controller of ``scenario`` (a :class:`~robosmc.config.Scenario` or a file).
+
+        Parameters
+        ----------
+        scenario : Scenario, str or Path
+            The scenario, or the path of a scenario file (:func:`robosmc.load_scenario`).
+        nominal : robot, optional
+            The controller's model in place of the scenario's nominal robot.
+
+        Raises
+        ------
+        ConfigError
+            For a scenario file that does not load, naming the field.
+
+        Examples
+        --------
+        >>> import numpy as np, robosmc
+        >>> ctrl = robosmc.Controller.from_scenario(robosmc.paper_scenario("stismc"))
+        >>> q0, dq0 = np.array([1.0, 1.5]), np.zeros(2)
+        >>> ctrl.reset(0.0, q0, dq0)
+        >>> ctrl.step(0.0, q0, dq0).shape
+        (2,)
+        """
+        if isinstance(scenario, str | Path):
+            scenario = load_scenario(scenario)
+        return cls(scenario, nominal=nominal)
+
+    @staticmethod
+    def _read_only(view: Array) -> Array:
+        out = view.view()
+        out.flags.writeable = False
+        return out
+
+    # ------------------------------------------------------------------ properties
+
+    @property
+    def n(self) -> int:
+        """Degrees of freedom."""
+        return self._n
+
+    @property
+    def law(self) -> str:
+        """The law's name (``"stismc"``, …)."""
+        return self._law.name
+
+    @property
+    def scenario(self) -> Scenario:
+        """The scenario the controller was built from."""
+        return self._scenario
+
+    @property
+    def nominal(self) -> Any:
+        """The controller's model of the robot."""
+        return self._nominal
+
+    @property
+    def stages(self) -> StageSplit:
+        """The scenario's hardware stages, split at the controller (:func:`split_stages`)."""
+        return self._split
+
+    @property
+    def control_period(self) -> float:
+        """``control_every · dt`` [s]: the time the law's states advance per step."""
+        return self._t_control
+
+    @property
+    def tau(self) -> Array:
+        """The torque of the latest step [N m] (read-only view; zero after :meth:`reset`)."""
+        return self._tau
+
+    @property
+    def w(self) -> Array:
+        """The law's outer command of the latest step, acceleration units (read-only view)."""
+        return self._w
+
+    @property
+    def q_ref(self) -> Array:
+        """The reference at the latest step's time (read-only view)."""
+        return self._q_ref
+
+    @property
+    def dq_ref(self) -> Array:
+        """The reference's velocity at the latest step's time (read-only view)."""
+        return self._dq_ref
+
+    @property
+    def ddq_ref(self) -> Array:
+        """The reference's acceleration at the latest step's time (read-only view)."""
+        return self._ddq_ref
+
+    @property
+    def q_measured(self) -> Array:
+        """q as the law used it at the latest step (read-only view)."""
+        return self._qm
+
+    @property
+    def dq_measured(self) -> Array:
+        """dq as the law used it at the latest step, after the dq estimator (read-only)."""
+        return self._dqm
+
+    @property
+    def s(self) -> Array | None:
+        """The sliding variable of the latest step (read-only view), None for CTC."""
+        return self._s
+
+    @property
+    def d_hat(self) -> Array | None:
+        """The disturbance estimate of the latest step, acceleration units (read-only
+        view), None for the laws without one (all but ST-ISMC)."""
+        return self._d_hat
+
+    @property
+    def state(self) -> Array:
+        """A snapshot of everything the controller carries (a copy; see :meth:`set_state`)."""
+        return self._buffer.copy()
+
+    def set_state(self, state: Array) -> None:
+        """Restore a snapshot taken by :attr:`state` (of a controller of the same scenario).
+
+        Restoring a snapshot and stepping on reproduces the continuation exactly.
+
+        Raises
+        ------
+        ValueError
+            Naming ``state``: not a float64 array of the snapshot's shape.
+        """
+        state = np.asarray(state)
+        if state.shape != self._buffer.shape or state.dtype != _F8:
+            raise ValueError(
+                f"state must be a float64 array of shape {self._buffer.shape} "
+                f"(from Controller.state), got {state.dtype} {state.shape}"
+            )
+        self._buffer[:] = state
+
+    # ------------------------------------------------------------------ the loop
+
+    def _vector(self, name: str, x: Any) -> Array:
+        """``x`` as a float64 vector of size n (itself, where it is one: any strides)."""
+        if type(x) is np.ndarray and x.dtype is _F8 and x.shape == self._shape:
+            return x
+        arr = np.asarray(x, dtype=float)
+        if arr.shape != self._shape:
+            raise ValueError(f"{name} must have size {self._n}, got shape {arr.shape}")
+        return arr
+
+    def _refuse(self, code: int, t: float, q: Array, dq: Array) -> None:
+        if code == CALL_NONFINITE:
+            name, x = ("q", q) if not np.all(np.isfinite(q)) else ("dq", dq)
+            raise ValueError(f"{name} must be finite, got {x}")
+        if code == CALL_T_NOT_AFTER:
+            last = self._scalars[S_T]
+            raise ValueError(f"t must increase from one step to the next: got {t} after {last}")
+        kind, message = _REFUSALS[code]
+        raise kind(message)
+
+    def reset(self, t: float, q: Array, dq: Array) -> None:
+        """Start over at time ``t`` [s], the robot at the measurement (q, dq).
+
+        Every state (the law's, the dq estimator's) is cleared and the torque set to zero.
+        The first :meth:`step` (at ``t`` or later) starts the law from its own measurement
+        (``law_init``), as the loop's first sample does. The first reset compiles the
+        kernel (or loads it from the cache) and runs it on a scratch state, so that no
+        later call compiles anything.
+
+        Raises
+        ------
+        ValueError
+            Naming ``q``, ``dq`` or ``t``: a vector not of size n, or not finite.
+        """
+        t = t if type(t) is float else float(t)
+        q = self._vector("q", q)
+        dq = self._vector("dq", dq)
+        if not np.isfinite(t):
+            raise ValueError(f"t must be finite, got {t}")
+        for name, x in (("q", q), ("dq", dq)):
+            if not np.all(np.isfinite(x)):
+                raise ValueError(f"{name} must be finite, got {x}")
+        if not self._fast:
+            self._warm_up(t, q, dq)
+        self._buffer[:] = 0.0
+        self._scalars[S_READY] = 1.0
+        self._scalars[S_T] = t
+
+    def _warm_up(self, t: float, q: Array, dq: Array) -> None:
+        """Compile (or load) the kernel and run a step and a refusal on a scratch state.
+
+        The kernel is compiled for vectors of any strides, so that ``step`` can hand it
+        any float64 vector of size n as it is.
+        """
+        saved = self._buffer.copy()
+        strided = np.zeros((2, self._n, 2))[:, :, 0]  # the kernel's most general layout
+        strided[0], strided[1] = q, dq
+        args = (MODE_LAW, t, strided[0], strided[1], *self._fixed)
+        try:
+            with kernel_codegen():
+                controller_sample_jit(*args)
+            self._kernel = _entry_point(controller_sample_jit, args)
+            self._fast = True
+            self._buffer[:] = 0.0
+            self._scalars[S_READY] = 1.0
+            self._scalars[S_T] = t
+            self.step(t, strided[0], strided[1])
+        finally:
+            self._buffer[:] = saved
+
+    def step(self, t: float, q: Array, dq: Array) -> Array:
+        """The torque [N m] to apply from time ``t`` [s] on, for the measurement (q, dq).
+
+        One control sample: the dq estimator, the reference at ``t``, the law's step over
+        the control period, the nominal inverse dynamics, the torque limit. ``t`` is taken
+        as given (it need not lie on a grid): it sets the reference, while the law's
+        states advance by :attr:`control_period` per step, so call it once per control
+        period.
+
+        Returns
+        -------
+        array (n,)
+            The same read-only array at every call (:attr:`tau`), overwritten by the next.
+
+        Raises
+        ------
+        ValueError
+            Naming ``q``, ``dq`` or ``t``: a vector not of size n, a non-finite entry, a
+            ``t`` before the previous step's (or equal to it). Nothing changes then.
+        RuntimeError
+            A step before :meth:`reset`.
+        """
+        if type(t) is not float:
+            t = float(t)
+        shape = self._shape
+        if type(q) is not np.ndarray or q.dtype is not _F8 or q.shape != shape:
+            q = self._vector("q", q)
+        if type(dq) is not np.ndarray or dq.dtype is not _F8 or dq.shape != shape:
+            dq = self._vector("dq", dq)
+        if not self._fast:
+            if self._scalars[S_READY] == 0.0:
+                self._refuse(CALL_NOT_RESET, t, q, dq)
+            self._warm_up(t, q, dq)
+        kernel = self._kernel
+        if self._compiled_in:
+            code = kernel(MODE_STEP, t, q, dq, *self._fixed)
+        else:
+            code = kernel(MODE_LAW, t, q, dq, *self._fixed)
+            if code == CALL_OK:
+                if self._rnea is not None:
+                    rnea, model, data = self._rnea
+                    rnea(model, data, self._qm, self._dqm, self._ddq_cmd)
+                else:
+                    self._inverse(self._qm, self._dqm, self._ddq_cmd, self._tau_nom)
+                code = kernel(MODE_TORQUE, t, q, dq, *self._fixed)
+        if code != CALL_OK:
+            self._refuse(code, t, q, dq)
+        return self._tau

@@ -1,0 +1,337 @@
+"""robosmc.Controller: the law stepped by an outside loop equals the simulator's own loop.
+
+The harness below is the project's plant written out in Python: the sensor's and the
+actuator's stages of :func:`robosmc.controller.split_stages` around the controller, RK4
+under the zero-order hold on the scenario's grid, the external torque at the stage times
+and friction at each stage's velocity (docs/model.md §4, §7), the robot's own forward
+dynamics. Stepping a :class:`~robosmc.controller.Controller` in it reproduces
+:func:`robosmc.simulate` to 1e-12.
+"""
+
+from __future__ import annotations
+
+import math
+import tracemalloc
+
+import numpy as np
+import pytest
+
+import robosmc
+from robosmc.config import (
+    ControllerConfig,
+    DisturbanceConfig,
+    ExampleRobot,
+    InitialConfig,
+    ReferenceConfig,
+    Scenario,
+    SimConfig,
+    dump_toml,
+)
+from robosmc.control.laws import LAW_NAMES, LAWS, default_gains
+from robosmc.controller import Controller
+from robosmc.disturbances import external_torque
+from robosmc.references import paper_reference
+from robosmc.rng import rng_state
+from robosmc.robots.build import build_robots
+from robosmc.sim.kernel_io import pack
+from robosmc.sim.stages import ACTUATOR_ROWS, SENSOR_ROWS, actuate, friction_sub, measure
+
+ESTIMATOR_OF = dict(zip(LAW_NAMES, ("exact", "difference", "filtered", "levant"), strict=True))
+TOL = 1e-12
+
+
+def closed_loop(scenario: Scenario, ctrl: Controller) -> dict[str, np.ndarray]:
+    """The scenario's run with ``ctrl`` as its controller, every sample recorded."""
+    plant = build_robots(scenario.robot)[0]
+    inp = pack(scenario, robots=(plant, plant))
+    n, dt, n_steps, every = inp.n, inp.grid.dt, inp.grid.n_steps, inp.grid.control_every
+    t_control = dt * every
+    sensor, actuator = ctrl.stages.sensor, ctrl.stages.actuator
+    fr, has_friction = inp.plant.friction, inp.plant.has_friction
+    terms = inp.signals.dist_terms
+    rng = rng_state(inp.seed)
+    sens, act = np.zeros((SENSOR_ROWS, n)), np.zeros((ACTUATOR_ROWS, n))
+    qm, dqm, tau = np.zeros(n), np.zeros(n), np.zeros(n)
+    q, dq = inp.plant.q0.copy(), inp.plant.dq0.copy()
+    out: dict[str, list] = {"q": [], "tau": [], "s": [], "d_hat": []}
+
+    def accel(x, v, t_ext):
+        u = tau + t_ext
+        if has_friction:
+            friction_sub(fr, v, u)
+        return plant.forward_dynamics(x, v, u)
+
+    for k in range(n_steps + 1):
+        t = k * dt
+        if k % every == 0:
+            c = k // every
+            measure(sensor, c, t_control, q, dq, rng, sens, qm, dqm)
+            if k == 0:
+                ctrl.reset(t, qm, dqm)
+            command = ctrl.step(t, qm, dqm)
+            actuate(actuator, c, command, act, tau)
+        out["q"].append(q.copy())
+        out["tau"].append(tau.copy())
+        out["s"].append(None if ctrl.s is None else ctrl.s.copy())
+        out["d_hat"].append(None if ctrl.d_hat is None else ctrl.d_hat.copy())
+        if k == n_steps:
+            break
+        h = 0.5 * dt
+        ext0 = external_torque(terms, k * dt)
+        ext_half = external_torque(terms, (k + 0.5) * dt)
+        ext_next = external_torque(terms, (k + 1) * dt)
+        a1 = accel(q, dq, ext0)
+        dq2 = dq + h * a1
+        a2 = accel(q + h * dq, dq2, ext_half)
+        dq3 = dq + h * a2
+        a3 = accel(q + h * dq2, dq3, ext_half)
+        dq4 = dq + dt * a3
+        a4 = accel(q + dt * dq3, dq4, ext_next)
+        q = q + dt / 6.0 * (dq + 2.0 * dq2 + 2.0 * dq3 + dq4)
+        dq = dq + dt / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+    return {k: None if v[0] is None else np.array(v) for k, v in out.items()}
+
+
+def assert_reproduces(scenario: Scenario, res: robosmc.SimResult) -> None:
+    ours = closed_loop(scenario, Controller.from_scenario(scenario))
+    assert not res.diverged
+    for name in ("q", "tau", "s", "d_hat"):
+        theirs = getattr(res, name)
+        if theirs is None:
+            assert ours[name] is None, name
+            continue
+        scale = max(1.0, float(np.max(np.abs(theirs))))
+        np.testing.assert_allclose(ours[name], theirs, rtol=0, atol=TOL * scale, err_msg=name)
+
+
+def two_link(law: str, **overrides) -> Scenario:
+    """A short paper run with every stage of each side of the controller on."""
+    fields = {
+        "sim.t_final": 0.05,
+        "sim.control_every": 4,
+        "sim.tau_max": [60.0, 40.0],  # binds at the start
+        "noise.q_std": 1e-4,
+        "noise.dq_std": 1e-3,
+        "noise.seed": 3,
+        "sensing.encoder_counts": 1 << 16,
+        "sensing.delay": 1,
+        "sensing.dq_estimator": ESTIMATOR_OF[law],
+        "actuation.delay": 1,
+        "actuation.rate_limit": 2e4,
+        "friction.viscous": 0.2,
+        "friction.coulomb": 0.3,
+    }
+    return robosmc.paper_scenario(law).replace(**{**fields, **overrides})
+
+
+@pytest.mark.parametrize("law", LAW_NAMES)
+def test_controller_reproduces_simulate_two_link(law):
+    sc = two_link(law)
+    assert_reproduces(sc, robosmc.simulate(sc, backend="python"))
+
+
+def test_controller_reproduces_simulate_with_a_motor_lag():
+    # The motor lag is the plant's; without a binding limit the split is exact.
+    sc = two_link("stismc", **{"sim.tau_max": None, "actuation.motor_tc": 0.005})
+    assert_reproduces(sc, robosmc.simulate(sc, backend="python"))
+
+
+def test_controller_reproduces_the_compiled_loop():
+    # The options of tests/test_paths.py, whose compiled kernel this reuses; the motor lag
+    # with a limit that never binds.
+    sc = robosmc.paper_scenario("stismc", model="paper_literal").replace(
+        **{
+            "sim.t_final": 0.05,
+            "sim.control_every": 4,
+            "sim.tau_max": [1e3, 1e3],
+            "sim.tau_filter_tc": 0.005,
+            "noise.q_std": 1e-4,
+            "noise.dq_std": 1e-3,
+            "noise.seed": 3,
+        }
+    )
+    assert_reproduces(sc, robosmc.simulate(sc))
+
+
+def panda_scenario(law: str) -> Scenario:
+    pytest.importorskip("pinocchio")
+    from robosmc.robots.pinocchio_robot import PANDA_FINGERS
+
+    q_ready = (0.0, -math.pi / 4, 0.0, -3 * math.pi / 4, 0.0, math.pi / 2, math.pi / 4)
+    terms = tuple(((0.3, 1.0 + 0.1 * i, 0.0),) for i in range(7))
+    dist = tuple(((0.5, 1.0, 0.1 * i), (0.1, 200 * math.pi, 0.0)) for i in range(7))
+    sc = Scenario(
+        name="panda-controller",
+        robot=ExampleRobot(example="panda", lock_joints=PANDA_FINGERS, g=9.81),
+        controller=ControllerConfig(law, default_gains(law)),
+        reference=ReferenceConfig("sinusoid", q_ready, terms),
+        disturbance=DisturbanceConfig(terms=dist),
+        initial=InitialConfig(tuple(x + 0.05 for x in q_ready), (0.0,) * 7),
+        sim=SimConfig(t_final=0.02, dt=1e-4, control_every=2, tau_max=(60.0,) * 7),
+    )
+    return sc.replace(
+        **{
+            "noise.q_std": 1e-4,
+            "noise.dq_std": 1e-3,
+            "sensing.delay": 1,
+            "sensing.dq_estimator": ESTIMATOR_OF[law],
+            "actuation.rate_limit": 5e4,
+        }
+    )
+
+
+@pytest.mark.parametrize("law", LAW_NAMES)
+def test_controller_reproduces_simulate_panda(law):
+    sc = panda_scenario(law)
+    assert_reproduces(sc, robosmc.simulate(sc))
+
+
+def _run(ctrl: Controller, q: np.ndarray, times) -> np.ndarray:
+    return np.array([ctrl.step(t, q + 0.01 * t, -q * t).copy() for t in times])
+
+
+def test_snapshot_restores_the_continuation_exactly():
+    sc = two_link("stismc")
+    ctrl = Controller.from_scenario(sc)
+    q0 = np.array(sc.initial.q0)
+    dt = ctrl.control_period
+    ctrl.reset(0.0, q0, np.zeros(2))
+    _run(ctrl, q0, [k * dt for k in range(20)])
+    snap = ctrl.state
+    ahead = _run(ctrl, q0, [k * dt for k in range(20, 40)])
+    snap_again = ctrl.state
+    ctrl.set_state(snap)
+    np.testing.assert_array_equal(_run(ctrl, q0, [k * dt for k in range(20, 40)]), ahead)
+    np.testing.assert_array_equal(ctrl.state, snap_again)
+    # A fresh controller continues from a snapshot as the original did.
+    other = Controller.from_scenario(sc)
+    other.set_state(snap)
+    np.testing.assert_array_equal(_run(other, q0, [k * dt for k in range(20, 40)]), ahead)
+    # The snapshot is a copy.
+    snap[:] = np.nan
+    assert np.all(np.isfinite(ctrl.state))
+
+
+def test_the_same_torque_for_any_layout_of_the_input():
+    sc = two_link("smc")
+    a, b = Controller.from_scenario(sc), Controller.from_scenario(sc)
+    q, dq = np.array([1.0, 1.5]), np.array([0.1, -0.2])
+    strided = np.zeros((2, 4))
+    strided[0, ::2], strided[1, ::2] = q, dq
+    a.reset(0.0, q, dq)
+    b.reset(0.0, list(q), tuple(dq))
+    for k in range(5):
+        t = k * a.control_period
+        np.testing.assert_array_equal(a.step(t, q, dq), b.step(t, strided[0, ::2], [*dq]))
+
+
+def test_views_and_what_each_law_has():
+    for law in LAW_NAMES:
+        ctrl = Controller.from_scenario(robosmc.paper_scenario(law))
+        record = LAWS[law]
+        assert (ctrl.s is not None) == record.has_sliding_variable
+        assert (ctrl.d_hat is not None) == record.has_estimate
+    q, dq = np.array([1.0, 1.5]), np.zeros(2)
+    ctrl.reset(0.0, q, dq)
+    tau = ctrl.step(0.0, q, dq)
+    assert tau is ctrl.step(ctrl.control_period, q, dq) is ctrl.tau
+    with pytest.raises(ValueError):
+        tau[0] = 1.0
+    # The views are the step's: the reference at t, w, and tau from the nominal model.
+    t = ctrl.control_period
+    q_ref, _, ddq_ref = paper_reference()(t)
+    np.testing.assert_allclose(ctrl.q_ref, q_ref, rtol=0, atol=1e-15)
+    nominal = ctrl.nominal.inverse_dynamics(q, dq, ddq_ref + ctrl.w)
+    np.testing.assert_allclose(ctrl.tau, nominal, rtol=1e-13)
+
+
+def test_from_a_scenario_file(tmp_path):
+    sc = two_link("ntsmc")
+    path = tmp_path / "run.toml"
+    path.write_text(dump_toml(sc.to_dict()))
+    a, b = Controller.from_scenario(sc), Controller.from_scenario(path)
+    q, dq = np.array([1.0, 1.5]), np.zeros(2)
+    a.reset(0.0, q, dq)
+    b.reset(0.0, q, dq)
+    np.testing.assert_array_equal(a.step(0.0, q, dq), b.step(0.0, q, dq))
+
+
+def test_bad_use_is_refused_and_changes_nothing():
+    ctrl = Controller.from_scenario(two_link("stismc"))
+    q, dq = np.array([1.0, 1.5]), np.zeros(2)
+    with pytest.raises(RuntimeError, match="reset"):
+        ctrl.step(0.0, q, dq)
+    with pytest.raises(ValueError, match=r"^q must have size 2"):
+        ctrl.reset(0.0, np.zeros(3), dq)
+    with pytest.raises(ValueError, match=r"^dq must be finite"):
+        ctrl.reset(0.0, q, np.array([0.0, np.inf]))
+    ctrl.reset(0.0, q, dq)
+    ctrl.step(0.0, q, dq)
+    before = ctrl.state
+    dt = ctrl.control_period
+    bad = [
+        ((dt, np.zeros(3), dq), "^q must have size 2"),
+        ((dt, q, np.zeros((2, 1))), "^dq must have size 2"),
+        ((dt, np.array([np.nan, 0.0]), dq), "^q must be finite"),
+        ((dt, q, np.array([0.0, -np.inf])), "^dq must be finite"),
+        ((0.0, q, dq), "^t must increase"),
+        ((-dt, q, dq), "^t must increase"),
+        ((np.nan, q, dq), "^t must be finite"),
+    ]
+    for args, message in bad:
+        with pytest.raises(ValueError, match=message):
+            ctrl.step(*args)
+        np.testing.assert_array_equal(ctrl.state, before)
+    with pytest.raises(ValueError, match=r"^state must be"):
+        ctrl.set_state(before[:-1])
+    with pytest.raises(TypeError, match=r"^scenario must be"):
+        Controller("paper.toml")  # type: ignore[arg-type]
+
+
+def test_a_step_allocates_nothing():
+    ctrl = Controller.from_scenario(two_link("stismc"))
+    q, dq = np.array([1.0, 1.5]), np.zeros(2)
+    ctrl.reset(0.0, q, dq)
+    dt = ctrl.control_period
+    times = [k * dt for k in range(1, 2001)]
+    out = ctrl.step(0.0, q, dq)
+    tracemalloc.start()
+    try:
+        start, _ = tracemalloc.get_traced_memory()
+        tracemalloc.reset_peak()
+        for t in times:
+            ctrl.step(t, q, dq)
+        end, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    # Nothing kept, and at any time no more than the call's own argument tuple.
+    assert abs(end - start) < 256
+    assert peak - start < 1024
+    assert ctrl.step(times[-1] + dt, q, dq) is out
+
+
+class _DuckArm:
+    """A nominal model known only by ``n`` and ``inverse_dynamics_into`` (a MuJoCo model,
+    say): here the analytic arm's own Python path."""
+
+    def __init__(self, arm):
+        self.n, self._arm = arm.n, arm
+
+    def inverse_dynamics_into(self, q, dq, ddq, out):
+        out[:] = self._arm.inverse_dynamics(q, dq, ddq)
+
+
+def test_any_nominal_with_inverse_dynamics_into():
+    sc = two_link("stismc")
+    compiled = Controller.from_scenario(sc)
+    duck = Controller.from_scenario(sc, nominal=_DuckArm(compiled.nominal))
+    q, dq = np.array([1.0, 1.5]), np.array([0.1, -0.2])
+    for ctrl in (compiled, duck):
+        ctrl.reset(0.0, q, dq)
+    for k in range(10):
+        t = k * compiled.control_period
+        np.testing.assert_allclose(
+            duck.step(t, q, dq), compiled.step(t, q, dq), rtol=1e-14, atol=1e-12
+        )
+    with pytest.raises(TypeError, match=r"^nominal must be"):
+        Controller.from_scenario(sc, nominal=object())
