@@ -1,4 +1,5 @@
-"""sin_cos and exp against the platform's libm; the same numbers compiled, vectorized or not."""
+"""sin_cos, exp and log against the platform's libm; the same numbers compiled, vectorized or
+not."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from numba import njit
 
-from robosmc._vmath import exp, sin_cos
+from robosmc._vmath import exp, log, sin_cos
 
 
 def _close(got: float, want: float, x: float) -> bool:
@@ -102,6 +103,64 @@ def test_exp_compiled_and_vectorized_give_the_same_bits():
     _exp_loop(x, want)
     got = np.empty_like(x)
     compiled = njit(error_model="numpy")(_exp_loop)  # as robosmc._jit.compile_kernel does
+    compiled(x, got)
+    np.testing.assert_array_equal(got, want)
+    if platform.machine() in ("x86_64", "AMD64"):  # packed (SIMD) divides: vectorized
+        asm = compiled.inspect_asm(compiled.signatures[0])
+        assert "divpd" in asm and ("ymm" in asm or "zmm" in asm)
+
+
+# --------------------------------------------------------------------------- log
+
+
+@settings(max_examples=1000, deadline=None)
+@given(st.floats(min_value=0.0, max_value=math.inf, exclude_min=True, exclude_max=True))
+def test_log_within_two_ulp_of_libm(x):
+    """Every positive finite double, subnormals included."""
+    got, want = log(x), math.log(x)
+    assert abs(got - want) <= 2.0 * math.ulp(want)
+
+
+@settings(max_examples=500, deadline=None)
+@given(st.floats(min_value=0.0, max_value=1.0, exclude_min=True))
+def test_log_within_two_ulp_on_the_unit_interval(x):
+    """Where the Box-Muller transform takes it (robosmc.rng.gauss_pair)."""
+    assert abs(log(x) - math.log(x)) <= 2.0 * math.ulp(math.log(x))
+
+
+def test_log_exact_values_and_specials():
+    assert log(1.0) == 0.0
+    for k in range(-1074, 1024, 13):  # powers of two: k ln 2, down to the subnormals
+        x = math.ldexp(1.0, k)
+        assert abs(log(x) - math.log(x)) <= 2.0 * math.ulp(math.log(x)), k
+    # Either side of the mantissa's split at sqrt(1/2) and of 1.
+    for x in (math.sqrt(0.5), math.sqrt(2.0), 1.0, 2.0, 0.5):
+        for v in (np.nextafter(x, 0.0), x, np.nextafter(x, 9.0)):
+            assert abs(log(v) - math.log(v)) <= 2.0 * math.ulp(math.log(v)), v
+    assert log(0.0) == -math.inf and log(-0.0) == -math.inf and log(math.inf) == math.inf
+    for x in (-1.0, -math.inf, math.nan, -5e-324):
+        assert math.isnan(log(x))
+
+
+def _log_loop(x, out):
+    for i in range(x.shape[0]):
+        out[i] = log(x[i])
+
+
+def test_log_compiled_and_vectorized_give_the_same_bits():
+    """Noise is drawn in SIMD lanes: each lane must equal the Python value."""
+    rng = np.random.default_rng(5)
+    x = np.concatenate(
+        [
+            rng.uniform(0.0, 1.0, 1003),
+            np.exp(rng.uniform(-740.0, 709.0, 501)),
+            [0.0, -1.0, math.nan, math.inf, 5e-324, 1.0],
+        ]
+    )
+    want = np.empty_like(x)
+    _log_loop(x, want)
+    got = np.empty_like(x)
+    compiled = njit(error_model="numpy")(_log_loop)
     compiled(x, got)
     np.testing.assert_array_equal(got, want)
     if platform.machine() in ("x86_64", "AMD64"):  # packed (SIMD) divides: vectorized

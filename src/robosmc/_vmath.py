@@ -25,6 +25,13 @@ stop at ``sim.state_bound``, 1e4 by default.
 parts, a Padé form on [-ln2/2, ln2/2], and the power of two built from its bits), within
 2 ulp of libm on its normal range. The references and the external torque use these
 functions, so that the tables they fill for a block of samples vectorize too.
+
+:func:`log` is the natural logarithm of fdlibm (``e_log.c``) without its branches: the
+exponent and the mantissa in [sqrt(1/2), sqrt(2)) taken from the bits, ``s = f / (2 + f)``
+with ``f`` the mantissa less one, a degree-14 polynomial in ``s``, and ``k ln 2`` in two
+parts; within 2 ulp of libm. The noise generator's Box–Muller transform
+(:func:`robosmc.rng.gauss_pair`) uses it and :func:`sin_cos`, so that noise vectorizes in
+the batched engine's lanes.
 """
 
 from __future__ import annotations
@@ -141,6 +148,43 @@ def _double_from_bits(typingctx, bits):
     return types.float64(bits), codegen
 
 
+def float_bits(x: float) -> int:
+    """The bits of the float ``x`` as a signed 64-bit integer (a bitcast when compiled)."""
+    return int(np.float64(x).view(np.int64))
+
+
+def float_from_bits(b: int) -> float:
+    """The float whose bits are the signed 64-bit integer ``b`` (a bitcast when compiled)."""
+    return float(np.int64(b).view(np.float64))
+
+
+@intrinsic
+def _bits_from_double(typingctx, x):
+    if not isinstance(x, types.Float):
+        return None
+
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], llvmir.IntType(64))
+
+    return types.int64(x), codegen
+
+
+@overload(float_bits, jit_options={"forceinline": True})
+def _float_bits_jit(x):
+    def impl(x):
+        return _bits_from_double(np.float64(x))
+
+    return impl
+
+
+@overload(float_from_bits, jit_options={"forceinline": True})
+def _float_from_bits_jit(b):
+    def impl(b):
+        return _double_from_bits(np.int64(b))
+
+    return impl
+
+
 @overload(pow2, jit_options={"forceinline": True})
 def _pow2_jit(n):
     def impl(n):
@@ -170,4 +214,55 @@ def exp(x: float) -> float:
     y = (1.0 + 2.0 * (p / (q - p))) * pow2(n)
     y = 0.0 if x < _EXP_LOW else y
     y = np.inf if x > _EXP_HIGH else y
+    return x if x != x else y
+
+
+# log x = k ln2 + log(1 + f), 1 + f in [sqrt(1/2), sqrt(2)); ln 2 = _LN2_HI + _LN2_LO, the
+# first part with 32 trailing zero bits (exact times k); log(1 + f) = f - hfsq + s (hfsq + R)
+# with s = f / (2 + f), hfsq = f² / 2 and R(s²) a minimax polynomial (fdlibm e_log.c).
+_LN2_HI = 6.93147180369123816490e-01
+_LN2_LO = 1.90821492927058770002e-10
+_LG1 = 6.666666666666735130e-01
+_LG2 = 3.999999999940941908e-01
+_LG3 = 2.857142874366239149e-01
+_LG4 = 2.222219843214978396e-01
+_LG5 = 1.818357216161805012e-01
+_LG6 = 1.531383769920937332e-01
+_LG7 = 1.479819860511658591e-01
+_SQRT_HALF_BITS = 0x3FE6A09E667F3BCD  # the bits of sqrt(1/2), rounded down
+_MANTISSA_MASK = (1 << 52) - 1
+_TWO_54 = 18014398509481984.0  # 2^54: scales a subnormal x into the normal range
+_SMALLEST_NORMAL = 2.2250738585072014e-308
+
+
+@jitable
+def log(x: float) -> float:
+    """``log x`` (natural) in branch-free arithmetic, within 2 ulp of libm for x > 0.
+
+    Subnormal x are scaled by 2^54 first; ``log 0 = -inf``, ``log inf = inf``, x < 0 and
+    NaN give NaN.
+
+    Examples
+    --------
+    >>> abs(log(2.0) - 0.6931471805599453) <= 1e-16
+    True
+    """
+    tiny = x < _SMALLEST_NORMAL
+    xs = x * _TWO_54 if tiny else x
+    # Shift the bits so that mantissas from sqrt(1/2) up carry into the exponent: the
+    # exponent field is then k + 1023 with x = 2^k (1 + f), 1 + f in [sqrt(1/2), sqrt(2)).
+    ix = float_bits(xs) + ((1023 << 52) - _SQRT_HALF_BITS)
+    k = np.float64((ix >> 52) - 1023) - (54.0 if tiny else 0.0)
+    f = float_from_bits((ix & _MANTISSA_MASK) + _SQRT_HALF_BITS) - 1.0
+    hfsq = 0.5 * f * f
+    s = f / (2.0 + f)
+    z = s * s
+    w = z * z
+    t1 = w * (_LG2 + w * (_LG4 + w * _LG6))
+    t2 = z * (_LG1 + w * (_LG3 + w * (_LG5 + w * _LG7)))
+    r = t2 + t1
+    y = k * _LN2_HI - ((hfsq - (s * (hfsq + r) + k * _LN2_LO)) - f)
+    y = -np.inf if x == 0.0 else y
+    y = np.inf if x == np.inf else y
+    y = np.nan if x < 0.0 else y
     return x if x != x else y

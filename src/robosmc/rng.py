@@ -4,12 +4,17 @@ Measurement noise must be reproducible per scenario, independent of batching and
 and must not need memory that grows with the horizon. robosmc therefore draws it inside the
 loop from L'Ecuyer's combined multiple-recursive generator MRG32k3a (period ≈ 2^191; P.
 L'Ecuyer, "Good parameters and implementations for combined multiple recursive random number
-generators", Operations Research 47(1), 1999), whose state fits in six integers below 2^32
-and whose arithmetic is exact in 64-bit integers — so the plain-Python and the numba paths
-give bit-identical streams. Normal variates come from the Box–Muller transform.
+generators", Operations Research 47(1), 1999), whose state fits in six integers below 2^32.
+Its step is computed in floating point, as in L'Ecuyer's own implementation: every product
+and difference is an integer below 2^53, so the arithmetic is exact and the stream is that
+of the integer recursion, bit for bit, on every path. The reduction modulo m uses a
+division, a floor and a select, with no branch and no integer division, so that a loop over
+the batched engine's lanes computes it several lanes per instruction.
 
-A scenario's seed is expanded into the generator state with ``numpy.random.SeedSequence``
-(:func:`rng_state`).
+Normal variates come from the Box–Muller transform, with the branch-free ``log`` and
+``sin_cos`` of :mod:`robosmc._vmath` (within 2 ulp of libm) instead of libm's, which a
+vectorized loop would call once per lane. A scenario's seed is expanded into the generator
+state with ``numpy.random.SeedSequence`` (:func:`rng_state`).
 """
 
 from __future__ import annotations
@@ -19,6 +24,7 @@ import math
 import numpy as np
 
 from robosmc._jit import jitable
+from robosmc._vmath import log, sin_cos
 
 M1 = 4294967087
 M2 = 4294944443
@@ -28,6 +34,7 @@ A21 = 527612
 A23N = 1370589
 NORM = 1.0 / (M1 + 1)
 RNG_STATE_SIZE = 6
+TWO_PI = 2.0 * math.pi
 
 
 def rng_state(seed: int) -> np.ndarray:
@@ -43,27 +50,51 @@ def rng_state(seed: int) -> np.ndarray:
 
 
 @jitable
+def mod_exact(p: float, m: float) -> float:
+    """``p mod m`` in [0, m) for integer-valued floats with ``|p| < 2^53``, exactly.
+
+    ``floor(p / m)`` is the true quotient or one more (the division rounds to nearest, and
+    never below an integer the true quotient reaches), so ``p - floor(p / m) m`` lies in
+    [-m, m) and one select brings it into [0, m); every product is exact below 2^53.
+    """
+    r = p - np.floor(p / m) * m
+    return r + m if r < 0.0 else r
+
+
+@jitable
 def uniform_next(state):
-    """The next uniform variate in (0, 1), advancing ``state`` in place."""
-    p1 = (A12 * state[1] - A13N * state[0]) % M1
+    """The next uniform variate in (0, 1), advancing ``state`` in place.
+
+    L'Ecuyer's MRG32k3a step: ``p1 = (a12 s1 - a13n s0) mod m1``,
+    ``p2 = (a21 s5 - a23n s3) mod m2``, the output ``(p1 - p2) mod m1`` (m1 for 0) over
+    ``m1 + 1``. Branch-free, exact in float arithmetic (:func:`mod_exact`): the state may
+    be int64 or float64, holding the same integers.
+    """
+    s0 = np.float64(state[0])
+    s1 = np.float64(state[1])
+    s3 = np.float64(state[3])
+    s5 = np.float64(state[5])
+    p1 = mod_exact(A12 * s1 - A13N * s0, M1)
+    p2 = mod_exact(A21 * s5 - A23N * s3, M2)
     state[0] = state[1]
     state[1] = state[2]
     state[2] = p1
-    p2 = (A21 * state[5] - A23N * state[3]) % M2
     state[3] = state[4]
     state[4] = state[5]
     state[5] = p2
     diff = p1 - p2
-    if diff <= 0:
-        diff += M1
+    diff = diff + M1 if diff <= 0.0 else diff
     return diff * NORM
 
 
 @jitable
 def gauss_pair(state):
-    """Two independent standard normal variates (Box–Muller), advancing ``state``."""
+    """Two independent standard normal variates (Box–Muller), advancing ``state``.
+
+    ``r = sqrt(-2 log u1)``, ``phi = 2 pi u2``; returns ``(r cos phi, r sin phi)``.
+    """
     u1 = uniform_next(state)
     u2 = uniform_next(state)
-    r = math.sqrt(-2.0 * math.log(u1))
-    phi = 2.0 * math.pi * u2
-    return r * math.cos(phi), r * math.sin(phi)
+    r = math.sqrt(-2.0 * log(u1))
+    s, c = sin_cos(TWO_PI * u2)
+    return r * c, r * s
