@@ -11,7 +11,8 @@ or inside a function):
 3. ``sim.loop``, ``sim.result``
 4. ``sim.kernel_io``, ``sim.lanes`` (the loop's inputs, the SIMD kernel)
 5. ``sim.drive``, ``sim.batch``, ``sim.doors`` (the drivers)
-6. ``sim.simulate`` (the front door), ``controller`` (the law stepped by an outside loop)
+6. ``sim.simulate`` (the front door), ``controller`` (the law stepped by an outside loop),
+   ``sim.mujoco_loop`` (MuJoCo as the plant, driven through the controller)
 7. ``plots``, ``animate``, ``experiments``, ``bench_numpy``
 8. ``studies``, ``bench``
 9. ``cli``
@@ -37,7 +38,7 @@ LAYERS = [
     ("sim.loop", "sim.result"),
     ("sim.kernel_io", "sim.lanes"),
     ("sim.drive", "sim.batch", "sim.doors"),
-    ("sim.simulate", "sim", "controller"),
+    ("sim.simulate", "sim", "controller", "sim.mujoco_loop"),
     ("plots", "animate", "experiments", "bench_numpy"),
     ("studies", "bench"),
     ("cli",),

@@ -2,10 +2,11 @@
 
 Both take every robot kind and dispatch inside: the analytic arm runs the compiled loop
 (:mod:`robosmc.sim.drive`) and, in batches, the batched engine (:mod:`robosmc.sim.batch`);
-URDF robots run the door loop with Pinocchio (:mod:`robosmc.sim.doors`). One vocabulary
-for all of them: ``backend`` is ``"jit"`` (compiled) or ``"python"`` (the same loop source,
-readable), ``threads`` the worker threads, and a run that stops early is a value on the
-result (``status``, ``t_stop``, ``divergence``), raised on request
+URDF robots run the door loop with Pinocchio (:mod:`robosmc.sim.doors`); MuJoCo robots
+the MuJoCo loop (:mod:`robosmc.sim.mujoco_loop`), whose one path ``backend`` leaves alone.
+One vocabulary for all of them: ``backend`` is ``"jit"`` (compiled) or ``"python"`` (the
+same loop source, readable), ``threads`` the worker threads, and a run that stops early is
+a value on the result (``status``, ``t_stop``, ``divergence``), raised on request
 (``on_divergence="raise"``). The sampled-data loop itself is described in docs/model.md §4.
 """
 
@@ -33,6 +34,9 @@ from robosmc.sim.drive import (
 from robosmc.sim.kernel_io import check_shared, pack
 from robosmc.sim.loop import RECORDED
 from robosmc.sim.result import SimResult
+
+# Which engine runs a batch of each robot kind (the rest: URDF robots' door loops).
+_ENGINES = {"two_link": "two_link", "mujoco": "mujoco"}
 
 
 def _check_scenario(name: str, value: Any) -> Scenario:
@@ -88,6 +92,10 @@ def simulate(
     _check_scenario("scenario", scenario)
     check_choice("backend", backend, BACKENDS)
     check_choice("on_divergence", on_divergence, ON_DIVERGENCE)
+    if scenario.robot.kind == "mujoco":
+        from robosmc.sim.mujoco_loop import simulate_mujoco
+
+        return simulate_mujoco(scenario, on_divergence=on_divergence)
     if scenario.robot.kind != "two_link":
         from robosmc.sim.doors.single import simulate_robot
 
@@ -191,10 +199,16 @@ def simulate_batch(
     record_every = check_int("record_every", record_every, 0)
     block = check_int("block", block, 1)
     check_choice("on_divergence", on_divergence, ON_DIVERGENCE)
-    kinds = {s.robot.kind == "two_link" for s in scenarios}
+    kinds = {_ENGINES.get(s.robot.kind, "urdf") for s in scenarios}
     if len(kinds) > 1:
-        raise ConfigError("scenarios", "a batch runs one robot kind: analytic or URDF, not both")
-    if kinds == {True}:
+        raise ConfigError(
+            "scenarios", "a batch runs one robot kind: analytic, URDF or MuJoCo, not a mix"
+        )
+    if kinds == {"mujoco"}:
+        if lanes:
+            raise ValueError("lanes=True runs the analytic arm only")
+        res = _mujoco_batch(scenarios, record_every=record_every)
+    elif kinds == {"two_link"}:
         res = run_two_link_batch(
             scenarios,
             threads=threads,
@@ -208,6 +222,17 @@ def simulate_batch(
             raise ValueError("lanes=True runs the analytic arm only")
         res = _urdf_batch(scenarios, threads=threads, record_every=record_every)
     return res.raise_if_diverged() if on_divergence == "raise" else res
+
+
+def _mujoco_batch(scenarios: tuple[Scenario, ...], *, record_every: int) -> BatchResult:
+    """MuJoCo scenarios: one MuJoCo loop after another (:mod:`robosmc.sim.mujoco_loop`)."""
+    from robosmc.sim.mujoco_loop import simulate_mujoco
+
+    check_shared(scenarios)
+    tic = time.perf_counter()
+    results = [simulate_mujoco(s, record_every=record_every) for s in scenarios]
+    wall = time.perf_counter() - tic
+    return batch_from_results(scenarios, results, record_every, wall, None)
 
 
 def _urdf_batch(scenarios: tuple[Scenario, ...], *, threads: int | None, record_every: int):

@@ -1,0 +1,317 @@
+"""MuJoCo as the plant: the model against Pinocchio, the loop against the project's own.
+
+MuJoCo is part of the ``[dev]`` extra, so these run in CI. The cross-checks:
+
+* forward dynamics: ``mj_forward`` equals Pinocchio's ``aba`` on the same URDF at 100 random
+  states (the paper's arm and the Panda; contacts, limits, damping off);
+* the closed loop: the paper's 20 s run with a MuJoCo-RK4 plant against the analytic arm,
+  and the Panda under each law against the Pinocchio plant, within a bound derived from
+  the one difference between them — MuJoCo holds the external torque over a step where the
+  loop's RK4 evaluates it at its stages.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import robosmc
+from robosmc.config import load_run_file, load_scenario, with_controller
+from robosmc.control.laws import LAW_NAMES
+from robosmc.errors import ConfigError
+from robosmc.robots.build import build_robots
+from robosmc.robots.mujoco_robot import (
+    MujocoModel,
+    mujoco_module,
+    two_link_mjcf,
+    two_link_mjcf_path,
+)
+from robosmc.robots.pinocchio_robot import (
+    PANDA_FINGERS,
+    MissingDependencyError,
+    PinocchioRobot,
+    paper_two_link,
+)
+from robosmc.robots.two_link import TwoLinkParams
+from robosmc.robots.uncertainty import scale_inertia
+from robosmc.sim.mujoco_loop import MujocoTimings, simulate_mujoco
+
+mujoco = mujoco_module()
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+IDEAL = ["contact", "limit", "damping", "frictionloss"]  # what Pinocchio's aba has not
+PANDA_G = 9.81
+
+
+@pytest.fixture(scope="module")
+def panda_pair() -> tuple[MujocoModel, PinocchioRobot]:
+    gravity = (0.0, 0.0, -PANDA_G)
+    mj = MujocoModel.from_example("panda", lock_joints=PANDA_FINGERS, gravity=gravity)
+    pin = PinocchioRobot.from_example("panda", lock_joints=PANDA_FINGERS, gravity=gravity)
+    return mj, pin
+
+
+def _random_states(rng, n, count=100):
+    for _ in range(count):
+        yield rng.uniform(-np.pi, np.pi, n), rng.uniform(-3, 3, n), rng.uniform(-20, 20, n)
+
+
+def _worst_relative(mj: MujocoModel, pin, rng) -> float:
+    worst = 0.0
+    for q, dq, tau in _random_states(rng, pin.n):
+        a_mj, a_pin = mj.forward_dynamics(q, dq, tau), pin.forward_dynamics(q, dq, tau)
+        worst = max(worst, np.max(np.abs(a_mj - a_pin)) / np.max(np.abs(a_pin)))
+        t_mj = mj.inverse_dynamics(q, dq, a_pin)
+        worst = max(worst, np.max(np.abs(t_mj - tau)) / np.max(np.abs(tau)))
+    return worst
+
+
+# --------------------------------------------------------------------------- the models
+
+
+def test_shipped_mjcf_is_written_from_table_1():
+    assert two_link_mjcf_path().read_text(encoding="utf-8") == two_link_mjcf(
+        TwoLinkParams.paper_true()
+    )
+
+
+def test_paper_arm_forward_dynamics_equal_aba():
+    params = TwoLinkParams.paper_true()
+    mj = MujocoModel.paper_two_link().rigid_body()
+    pin = paper_two_link(params)
+    assert mj.joint_names == pin.joint_names
+    assert np.array_equal(mj.model.opt.gravity, [0.0, 0.0, -params.g])
+    assert _worst_relative(mj, pin, np.random.default_rng(1)) <= 1e-9
+
+
+def test_panda_forward_dynamics_equal_aba(panda_pair):
+    mj, pin = panda_pair
+    assert mj.n == pin.n == 7 and mj.joint_names == pin.joint_names
+    assert _worst_relative(mj.rigid_body(), pin, np.random.default_rng(2)) <= 1e-9
+
+
+def test_panda_damping_is_in_the_plant(panda_pair):
+    """MuJoCo's joint damping (the URDF's ``damping``) acts: aba of ``tau - b dq``."""
+    mj, pin = panda_pair
+    plant = mj.copy_with(flags=("mjDSBL_CONTACT", "mjDSBL_LIMIT"))
+    b = np.array(plant.model.dof_damping)
+    assert np.all(b > 0.0)
+    for q, dq, tau in _random_states(np.random.default_rng(3), 7, count=10):
+        want = pin.forward_dynamics(q, dq, tau - b * dq)
+        assert np.allclose(plant.forward_dynamics(q, dq, tau), want, rtol=1e-9, atol=1e-9)
+
+
+def test_mjcf_only_nominal_is_mj_inverse_of_the_scaled_masses():
+    """Without a URDF the nominal model is mj_inverse of a copy with the masses x 0.8:
+    the paper's arm so built equals Pinocchio's scaled model (Table 1's m̂)."""
+    cfg = robosmc.paper_scenario().replace(
+        **{"robot.kind": "mujoco", "robot.mjcf": str(two_link_mjcf_path())}
+    )
+    plant, nominal = build_robots(cfg.robot)
+    assert isinstance(nominal, MujocoModel) and isinstance(plant, MujocoModel)
+    want = scale_inertia(paper_two_link(), cfg.robot.mass_scale_nominal)
+    table_1 = TwoLinkParams.paper_nominal()
+    assert np.allclose(want.masses, [table_1.m1, table_1.m2])
+    for q, dq, ddq in _random_states(np.random.default_rng(4), 2, count=20):
+        got, ref = nominal.inverse_dynamics(q, dq, ddq), want.inverse_dynamics(q, dq, ddq)
+        assert np.max(np.abs(got - ref)) <= 1e-9 * np.max(np.abs(ref))
+
+
+@pytest.mark.parametrize("integrator", ["RK4", "Euler", "implicit", "implicitfast"])
+def test_forward_then_integrator_is_mj_step(integrator, panda_pair):
+    """The loop's two calls per sample make exactly mj_step's computation."""
+    from robosmc.sim.mujoco_loop import _integrator
+
+    base = panda_pair[0].copy_with(integrator=integrator, timestep=1e-3)
+    runs = []
+    for split in (False, True):
+        robot = base.__copy__()
+        m, d = robot.model, robot.data
+        d.qpos[:] = np.linspace(-0.5, 0.5, 7)
+        step = _integrator(mujoco, m)
+        for k in range(20):
+            d.qfrc_applied[:] = np.sin(np.arange(7) + k)
+            if split:
+                mujoco.mj_forward(m, d)
+                step(m, d)
+            else:
+                mujoco.mj_step(m, d)
+        runs.append((d.qpos.copy(), d.qvel.copy()))
+    assert np.array_equal(runs[0][0], runs[1][0]) and np.array_equal(runs[0][1], runs[1][1])
+
+
+# --------------------------------------------------------------------------- configuration
+
+
+def test_scenario_file_with_a_relative_mjcf(tmp_path):
+    (tmp_path / "arm.xml").write_text(two_link_mjcf(), encoding="utf-8")
+    path = tmp_path / "s.toml"
+    path.write_text('[robot]\nkind = "mujoco"\nmjcf = "arm.xml"\n', encoding="utf-8")
+    s = load_scenario(path)
+    assert s.robot.mjcf == str((tmp_path / "arm.xml").resolve())
+    assert robosmc.config.scenario_from_dict(s.to_dict()) == s
+
+
+@pytest.mark.parametrize(
+    ("overrides", "field"),
+    [
+        ({"robot.mjcf": "x.xml", "robot.example": "panda"}, "robot.example"),
+        ({"robot.mjcf": "/nonexistent/arm.xml"}, "robot.mjcf"),
+        ({"robot.nominal_urdf": "a.urdf"}, "robot.nominal_urdf"),
+        ({"robot.lock_joints": ["joint3"]}, "robot.lock_joints"),
+        ({"robot.integrator": "Verlet"}, "robot.integrator"),
+        ({"robot.disable": ["gravity"]}, "robot.disable[0]"),
+    ],
+)
+def test_bad_mujoco_sections_name_the_field(overrides, field):
+    with pytest.raises(ConfigError) as err:
+        robosmc.paper_scenario().replace(**{"robot.kind": "mujoco", **overrides})
+    assert err.value.field == field
+    assert "\n" not in str(err.value)
+
+
+def test_what_the_mujoco_loop_does_not_simulate_is_refused():
+    s = robosmc.paper_scenario().replace(**{"robot.kind": "mujoco", "noise.q_std": 1e-3})
+    with pytest.raises(ConfigError) as err:
+        robosmc.simulate(s)
+    assert err.value.field == "noise.q_std"
+
+
+def test_without_mujoco_one_line_says_what_to_install(monkeypatch):
+    monkeypatch.setitem(sys.modules, "mujoco", None)  # import mujoco then fails
+    with pytest.raises(MissingDependencyError) as err:
+        mujoco_module()
+    assert "robosmc[mujoco]" in str(err.value) and "\n" not in str(err.value)
+
+
+# --------------------------------------------------------------------------- closed loops
+
+
+def _hold_torque_bound(scenario, mass_min, gain):
+    """Per-joint bound (size n) on the external torque's hold error as the plant feels it.
+
+    The held ``tau_ext(t_k)`` is ``tau_ext(t - dt/2) + O(dt²)`` on average over a step: a
+    term ``A sin(ω t + φ)`` becomes a torque error of amplitude ``(dt/2) A ω`` at ω. Through
+    ``1 / M`` (``|M^-1| <= 1 / mass_min``) and the closed loop's error dynamics
+    ``gain(ω)`` (the response of q to an acceleration at ω), it moves q by at most
+    ``(dt/2) A ω gain(ω) / mass_min`` per term.
+    """
+    dt = scenario.sim.dt
+    terms = np.array(scenario.disturbance.terms)  # (n, K, 3): amplitude, ω, phase
+    amp, omega = np.abs(terms[..., 0]), np.abs(terms[..., 1])
+    return np.sum(0.5 * dt * amp * omega * gain(omega), axis=1) / mass_min
+
+
+def test_paper_run_with_a_mujoco_rk4_plant_agrees_with_the_analytic_arm():
+    """The paper's CTC run, 20 s: MuJoCo-RK4 plant against the analytic arm (RK4).
+
+    The one difference of any size is the held external torque (module docstring): at most
+    first order in dt, a torque error ``(dt/2) tau_ext'``. CTC closes ``ë + Kv ė + Kp e`` through
+    ``M^-1 M0``, whose eigenvalues lie in [0.8, 1] (the nominal masses are 0.8 of the true
+    ones, the motor inertias exact), so q responds to an acceleration at ω with at most
+    ``1 / |c Kp - ω² + i c Kv ω|`` with c = 0.8; and ``|M^-1| <= 1 / J`` since the links add
+    a positive semidefinite part to ``diag(J1, J2)``.
+    """
+    base = robosmc.paper_scenario("ctc")
+    params = TwoLinkParams.paper_true()
+    s = base.replace(**{"robot.kind": "mujoco", "robot.integrator": "RK4"})
+    ours, theirs = simulate_mujoco(s, record_every=100), robosmc.simulate(base)
+    gains = base.controller.gains
+    c = base.robot.m1_nominal / base.robot.m1
+
+    def gain(w):
+        return 1.0 / np.abs(c * gains.kp - w**2 + 1j * c * gains.kv * w)
+
+    bound = _hold_torque_bound(base, min(params.J1, params.J2), gain)
+    err = np.max(np.abs(ours.q - theirs.q[::100]), axis=0)
+    assert ours.status == 0 and ours.q.shape == theirs.q[::100].shape
+    assert np.all(err <= np.linalg.norm(bound)), (err, bound)
+    assert np.all(err > 0.0)  # the hold is there: the plants are not the same by accident
+    rms = ours.loop_metrics["rms"]
+    assert np.allclose(rms, theirs.loop_metrics["rms"], rtol=1e-4)
+
+
+def _panda_scenarios(t_final: float, dt: float = 1e-4):
+    rf = load_run_file(EXAMPLES / "panda.toml")
+    base = rf.scenario.replace(**{"sim.t_final": t_final, "sim.dt": dt})
+    for law, gains in rf.compare.items():
+        pin = with_controller(base, law, gains)
+        mj = pin.replace(
+            **{
+                "robot.kind": "mujoco",
+                "robot.example": pin.robot.example,
+                "robot.lock_joints": list(pin.robot.lock_joints),
+                "robot.g": pin.robot.g,
+                "robot.integrator": "RK4",
+                "robot.disable": IDEAL,
+            }
+        )
+        yield law, pin, mj
+
+
+def test_panda_under_each_law_mujoco_plant_agrees_with_pinocchio(panda_pair):
+    """0.05 s of the Panda example under each law: MuJoCo-RK4 plant against Pinocchio's.
+
+    Over so short a horizon the feedback has not acted yet (bandwidth 10 rad/s), so the
+    hold error integrates open loop: a slow term (ω T << 1) moves q by at most
+    ``(dt/2) A ω T² / 2 / λ_min(M)``, a fast one by ``2 (dt/2) A / ω / λ_min(M)``; twice
+    that allows M to change along the 0.02 rad the arm moves.
+    """
+    _, pin = panda_pair
+    seen = set()
+    for law, s_pin, s_mj in _panda_scenarios(0.05):
+        t_final = s_pin.sim.t_final
+        mass_min = np.min(np.linalg.eigvalsh(pin.mass_matrix(np.array(s_pin.initial.q0))))
+
+        def gain(w, t_final=t_final):
+            return np.minimum(0.5 * t_final**2, 2.0 / w**2)
+
+        bound = 2.0 * np.linalg.norm(_hold_torque_bound(s_pin, mass_min, gain))
+        a, b = robosmc.simulate(s_pin, backend="python"), robosmc.simulate(s_mj)
+        err = np.max(np.abs(a.q - b.q))
+        assert a.status == b.status == 0
+        assert 0.0 < err <= bound, (law, err, bound)
+        seen.add(law)
+    assert seen == set(LAW_NAMES)
+
+
+def test_the_hold_error_vanishes_at_least_as_fast_as_dt():
+    """Halving dt at least halves the MuJoCo-Pinocchio difference (order 1 or better).
+
+    Per step the hold changes the velocity by ``-(dt²/2) M^-1 tau_ext'`` + O(dt³); summed,
+    that telescopes to ``-(dt/2) M^-1 (tau_ext(t) - tau_ext(0))``: first order and bounded,
+    which is what the bounds above assume. (For the Panda's signals the difference in fact
+    falls nearly as dt².)
+    """
+    errs = []
+    for dt in (2e-4, 1e-4):
+        _, s_pin, s_mj = next(iter(_panda_scenarios(0.04, dt)))
+        a, b = robosmc.simulate(s_pin, backend="python"), robosmc.simulate(s_mj)
+        errs.append(np.max(np.abs(a.q - b.q)))
+    assert errs[0] / errs[1] > 1.8, errs
+
+
+def test_without_the_disturbance_the_plants_agree_to_rounding():
+    """With tau_ext = 0 nothing is held but the torque, as in the loop: equal to 1e-12."""
+    _, s_pin, s_mj = next(iter(_panda_scenarios(0.02)))
+    off = {"disturbance.amplitude_scale": 0.0}
+    a = robosmc.simulate(s_pin.replace(**off), backend="python")
+    b = robosmc.simulate(s_mj.replace(**off))
+    assert np.max(np.abs(a.q - b.q)) <= 1e-12 and np.max(np.abs(a.dq - b.dq)) <= 1e-12
+    assert np.allclose(a.tau, b.tau, rtol=0.0, atol=1e-10)
+
+
+def test_front_door_batch_and_timings():
+    """simulate, simulate_batch and simulate_mujoco give the same numbers; timings fill."""
+    s = robosmc.paper_scenario("stismc").replace(**{"robot.kind": "mujoco", "sim.t_final": 0.02})
+    timings = MujocoTimings()
+    one = simulate_mujoco(s, timings=timings)
+    front = robosmc.simulate(s)
+    batch = robosmc.simulate_batch([s, s], record_every=1)
+    assert np.array_equal(one.q, front.q)
+    assert np.array_equal(batch.traces["q"][1], one.q)
+    assert np.array_equal(batch.metrics["rms"][0], one.loop_metrics["rms"])
+    assert one.t[-1] == pytest.approx(s.sim.t_final) and one.d_hat is not None
+    assert timings.n_steps == s.sim.n_steps and timings.ratio >= 1.0
