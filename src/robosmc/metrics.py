@@ -150,9 +150,8 @@ ESTIMATE_SETTLE_TIME = 1.0  # [s] d_hat - d is scored from this time on
     A_HP_LAST,
     A_SUM_HP2,
     A_TV_CONTROL,
-    A_TAU_CONTROL_LAST,
-) = range(16)
-ACC_WIDTH = 16
+) = range(15)
+ACC_WIDTH = 15
 DEFAULT_CHATTER_CUTOFF = 200.0  # [Hz] f_h of chatter_hf: twice the paper's 100 Hz ripple
 
 
@@ -214,11 +213,14 @@ def metrics_update(acc, k, e, tau, est_err, scored, rate):
 
     The high-pass of ``chatter_hf`` runs here, one step per sample:
     ``y_k = a y_k-1 + (1 + a)/2 (tau_k - tau_k-1)``, at rest at the first sample
-    (``y_0 = 0``). Written with selects instead of branches on the data, so that the
-    batched engine's lane loop vectorizes through it.
+    (``y_0 = 0``). ``chatter_tv`` sums ``|tau_k - tau_k-1|`` over the control samples: the
+    torque is held between them (docs/model.md §4), so this is the total variation of the
+    sequence of commands. Written without a select between two loaded values (LLVM turns
+    one into a load from a selected address, which stops the batched engine's lane loop
+    from vectorizing): the control samples enter as a factor 0 or 1.
     """
     first = k == 0
-    control = k % rate.control_every == 0
+    at_control = 1.0 if k % rate.control_every == 0 else 0.0
     pole = rate.chatter_pole
     gain = 0.5 * (1.0 + pole)
     for i in range(e.shape[0]):
@@ -233,13 +235,11 @@ def metrics_update(acc, k, e, tau, est_err, scored, rate):
         y = pole * acc[i, A_HP_LAST] + gain * du
         acc[i, A_HP_LAST] = y
         acc[i, A_SUM_HP2] += y * y
-        dc = 0.0 if first | (not control) else tau[i] - acc[i, A_TAU_CONTROL_LAST]
-        acc[i, A_TV_CONTROL] += abs(dc)
-        acc[i, A_TAU_CONTROL_LAST] = tau[i] if control else acc[i, A_TAU_CONTROL_LAST]
+        acc[i, A_TV_CONTROL] += abs(du) * at_control
         acc[i, A_ABS_E_LAST] = ae
         acc[i, A_SUM_TAU2] += tau[i] * tau[i]
-        big = abs(tau[i]) > acc[i, A_MAX_ABS_TAU]
-        acc[i, A_MAX_ABS_TAU] = abs(tau[i]) if big else acc[i, A_MAX_ABS_TAU]
+        if abs(tau[i]) > acc[i, A_MAX_ABS_TAU]:
+            acc[i, A_MAX_ABS_TAU] = abs(tau[i])
         acc[i, A_TAU_LAST] = tau[i]
         if scored:
             acc[i, A_SUM_EST2] += est_err[i] * est_err[i]
@@ -260,7 +260,8 @@ def metrics_finalize(acc, dt, out):
     * itae = dt² (Σ k |e| - N |e_N| / 2) — the trapezoid rule on t |e| (zero at t = 0);
     * tau_rms, tau_max = max |tau|, chattering = Σ |tau_k+1 - tau_k|;
     * chatter_hf = sqrt(Σ y² / (N+1)), y the high-passed tau (:func:`metrics_update`);
-    * chatter_tv = Σ_j |tau(t_j) - tau(t_j-1)| / (N dt), t_j the control samples;
+    * chatter_tv = Σ_k |tau_k - tau_k-1| / (N dt) over the control samples k >= 1 (the
+      torque is held between them: the commands' total variation per second);
     * d_hat_error_rms over the scored samples (NaN when none was scored).
     """
     for i in range(acc.shape[0]):
