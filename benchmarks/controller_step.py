@@ -3,7 +3,7 @@
 Run: ``python benchmarks/controller_step.py [--steps 100000] [--repeat 5] [--t-final 1]``
 
 For the paper's two-link arm (the law and the nominal model compiled in) and the 7-joint
-Panda of ``examples/panda.toml`` (Pinocchio's ``rnea`` between two kernel calls), prints:
+Panda of ``examples/panda.toml`` (Pinocchio's ``rnea`` between two kernels), prints:
 
 1. ``ctrl.step(t, q, dq)`` called from a Python loop, per call (best of ``--repeat`` loops of
    ``--steps`` calls, on the states of a recorded run so that the law sees realistic
@@ -25,7 +25,7 @@ import numpy as np
 
 import robosmc
 from robosmc.config import load_run_file
-from robosmc.controller import MODE_LAW, MODE_STEP, MODE_TORQUE, Controller
+from robosmc.controller import MODE_LAW, MODE_STEP, Controller
 
 PANDA = Path(__file__).resolve().parent.parent / "examples" / "panda.toml"
 TARGET_US = {"two-link": 5.0, "panda": 10.0}
@@ -62,6 +62,7 @@ def measure(name: str, scenario, steps: int, repeat: int) -> dict[str, float]:
     step_s = _best(run_steps, repeat)
 
     kernel, fixed = ctrl._kernel, ctrl._fixed
+    torque, torque_args = ctrl._torque, ctrl._torque_args
     rnea = ctrl._rnea
 
     def run_kernel() -> None:
@@ -75,7 +76,7 @@ def measure(name: str, scenario, steps: int, repeat: int) -> dict[str, float]:
             for k in range(steps):
                 kernel(MODE_LAW, times[k], q[k], dq[k], *fixed)
                 fn(model, data, qm, dqm, ddq)
-                kernel(MODE_TORQUE, times[k], q[k], dq[k], *fixed)
+                torque(*torque_args)
 
     kernel_s = _best(run_kernel, repeat)
     return {

@@ -12,6 +12,7 @@ Manipulator* exactly (as read in docs/model.md) and fast.
 from robosmc import metrics
 from robosmc._version import package_version
 from robosmc.config import Scenario, load_scenario, with_overrides
+from robosmc.controller import Controller
 from robosmc.errors import ConfigError, RobosmcError, SimulationDiverged
 from robosmc.experiments.paper import paper_scenario
 from robosmc.robots import RobotModel, TwoLinkArm, TwoLinkParams
@@ -24,6 +25,7 @@ __version__ = package_version()
 __all__ = [
     "BatchResult",
     "ConfigError",
+    "Controller",
     "RobosmcError",
     "RobotModel",
     "Scenario",

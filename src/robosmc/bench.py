@@ -1,7 +1,9 @@
 """``robosmc bench``: speed figures, each beside a baseline measured in the same run.
 
 * Single runs: the warm wall time of one paper run per controller through the compiled
-  loop, beside the very same loop run as plain Python (``simulate(..., backend="python")``).
+  loop, beside the very same loop run as plain Python (``simulate(..., backend="python")``);
+  and one ``robosmc.Controller.step`` called from Python, beside the compiled run's cost per
+  sample.
 * ``--batch B``: scenario-steps per second of the batched engine on B paper runs of the
   proposed law (true masses ±20 %), beside the same work as single compiled runs in a loop
   and beside a numpy-vectorized implementation (:mod:`robosmc.bench_numpy`); plus the peak
@@ -17,7 +19,7 @@ import sys
 import time
 from typing import Any
 
-from robosmc.control.laws import LAW_NAMES
+from robosmc.control.laws import LAW_NAMES, PROPOSED_LAW
 from robosmc.experiments.paper import paper_scenario
 from robosmc.sim.simulate import simulate
 
@@ -82,7 +84,28 @@ def bench_single(
         out["speedup"][name] = py_s / jit_s
         if progress:
             print(f"  {name}: compiled {1e3 * jit_s:.1f} ms, python {py_s:.2f} s", file=sys.stderr)
+    if python:
+        out["controller_step_us"] = controller_step_us(paper_scenario(PROPOSED_LAW), repeat=repeat)
     return out
+
+
+def controller_step_us(scenario: Any, *, steps: int = 20_000, repeat: int = 3) -> float:
+    """µs per call of ``robosmc.Controller.step`` from a Python loop (best of ``repeat``)."""
+    import numpy as np
+
+    from robosmc.controller import Controller
+
+    ctrl = Controller.from_scenario(scenario)
+    q, dq = np.array(scenario.initial.q0, dtype=float), np.array(scenario.initial.dq0, float)
+    times = [k * ctrl.control_period for k in range(steps)]
+    step = ctrl.step
+
+    def run() -> None:
+        ctrl.reset(0.0, q, dq)
+        for t in times:
+            step(t, q, dq)
+
+    return 1e6 * _best_of(run, repeat) / steps
 
 
 def format_single(res: dict[str, Any]) -> str:
@@ -100,6 +123,14 @@ def format_single(res: dict[str, Any]) -> str:
             f"{res['speedup'][name]:>7.0f}x"
         )
     lines.append(f"plain Python = the same loop source without numba{note}")
+    if "controller_step_us" in res:
+        samples = round(res["t_final"] / res["dt"]) + 1
+        per_sample = 1e3 * res["single_run_ms"][PROPOSED_LAW] / samples
+        lines.append(
+            f"robosmc.Controller.step ({PROPOSED_LAW}, from Python): "
+            f"{res['controller_step_us']:.2f} µs "
+            f"per call; the compiled run: {per_sample:.3f} µs per sample"
+        )
     return "\n".join(lines)
 
 

@@ -11,8 +11,9 @@ nominal inverse dynamics of the analytic arm
 (:func:`~robosmc.robots.dispatch.robot_inverse_dynamics`), the torque limit
 (:func:`robosmc.sim.stages.actuate`) — and the loop's state check
 (:func:`~robosmc.sim.loop.check_state`). Any other nominal robot's inverse dynamics runs
-between two calls of that kernel (``pinocchio.rnea`` into the nominal model's own data, as
-in the door loop of :mod:`robosmc.sim.doors`, or the robot's ``inverse_dynamics_into``).
+between that kernel and a second one that applies the torque limit
+(:func:`controller_torque`): ``pinocchio.rnea`` into the nominal model's own data, as in
+the door loop of :mod:`robosmc.sim.doors`, or the robot's ``inverse_dynamics_into``.
 
 Which stages are the controller's (:func:`split_stages`, docs/controller.md):
 
@@ -48,12 +49,19 @@ from robosmc.robots.base import Array
 from robosmc.robots.build import build_robots
 from robosmc.robots.dispatch import robot_inverse_dynamics
 from robosmc.robots.two_link import TwoLinkArm
-from robosmc.sim.kernel_io import NO_JOINTS, Actuation, RunInputs, Sensing, pack
+from robosmc.sim.kernel_io import (
+    DQ_EXACT_WEIGHTS,
+    NO_JOINTS,
+    Actuation,
+    RunInputs,
+    Sensing,
+    pack,
+)
 from robosmc.sim.loop import STATUS_OK, check_state
 from robosmc.sim.stages import ACTUATOR_ROWS, SENSOR_ROWS, actuate, measure
 
 # What one call of the kernel does.
-MODE_STEP, MODE_LAW, MODE_TORQUE = 0, 1, 2
+MODE_STEP, MODE_LAW = 0, 1
 # Why a call was refused (nothing of the state is changed then).
 CALL_OK, CALL_NONFINITE, CALL_NOT_RESET, CALL_T_NONFINITE, CALL_T_NOT_AFTER = range(5)
 # Rows of the controller's vectors (size n each).
@@ -74,11 +82,11 @@ N_ROWS = 11
 # Scalars of the state: reset done, control samples since, the time of the last call.
 S_READY, S_COUNT, S_T = range(3)
 N_SCALARS = 3
-# The head of the constants: the control period [s]; the dq estimator: on, its index into
-# DQ_ESTIMATORS, the "filtered" low-pass gain, Levant's gains (3).
-K_T_CONTROL, K_ESTIMATOR_ON, K_ESTIMATOR, K_LOWPASS, K_LEVANT = range(5)
-N_HEAD = K_LEVANT + 3
-DQ_EXACT = DQ_ESTIMATORS.index("exact")
+# The head of the constants: the control period [s]; the dq estimator: on, the "filtered"
+# low-pass gain, Levant's gains (3), its one-hot weights over DQ_ESTIMATORS.
+K_T_CONTROL, K_ESTIMATOR_ON, K_LOWPASS, K_LEVANT = range(4)
+K_DQ_WEIGHTS = K_LEVANT + 3
+N_HEAD = K_DQ_WEIGHTS + len(DQ_ESTIMATORS)
 
 
 class StageSplit(NamedTuple):
@@ -109,7 +117,8 @@ def split_stages(inp: RunInputs) -> StageSplit:
         controller_sensing=controller_sensing,
         controller_actuation=controller_actuation,
         sensor=sensing._replace(
-            on=bool(np.any(sensing.resolution > 0.0) or sensing.delay > 0), estimator=DQ_EXACT
+            on=bool(np.any(sensing.resolution > 0.0) or sensing.delay > 0),
+            dq_weights=DQ_EXACT_WEIGHTS,
         ),
         actuator=inp.actuation,
     )
@@ -143,7 +152,7 @@ def constant_views(consts, n, n_gains, n_terms):
         consts[K_ESTIMATOR_ON] != 0.0,
         zeros[2:],
         0,
-        int(consts[K_ESTIMATOR]),
+        consts[K_DQ_WEIGHTS:N_HEAD],
         consts[K_LOWPASS],
         consts[K_LEVANT : K_LEVANT + 3],
     )
@@ -161,8 +170,8 @@ def pack_constants(inp: RunInputs) -> tuple[Array, int, int, int]:
     size = N_HEAD + 3 * n + 2 + 3 * n * n_terms + n * n_gains + robot_nom.shape[0]
     consts = np.zeros(size)
     consts[K_T_CONTROL] = inp.grid.dt * inp.grid.control_every
-    consts[K_ESTIMATOR_ON] = sensing.estimator != DQ_EXACT
-    consts[K_ESTIMATOR] = sensing.estimator
+    consts[K_ESTIMATOR_ON] = not np.array_equal(sensing.dq_weights, DQ_EXACT_WEIGHTS)
+    consts[K_DQ_WEIGHTS:N_HEAD] = sensing.dq_weights
     consts[K_LOWPASS] = sensing.lowpass
     consts[K_LEVANT : K_LEVANT + 3] = sensing.levant
     _, actuation, ref_offset, terms, P, robot = constant_views(consts, n, n_gains, n_terms)
@@ -214,7 +223,6 @@ def controller_sample(
     n_terms,
     consts,
     state,
-    tau_nom,
     rng,
 ):
     """One control sample, or a part of it, on the controller's buffers (docs/model.md §4).
@@ -231,8 +239,8 @@ def controller_sample(
     ----------
     mode : int
         ``MODE_STEP``: the whole sample, the analytic arm ``robot_nom`` compiled in;
-        ``MODE_LAW``: up to ``ddq_cmd`` (the caller then computes the inverse dynamics into
-        ``tau_nom``); ``MODE_TORQUE``: the torque limit of ``tau_nom``.
+        ``MODE_LAW``: up to ``ddq_cmd``; the caller then computes the inverse dynamics and
+        ends the sample with :func:`controller_torque`.
     t : float
         Time of the measurement [s].
     q, dq : array (n,)
@@ -247,8 +255,6 @@ def controller_sample(
         The run-constant inputs (:func:`constant_views`).
     state : array
         The controller's state (:func:`state_views`).
-    tau_nom : array (n,)
-        ``MODE_TORQUE``: the inverse dynamics computed by the caller.
     rng : array
         A generator state (:mod:`robosmc.rng`), unused: the controller draws no noise.
 
@@ -276,11 +282,6 @@ def controller_sample(
     z_next = z[1]
     t_control = consts[K_T_CONTROL]
 
-    if mode == MODE_TORQUE:
-        for i in range(n):
-            tau_cmd[i] = tau_nom[i]
-        actuate(actuation, int(scalars[S_COUNT]) - 1, tau_cmd, act, tau)
-        return CALL_OK
     if not np.isfinite(t):
         return CALL_T_NONFINITE
     if check_state(q, dq, np.inf) != STATUS_OK:
@@ -311,7 +312,21 @@ def controller_sample(
     return CALL_OK
 
 
+def controller_torque(tau_nom, consts, state, n_gains, n_terms):
+    """End a control sample begun by ``controller_sample(MODE_LAW, …)``: the torque limit
+    (:func:`~robosmc.sim.stages.actuate`) of the inverse dynamics ``tau_nom`` (n,) that
+    the caller computed from the sample's ``q_m``, ``dq_m`` and ``ddq_cmd``."""
+    n = tau_nom.shape[0]
+    actuation = constant_views(consts, n, n_gains, n_terms)[1]
+    _, _, rows, _, act, scalars = state_views(state, n)
+    tau_cmd = rows[C_TAU_CMD]
+    for i in range(n):
+        tau_cmd[i] = tau_nom[i]
+    actuate(actuation, int(scalars[S_COUNT]) - 1, tau_cmd, act, rows[C_TAU])
+
+
 controller_sample_jit = compile_kernel(controller_sample)
+controller_torque_jit = compile_kernel(controller_torque)
 
 _F8 = np.dtype(np.float64)
 _REFUSALS = {
@@ -395,7 +410,7 @@ class Controller:
         self._qm, self._dqm = view(rows[C_QM]), view(rows[C_DQM])
         self._s = view(self._aux[:, 0]) if self._law.has_sliding_variable else None
         self._d_hat = view(self._aux[:, 1]) if self._law.has_estimate else None
-        # The inverse dynamics: compiled in (the analytic arm), or between two calls.
+        # The inverse dynamics: compiled in (the analytic arm), or between the two kernels.
         self._inverse: Any = None
         self._rnea: Any = None
         tau_nom = rows[C_TAU_CMD]
@@ -417,12 +432,13 @@ class Controller:
             n_terms,
             consts,
             self._buffer,
-            tau_nom,
             np.zeros(RNG_STATE_SIZE, dtype=np.int64),
         )
+        self._torque_args = (tau_nom, consts, self._buffer, n_gains, n_terms)
         t_control = float(consts[K_T_CONTROL])
         self._t_control = t_control
         self._kernel: Any = controller_sample_jit
+        self._torque: Any = controller_torque_jit
         self._fast = False
 
     # ------------------------------------------------------------------ construction
@@ -625,7 +641,11 @@ class Controller:
         try:
             with kernel_codegen():
                 controller_sample_jit(*args)
+                if not self._compiled_in:
+                    controller_torque_jit(*self._torque_args)
             self._kernel = _entry_point(controller_sample_jit, args)
+            if not self._compiled_in:
+                self._torque = _entry_point(controller_torque_jit, self._torque_args)
             self._fast = True
             self._buffer[:] = 0.0
             self._scalars[S_READY] = 1.0
@@ -678,7 +698,7 @@ class Controller:
                     rnea(model, data, self._qm, self._dqm, self._ddq_cmd)
                 else:
                     self._inverse(self._qm, self._dqm, self._ddq_cmd, self._tau_nom)
-                code = kernel(MODE_TORQUE, t, q, dq, *self._fixed)
+                self._torque(*self._torque_args)
         if code != CALL_OK:
             self._refuse(code, t, q, dq)
         return self._tau
