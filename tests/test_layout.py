@@ -30,7 +30,7 @@ SRC = Path(__file__).resolve().parents[1] / "src"
 
 LAYERS = [
     (
-        *("_jit", "_vmath", "_version", "_io", "errors", "limits"),
+        *("_jit", "_vmath", "_version", "_io", "outdir", "errors", "limits"),
         *("progress", "tables", "robots.base"),
     ),
     ("rng", "references", "disturbances", "metrics", "control", "robots"),

@@ -62,12 +62,14 @@ from robosmc.experiments.paper_report import (
     start_key,
 )
 from robosmc.metrics import METRICS, TABLE_METRICS, UNITS, summary
+from robosmc.outdir import Job, check_before
 from robosmc.progress import Progress
 from robosmc.sim.simulate import simulate
 from robosmc.tables import Column, Table
 
 CSV_COLUMNS: tuple[str, ...] = ("q0_1", "q0_2", "controller", "joint", *TABLE_METRICS)
 FIGURE_NAMES = tuple(f"fig{k}" for k in range(2, 10))
+PAPER_JOB = Job("paper", "paper", label="the paper's experiment")  # its output folder's owner
 
 
 # --------------------------------------------------------------------------- running
@@ -207,6 +209,7 @@ def run_paper(
     """
     t0 = time.perf_counter()
     jobs = _plan(t_final, dt, refine, refine_dt)
+    check_before(out, PAPER_JOB)  # another job's folder: refused before any run
     runs: list[PaperRun] = []
     figure_results = []
     run_seconds = 0.0
@@ -287,7 +290,7 @@ def run_paper(
         table = table2(res)
 
         tic = time.perf_counter()
-        with atomic_output_dir(out) as stage:
+        with atomic_output_dir(out, PAPER_JOB) as stage:
             figures = paper_figures(figure_results)
             figure_files = []
             for name, fig in figures.items():

@@ -33,6 +33,7 @@ from robosmc._version import package_version
 from robosmc.animate import AnimationOptions, animate_run, report_lines
 from robosmc.config import dump_toml, load_run_file, with_controller
 from robosmc.metrics import ALL_METRICS, ESTIMATE_SETTLE_TIME, UNITS, summary
+from robosmc.outdir import check_before, input_job
 from robosmc.progress import Progress
 from robosmc.robots.build import robot_dof
 from robosmc.sim.simulate import simulate
@@ -189,8 +190,9 @@ def run_scenario_file(
         Scenario file (see ``robosmc/experiments/paper.toml`` for every field); it may add
         ``[compare.<law>]`` gain tables to run the scenario under several laws.
     out : str or Path
-        Output folder; created if needed. Files of the same name are replaced, all at
-        once at the end.
+        Output folder: created if needed, or this file's own folder from an earlier run
+        (files of the same name are replaced, all at once at the end); a folder of another
+        job or of files robosmc did not write is refused (:mod:`robosmc.outdir`).
     progress : bool
         A line on stderr when each run starts and at the end (and a bar on a terminal).
         The metrics table goes to stdout either way.
@@ -207,12 +209,15 @@ def run_scenario_file(
     Raises
     ------
     ConfigError
-        For a missing, unparsable or invalid file — before anything is written.
+        For a missing, unparsable or invalid file, or an ``out`` that is not this file's
+        own output folder (:mod:`robosmc.outdir`) — before anything runs or is written.
     SimulationDiverged
         If a run diverges (its message names the controller, the time and the state);
         nothing is written.
     """
     run_file = load_run_file(path)
+    job = input_job("run", path)
+    check_before(out, job)  # another job's folder, or the input inside it: before any run
     scenario = run_file.scenario
     laws = run_file.compare or {scenario.controller.name: scenario.controller.gains}
     sim = scenario.sim
@@ -240,7 +245,7 @@ def run_scenario_file(
             law: {k: list(v) if isinstance(v, tuple) else v for k, v in g.as_dict().items()}
             for law, g in laws.items()
         }
-    with atomic_output_dir(out) as stage:
+    with atomic_output_dir(out, job) as stage:
         figure_files = []
         for name, fig in plot_run(list(results.values())).items():
             save_figure(fig, stage / f"{name}.png")

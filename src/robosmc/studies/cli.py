@@ -14,23 +14,27 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     from robosmc.studies.spec import load_study
 
     spec = load_study(args.study)  # every check before any work or any cluster
-    if args.export_sample:
-        from robosmc.studies.run import export_sample
-        from robosmc.studies.store import ChunkStore
+    if args.export_sample or args.report_only:
+        from robosmc.studies.store import open_study_folder
 
-        ChunkStore(args.out, spec).open()
-        for row in args.export_sample:
+        for row in args.export_sample or ():
             spec.locate(row)
-        for row in args.export_sample:
-            print(export_sample(spec, args.out, row))
-        return 0
-    if args.report_only:
-        from robosmc.studies.summary import write_report
+        # refused before anything in the folder is touched; locked while writing
+        with open_study_folder(spec, args.out, create=bool(args.export_sample)):
+            if args.export_sample:
+                from robosmc.studies.run import export_sample
 
-        print(write_report(spec, args.out, progress=not args.quiet))
+                for row in args.export_sample:
+                    print(export_sample(spec, args.out, row))
+                return 0
+            from robosmc.studies.summary import write_report
+
+            print(write_report(spec, args.out, progress=not args.quiet))
         return 0
     from robosmc.studies.run import run_study
+    from robosmc.studies.store import check_study_folder
 
+    check_study_folder(spec, args.out)  # a folder it may not use: refused before any cluster
     result = run_study(
         spec,
         args.out,
@@ -60,8 +64,11 @@ def _cmd_tune(args: argparse.Namespace) -> int:
         spec = dataclasses.replace(
             spec, tune=dataclasses.replace(spec.tune, generations=args.generations)
         )
+    from robosmc.outdir import check_before
+    from robosmc.studies.store import study_job
     from robosmc.studies.tune import run_tune
 
+    check_before(args.out, study_job(spec, "tune"))  # refused before any cluster
     result = run_tune(
         spec,
         args.out,

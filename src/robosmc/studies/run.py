@@ -43,7 +43,7 @@ from robosmc.config import dump_toml
 from robosmc.errors import RobosmcError
 from robosmc.progress import Progress
 from robosmc.studies.spec import StudySpec
-from robosmc.studies.store import ChunkStore
+from robosmc.studies.store import open_study_folder
 
 MAX_AUTO_CHUNK = 250  # rows per task at most when the size is chosen automatically
 TASKS_PER_WORKER = 8  # automatic chunk size: about this many tasks per worker thread
@@ -446,15 +446,42 @@ def run_study(
 
     Raises
     ------
-    StoreError
-        If ``out`` holds another study's results.
+    StoreError, robosmc.outdir.OutputDirError
+        If ``out`` holds another study's or another job's results, or another process
+        writes into it (nothing in it is touched then).
     StudyError
         If a task fails for good or the scheduler cannot be reached.
     """
+    with open_study_folder(spec, out) as store:  # checked, then locked for the whole run
+        return _run_locked(
+            spec,
+            store,
+            scheduler,
+            workers,
+            chunk_size,
+            progress,
+            report,
+            evaluate,
+            on_chunk,
+            max_attempts,
+        )
+
+
+def _run_locked(
+    spec,
+    store,
+    scheduler,
+    workers,
+    chunk_size,
+    progress,
+    report,
+    evaluate,
+    on_chunk,
+    max_attempts,
+) -> SweepResult:
+    """:func:`run_study`'s work, in the study folder ``store.root`` it holds the lock of."""
     tic = time.perf_counter()
-    out = Path(out)
-    store = ChunkStore(out, spec)
-    store.open()
+    out = store.root
     scan = store.scan()
     log = Progress("robosmc sweep", spec.n_rows, enabled=progress, completed=scan.n_done)
     for name, why in scan.bad:

@@ -2,6 +2,8 @@
 
 Layout of a study folder ``DIR``::
 
+    DIR/.robosmc.json                   the folder's owner (robosmc.outdir): this sweep
+    DIR/.robosmc.lock                   locked by the one process writing into DIR
     DIR/study.json                      the study (its rows' fingerprint, sizes, settings)
     DIR/chunks/rows-<start>-<stop>.parquet   rows start <= row < stop, one per chunk
     DIR/quarantine/                     chunk files found corrupt, kept for a post-mortem
@@ -10,9 +12,12 @@ A chunk file is written to a hidden temporary file in ``chunks/``, flushed to di
 renamed over its final name (:func:`os.replace`, atomic on POSIX and Windows), so a chunk
 file either exists complete or not at all — whatever kills the process. On reading, each
 file is checked: it must parse (Parquet footer, page CRCs), carry this study's fingerprint
-and its own row range in its metadata, hold exactly those rows, the expected columns, and
-a SHA-256 of its content that matches. A file that fails is moved to ``quarantine/`` and its
-rows are computed again.
+and its own row range in its metadata, hold exactly those rows, the expected columns, a
+SHA-256 of its content that matches, and rows that say they are what the study says they
+are (controller, grid point, sample, seed: :meth:`ChunkStore.row_identity`). A file that
+fails is moved to ``quarantine/`` by the writer, which holds the folder's lock
+(:func:`open_study_folder`), and its rows are computed again; a reader skips it and moves
+nothing.
 
 ``pyarrow.parquet.read_table("DIR/chunks")`` (or pandas' ``read_parquet``) reads every row
 at once; :meth:`ChunkStore.load` does so after validating each file.
@@ -29,6 +34,7 @@ metric).
 from __future__ import annotations
 
 import contextlib
+import functools
 import hashlib
 import json
 import math
@@ -36,7 +42,7 @@ import os
 import re
 import tempfile
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -46,6 +52,7 @@ import numpy as np
 from robosmc._io import atomic_write_text
 from robosmc.errors import RobosmcError
 from robosmc.metrics import ALL_METRICS
+from robosmc.outdir import Job, check_before, claim, input_job
 from robosmc.robots.build import robot_dof
 from robosmc.studies.spec import NAMED_FACTORS, StudySpec
 
@@ -57,11 +64,68 @@ META_STUDY = b"robosmc.study"
 META_ROWS = b"robosmc.rows"
 META_SHA = b"robosmc.sha256"
 META_FORMAT = b"robosmc.format"
-STORE_FORMAT = "1"
+STORE_FORMAT = "2"  # 2: the fingerprint keeps the controllers' order
 
 
 class StoreError(RobosmcError):
     """A study folder that cannot be used (another study's results, unreadable files)."""
+
+
+def study_job(spec: StudySpec, kind: str = "sweep") -> Job:
+    """The job of a study command in its output folder (:mod:`robosmc.outdir`).
+
+    A sweep is the same job whenever its rows mean the same (the study's fingerprint); a
+    tune, whenever it reads the same study file.
+    """
+    if kind == "tune" and spec.source is not None:
+        return input_job("tune", spec.source, label=f"study {spec.name!r}")
+    inputs = (Path(spec.source).resolve(),) if spec.source is not None else ()
+    return Job(kind, spec.fingerprint, inputs, f"study {spec.name!r}, {spec.n_rows} rows")
+
+
+@contextlib.contextmanager
+def open_study_folder(
+    spec: StudySpec, out: str | Path, *, create: bool = True
+) -> Iterator[ChunkStore]:
+    """The store of ``spec`` in folder ``out``, locked for the block.
+
+    Every check runs before anything in ``out`` is touched: the path and its owner
+    (:func:`robosmc.outdir.check_before`), then ``study.json``
+    (:meth:`ChunkStore.check_held`). Then the folder is created, locked
+    (:func:`robosmc.outdir.claim`), checked again under the lock and opened.
+
+    Parameters
+    ----------
+    spec : StudySpec
+        The study.
+    out : str or Path
+        Its folder.
+    create : bool
+        Whether a folder without this study's results may be started (False: the modes
+        that only read the stored rows, such as ``--report-only``).
+
+    Raises
+    ------
+    StoreError, robosmc.outdir.OutputDirError
+        If ``out`` may not be used for this study; nothing in it was touched.
+    """
+    store = check_study_folder(spec, out, create=create)
+    verify = functools.partial(store.check_held, required=not create)
+    with claim(out, study_job(spec), verify=verify):
+        store.open()
+        yield store
+
+
+def check_study_folder(spec: StudySpec, out: str | Path, *, create: bool = True) -> ChunkStore:
+    """The checks of :func:`open_study_folder`, reading only; returns the (unopened) store.
+
+    Commands call it before they reach for a cluster, so that a folder they may not use is
+    refused first.
+    """
+    store = ChunkStore(out, spec)
+    check_before(out, study_job(spec))
+    store.check_held(required=not create)
+    return store
 
 
 def chunk_name(start: int, stop: int) -> str:
@@ -148,8 +212,57 @@ class ChunkStore:
 
     # ------------------------------------------------------------------ study.json
 
+    def check_held(self, *, required: bool = False) -> bool:
+        """Check, reading only, that ``root`` holds this study if it holds one.
+
+        Parameters
+        ----------
+        required : bool
+            Refuse a folder that holds no study yet.
+
+        Returns
+        -------
+        bool
+            Whether ``root/study.json`` exists (and is this study's).
+
+        Raises
+        ------
+        StoreError
+            If ``root`` holds the results of a different study, or of an older store
+            format, or (with ``required``) none.
+        """
+        meta = self.root / "study.json"
+        if not meta.is_file():
+            if required:
+                raise StoreError(
+                    f"{self.root} holds no results of study {self.spec.name!r}; run "
+                    "robosmc sweep first"
+                )
+            return False
+        try:
+            held = json.loads(meta.read_text(encoding="utf-8"))
+            if not isinstance(held, dict):
+                raise ValueError("not a JSON object")
+        except (OSError, ValueError) as exc:
+            raise StoreError(f"{meta}: unreadable ({exc}); remove it to start over") from None
+        if held.get("store_format") != STORE_FORMAT:
+            raise StoreError(
+                f"{self.root} was written by another version of robosmc (store format "
+                f"{held.get('store_format')!r}, this one reads {STORE_FORMAT!r}); choose "
+                "another --out or delete that folder"
+            )
+        if held.get("fingerprint") != self.spec.fingerprint:
+            raise StoreError(
+                f"{self.root} holds the results of another study "
+                f"({held.get('name')!r}, {held.get('n_rows')} rows): its rows differ from "
+                "this study file's; choose another --out or delete that folder"
+            )
+        return True
+
     def open(self) -> None:
         """Create the folder or check that it holds this study.
+
+        The caller holds the folder's lock (:func:`open_study_folder`).
 
         Raises
         ------
@@ -157,17 +270,7 @@ class ChunkStore:
             If ``root`` holds the results of a different study.
         """
         meta = self.root / "study.json"
-        if meta.exists():
-            try:
-                held = json.loads(meta.read_text(encoding="utf-8"))
-            except (OSError, ValueError) as exc:
-                raise StoreError(f"{meta}: unreadable ({exc}); remove it to start over") from None
-            if held.get("fingerprint") != self.spec.fingerprint:
-                raise StoreError(
-                    f"{self.root} holds the results of another study "
-                    f"({held.get('name')!r}, {held.get('n_rows')} rows): its rows differ from "
-                    "this study file's; choose another --out or delete that folder"
-                )
+        if self.check_held():
             self.chunk_dir.mkdir(exist_ok=True)
             return
         self.root.mkdir(parents=True, exist_ok=True)
@@ -327,7 +430,35 @@ class ChunkStore:
             raise StoreError(f"{path.name}: rows are not {start} … {stop - 1}")
         if meta.get(META_SHA) != _content_sha256(table).encode():
             raise StoreError(f"{path.name}: checksum mismatch (content corrupt)")
+        for name, want in self.row_identity(start, stop).items():
+            got = column_array(table, name)
+            if not np.array_equal(got, want):
+                k = int(np.flatnonzero(got != want)[0])
+                held, said = (np.asarray(v[k]).tolist() for v in (got, want))
+                raise StoreError(
+                    f"{path.name}: row {start + k} has {name} {held!r}, but the study "
+                    f"says {said!r}"
+                )
         return start, stop
+
+    def row_identity(self, start: int, stop: int) -> dict[str, np.ndarray]:
+        """What rows ``start <= row < stop`` are, by the study's layout.
+
+        The columns ``controller``, ``grid``, ``sample``, ``seed`` and ``spawn_key`` as
+        :meth:`~robosmc.studies.spec.StudySpec.row_info` gives them (same values, computed
+        for the whole range at once): a chunk file whose rows say otherwise is refused.
+        """
+        spec = self.spec
+        rows = np.arange(start, stop)
+        c, rest = np.divmod(rows, spec.rows_per_controller)
+        g, r = np.divmod(rest, spec.n_samples)
+        return {
+            "controller": np.array(spec.controllers, dtype=object)[c],
+            "grid": g,
+            "sample": r,
+            "seed": np.full(rows.shape, spec.seed),
+            "spawn_key": r if spec.samples else np.full(rows.shape, -1),
+        }
 
     def expected_columns(self) -> list[str]:
         """The column names of every chunk file, in order."""
@@ -351,6 +482,13 @@ class ChunkStore:
 
         Leftover temporary files of an interrupted write are removed. Overlapping chunk
         files (which this package never writes) keep the first and quarantine the rest.
+
+        Parameters
+        ----------
+        quarantine : bool
+            Move invalid files and remove temporary ones: only for the folder's writer,
+            which holds its lock (:func:`open_study_folder`). False reads only: invalid
+            files are skipped and listed in ``bad``, nothing in the folder changes.
         """
         done = np.zeros(self.spec.n_rows, dtype=bool)
         chunks, bad = [], []
@@ -360,8 +498,9 @@ class ChunkStore:
             if path.is_dir():
                 continue
             if path.name.startswith(".") and path.name.endswith(".tmp"):
-                with contextlib.suppress(FileNotFoundError):
-                    path.unlink()
+                if quarantine:  # a writer's file in progress unless we hold the lock
+                    with contextlib.suppress(FileNotFoundError):
+                        path.unlink()
                 continue
             if not path.name.endswith(".parquet"):
                 continue
@@ -386,6 +525,9 @@ class ChunkStore:
     def load(self, *, allow_partial: bool = False) -> pa.Table:
         """Every stored row, sorted by ``row``, as one Arrow table.
 
+        Reads only (:meth:`scan` without quarantine): an invalid chunk file's rows count as
+        missing, and the file stays where it is for the next sweep to quarantine.
+
         Raises
         ------
         StoreError
@@ -394,7 +536,7 @@ class ChunkStore:
         import pyarrow as pa
         import pyarrow.parquet as pq
 
-        scan = self.scan()
+        scan = self.scan(quarantine=False)
         if not allow_partial and scan.n_done != self.spec.n_rows:
             raise StoreError(
                 f"{self.root}: {self.spec.n_rows - scan.n_done} of {self.spec.n_rows} rows "

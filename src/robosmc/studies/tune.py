@@ -41,11 +41,13 @@ from robosmc.config import dump_toml, with_overrides
 from robosmc.control.laws import gains_class
 from robosmc.errors import ConfigError
 from robosmc.experiments.single import UNITS
+from robosmc.outdir import check_before
 from robosmc.progress import Progress
 from robosmc.robots.base import Array
 from robosmc.robots.build import robot_dof
 from robosmc.studies.run import ChunkTask, TaskDone, _duration, dask_client, run_tasks
 from robosmc.studies.spec import StudySpec, TuneSpec
+from robosmc.studies.store import study_job
 
 
 @dataclass(frozen=True)
@@ -230,6 +232,7 @@ def run_tune(
         raise ConfigError("random.samples", "a tune study needs a Monte Carlo population >= 1")
     tic = time.perf_counter()
     out = Path(out)
+    check_before(out, study_job(spec, "tune"))  # another job's folder: refused before any work
     space = _Space(tune)
     start = dict(zip(space.names, tune.start, strict=True))
     log_rows: list[dict[str, Any]] = []
@@ -369,7 +372,7 @@ def _write_outputs(
         }
         for lab, ev in zip((label_start, "tuned"), held_evals, strict=True)
     }
-    with atomic_output_dir(out) as stage:
+    with atomic_output_dir(out, study_job(spec, "tune")) as stage:
         (stage / "figures").mkdir()
         save_figure(_convergence_figure(log_rows), stage / "figures" / "convergence.png")
         fig = distribution_figure(
