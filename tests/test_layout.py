@@ -40,7 +40,7 @@ LAYERS = [
     ("sim.drive", "sim.batch", "sim.doors"),
     ("sim.simulate", "sim", "controller", "sim.mujoco_loop"),
     ("plots", "animate", "experiments", "bench_numpy"),
-    ("studies", "bench"),
+    ("studies", "studies.hardware", "bench"),
     ("cli",),
 ]
 

@@ -93,6 +93,22 @@ def _cmd_schema(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_hardware(args: argparse.Namespace) -> int:
+    from robosmc.studies.hardware import run_hardware
+
+    result = run_hardware(
+        args.out,
+        study=args.study,
+        samples=args.samples,
+        point_samples=args.point_samples,
+        t_final=args.t_final,
+        workers=args.workers,
+        progress=not args.quiet,
+    )
+    print(result.report)
+    return 0
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     from robosmc.bench import main as bench_main
 
@@ -146,6 +162,29 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("schema", help="print the JSON Schema of scenario or study files")
     p.add_argument("kind", nargs="?", choices=("scenario", "study"), default="scenario")
     p.set_defaults(func=_cmd_schema)
+
+    p = sub.add_parser(
+        "hardware",
+        help="the paper's four laws over hardware non-idealities, and its claims at a "
+        "realistic point (docs/hardware.md)",
+    )
+    p.add_argument("--out", type=Path, default=Path("robosmc-hardware"), help="output folder")
+    p.add_argument(
+        "--samples", type=int, default=None, help="random samples per grid cell (default: file's)"
+    )
+    p.add_argument(
+        "--point-samples",
+        type=int,
+        default=None,
+        help="random samples per law at the realistic point",
+    )
+    p.add_argument("--workers", type=int, default=None, help="Dask worker processes")
+    p.add_argument("--t-final", type=float, default=None, help="horizon [s] (default: file's)")
+    p.add_argument(
+        "--study", type=Path, default=None, help="a study file of its shape (default: shipped)"
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+    p.set_defaults(func=_cmd_hardware)
 
     _add_study_commands(sub)
     return parser
