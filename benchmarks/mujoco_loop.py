@@ -24,7 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-from robosmc.config import Scenario, load_run_file, paper_scenario
+from robosmc.config import Scenario, load_run_file
+from robosmc.experiments.paper import paper_scenario
 from robosmc.robots.build import build_robots
 from robosmc.robots.mujoco_robot import mujoco_module
 from robosmc.sim.mujoco_loop import MujocoTimings, plant_for_run, simulate_mujoco
