@@ -79,8 +79,8 @@ from robosmc.sim.loop import (
 from robosmc.sim.result import SimResult
 
 # Rows of the sample kernel's vectors (size n each).
-V_TAU_EXT, V_E, V_EST, V_ZERO = range(4)
-N_VECTORS = 4
+V_TAU_EXT, V_E, V_EST = range(3)
+N_VECTORS = 3
 
 
 @dataclass
@@ -261,7 +261,10 @@ def run_loop_mujoco(
     sinusoid_sum_into(dist, 0.0, vec[V_TAU_EXT])
     tau_ext = vec[V_TAU_EXT]
 
-    zero = vec[V_ZERO]
+    # In place of a missing s or d_hat: zeros typed as the controller's read-only, strided
+    # views of them, so that every law shares one compiled sample kernel.
+    zero = np.zeros((n, 2))[:, 0]
+    zero.flags.writeable = False
     s_view = controller.s if controller.s is not None else zero
     d_hat = controller.d_hat if controller.d_hat is not None else zero
     grid = inp.grid
