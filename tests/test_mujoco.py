@@ -186,6 +186,19 @@ def test_without_mujoco_one_line_says_what_to_install(monkeypatch):
     assert "robosmc[mujoco]" in str(err.value) and "\n" not in str(err.value)
 
 
+def test_cli_without_mujoco_exits_2_with_one_line(monkeypatch, tmp_path, capsys):
+    from robosmc.cli import main
+
+    monkeypatch.setitem(sys.modules, "mujoco", None)
+    path = tmp_path / "s.toml"  # a gravity of its own: no plant of an earlier test is reused
+    path.write_text('[robot]\nkind = "mujoco"\ng = 9.7\n', encoding="utf-8")
+    out = tmp_path / "out"
+    assert main(["run", str(path), "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "robosmc[mujoco]" in err and len(err.splitlines()) == 1
+    assert not out.exists()
+
+
 # --------------------------------------------------------------------------- closed loops
 
 
