@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 import re
 from pathlib import Path
@@ -23,7 +24,9 @@ from robosmc.animate import (
 from robosmc.cli import main
 from robosmc.errors import ConfigError
 from robosmc.experiments.paper import paper_toml_path
+from robosmc.plots import label_of
 from robosmc.robots.two_link import TwoLinkParams
+from robosmc.sim.simulate import simulate
 
 Image = pytest.importorskip("PIL.Image")
 
@@ -41,6 +44,15 @@ def _copy_with(tmp_path, source, replacements: dict[str, str], name: str = "scen
     path = tmp_path / name
     path.write_text(text, encoding="utf-8")
     return path
+
+
+@pytest.fixture
+def no_figures(monkeypatch):
+    """Commands without their PNG figures (test_run_command's and test_paper_run's subject)."""
+    import robosmc.plots
+
+    monkeypatch.setattr(robosmc.plots, "plot_run", lambda results: {})
+    monkeypatch.setattr(robosmc.plots, "paper_figures", lambda results: {})
 
 
 @pytest.fixture(scope="module")
@@ -192,7 +204,7 @@ def test_runs_that_do_not_share_a_robot_are_refused(short_run, tmp_path):
 # --------------------------------------------------------------------------- commands
 
 
-def test_run_animate_writes_and_embeds_the_gif(tmp_path):
+def test_run_animate_writes_and_embeds_the_gif(tmp_path, no_figures):
     scenario = _copy_with(tmp_path, paper_toml_path(), {"t_final": f"t_final = {T_SHORT}"})
     out = tmp_path / "out"
     args = ["run", str(scenario), "--out", str(out), "--quiet", "--animate-fps", "20"]
@@ -216,31 +228,30 @@ def test_bad_knob_exits_2_before_running(tmp_path, capsys, flag, field):
     assert not out.exists()
 
 
-def test_run_animate_on_the_panda(tmp_path):
+def test_run_animate_on_the_panda(tmp_path, monkeypatch, no_figures):
     pytest.importorskip("pinocchio")
+    from robosmc.experiments import single
     from robosmc.robots.pinocchio_robot import MissingDependencyError, example_urdf_path
 
     try:
         example_urdf_path("panda")
     except MissingDependencyError as exc:
         pytest.skip(str(exc))
-    # The example's stismc run alone, without torque limits: the kernel other tests compile.
-    text = (EXAMPLES / "panda.toml").read_text(encoding="utf-8")
-    (tmp_path / "panda.toml").write_text(
-        re.sub(r"(?ms)^\[compare\..*?(?=^\[reference\])", "", text), encoding="utf-8"
-    )
-    replace = {"t_final": "t_final = 0.02", "tau_max": "# no torque limits"}
-    scenario = _copy_with(tmp_path, tmp_path / "panda.toml", replace, name="short.toml")
+    # The readable loop (held equal to the compiled one by test_pinocchio): no compile here.
+    monkeypatch.setattr(single, "simulate", functools.partial(simulate, backend="python"))
+    scenario = _copy_with(tmp_path, EXAMPLES / "panda.toml", {"t_final": "t_final = 0.02"})
     out = tmp_path / "out"
     args = ["run", str(scenario), "--out", str(out), "--quiet", "--animate-fps", "50"]
     assert main(args) == 0
     with Image.open(out / "animation.gif") as im:
         assert im.format == "GIF" and im.n_frames == 2  # 0 and 0.02 s at 50 frames/s
-    report = (out / "report.md").read_text(encoding="utf-8")
-    assert "(animation.gif)" in report and "ST-ISMC" in report.split("## Animation", 1)[1]
+    section = (out / "report.md").read_text(encoding="utf-8").split("## Animation", 1)[1]
+    assert "(animation.gif)" in section
+    for law in ("ctc", "smc", "ntsmc", "stismc"):  # every law of [compare], one arm each
+        assert label_of(law) in section
 
 
-def test_paper_animate_embeds_the_proposed_law(tmp_path):
+def test_paper_animate_embeds_the_proposed_law(tmp_path, no_figures):
     out = tmp_path / "p"
     args = ["paper", "--out", str(out), "--t-final", "0.3", "--no-refine", "--quiet"]
     assert main([*args, "--animate"]) == 0

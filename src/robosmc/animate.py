@@ -19,8 +19,10 @@ Two kinds of drawing (docs/model.md §1 for the plant):
 
 Long runs are decimated to a file small enough to embed in a report: at most
 ``max_frames`` frames, one every ``1 / fps`` s of the run when that fits, else evenly spread
-over the run and played faster than real time (:func:`frame_indices`). The GIF is written
-by matplotlib's Pillow writer; MP4 needs ffmpeg on the ``PATH``.
+over the run and played faster than real time (:func:`frame_indices`). The still parts of
+the figure are drawn once and only the moving ones per frame (blitting); the frames are
+quantized to a small palette and written as a looping GIF by Pillow. MP4 (matplotlib's
+ffmpeg writer) needs ffmpeg on the ``PATH``.
 """
 
 from __future__ import annotations
@@ -330,9 +332,8 @@ class Animation:
 
 
 def _square_limits(points: Array, margin: float = 0.08) -> tuple[Array, float]:
-    """Centre and half-width of a cube (square) holding every point, with a margin."""
-    flat = points.reshape(-1, points.shape[-1])
-    lo, hi = flat.min(axis=0), flat.max(axis=0)
+    """Centre and half-width of a cube (square) holding every point (rows), with a margin."""
+    lo, hi = np.nanmin(points, axis=0), np.nanmax(points, axis=0)
     half = max(float(np.max(hi - lo)) / 2.0, 0.05) * (1.0 + margin)
     return (lo + hi) / 2.0, half
 
@@ -382,9 +383,8 @@ def animate_run(
     ref_path = sk.positions(first.q_ref[path_idx])[:, sk.tip]
     poses = [sk.positions(r.q[idx]) for r in runs]
     trails = [sk.positions(r.q[path_idx])[:, sk.tip] for r in runs]
-    center, half = _square_limits(np.concatenate([ref_pose, *poses], axis=1))
-    ref_half = _square_limits(ref_path[None])[1]
-    half = max(half, ref_half)
+    every = [ref_pose, *poses, ref_path[:, None], *(tr[:, None] for tr in trails)]
+    center, half = _square_limits(np.concatenate([x.reshape(-1, sk.dim) for x in every]))
 
     fig = new_figure(opts.size, opts.size)
     fig.set_layout_engine(None)  # a fixed layout: no layout pass per frame, no jitter
