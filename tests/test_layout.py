@@ -8,7 +8,7 @@ or inside a function):
 1. the maths and the robots: ``rng``, ``references``, ``disturbances``, ``metrics``,
    ``control``, ``robots``
 2. ``config`` (scenarios: data only, never a robot loaded)
-3. ``sim.loop``, ``sim.result``
+3. ``sim.loop``, ``sim.stages``, ``sim.result``
 4. ``sim.kernel_io``, ``sim.lanes`` (the loop's inputs, the SIMD kernel)
 5. ``sim.drive``, ``sim.batch``, ``sim.doors`` (the drivers)
 6. ``sim.simulate`` (the front door), ``controller`` (the law stepped by an outside loop),
@@ -35,7 +35,7 @@ LAYERS = [
     ),
     ("rng", "references", "disturbances", "metrics", "control", "robots"),
     ("config",),
-    ("sim.loop", "sim.result"),
+    ("sim.loop", "sim.stages", "sim.result"),
     ("sim.kernel_io", "sim.lanes"),
     ("sim.drive", "sim.batch", "sim.doors"),
     ("sim.simulate", "sim", "controller", "sim.mujoco_loop"),

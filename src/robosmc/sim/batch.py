@@ -12,8 +12,9 @@ loop, so memory does not grow with the horizon; traces are optional and decimate
 
 Scenarios of a batch may differ in the robot's parameters (true and nominal), the gains, the
 disturbance (amplitude, frequency, any term), the initial state, the noise level and seed,
-the torque limits and filter. They must share the controller, the reference and the time
-grid (``dt``, ``t_final``, ``control_every``).
+the torque limits and filter, and every hardware stage (friction, encoder, delays, dq
+estimator, motor lag, rate limit; docs/model.md §7). They must share the controller, the
+reference and the time grid (``dt``, ``t_final``, ``control_every``).
 """
 
 from __future__ import annotations
@@ -63,6 +64,7 @@ from robosmc.sim.kernel_io import (
 )
 from robosmc.sim.lanes import (
     F_FILTER,
+    F_HARDWARE,
     F_LIMITS,
     F_NOISE,
     LANES,
@@ -73,6 +75,7 @@ from robosmc.sim.lanes import (
     to_lanes,
 )
 from robosmc.sim.loop import RECORDED, STATUS_OK, W_DQ, W_Q, WORK_ROWS, advance, stop_reason
+from robosmc.sim.stages import FRICTION_ROWS, N_ESTIMATORS
 
 DEFAULT_BLOCK = 4096  # samples per block: the shared tables stay small, whatever T is
 
@@ -120,7 +123,10 @@ def _advance_scenario(
     rows, law state, metric sums, noise generator) is copied into fixed-size stack arrays
     for the block and back after it: the loop then has constant sizes and private memory,
     which LLVM keeps in registers. Features the batch does not use enter as constants (zero
-    noise, infinite torque limits, no filter), so their branches compile away.
+    noise, infinite torque limits, no filter, no hardware stages), so their branches compile
+    away. With ``F_HARDWARE`` every hardware stage runs (docs/model.md §7), on neutral
+    parameters (no rounding, no delay, the exact dq, no friction) where a scenario does not
+    use it: those give the stage-free numbers.
     """
     w_s = stack_array(state.work, (WORK_ROWS, N_TWO_LINK))
     aux_s = stack_array(state.aux, (N_TWO_LINK, 2))
@@ -129,6 +135,12 @@ def _advance_scenario(
     rng_s = stack_array(state.rng, (RNG_STATE_SIZE,))
     noise_s = stack_array(sensing.noise_std, (2,))
     limits_s = stack_array(actuation.tau_max, (N_TWO_LINK,))
+    friction_s = stack_array(plant.friction, (FRICTION_ROWS, N_TWO_LINK))
+    resolution_s = stack_array(sensing.resolution, (N_TWO_LINK,))
+    levant_s = stack_array(sensing.levant, (3,))
+    weights_s = stack_array(sensing.dq_weights, (N_ESTIMATORS,))
+    weights_s[0] = 1.0  # the exact dq, unless F_HARDWARE copies the scenario's weights
+    rate_s = stack_array(actuation.rate_step, (N_TWO_LINK,))
     copy2(w_s, state.work[b], w_s)
     copy2(aux_s, state.aux[b], aux_s)
     copy3(z_s, state.z[b], z_s)
@@ -142,17 +154,30 @@ def _advance_scenario(
         for i in range(N_TWO_LINK):
             limits_s[i] = np.inf
     alpha = actuation.filter_alpha[b] if features & F_FILTER else 0.0
+    hardware = (features & F_HARDWARE) != 0
+    if features & F_HARDWARE:
+        copy2(friction_s, plant.friction[b], friction_s)
+        copy1(resolution_s, sensing.resolution[b], resolution_s)
+        copy1(levant_s, sensing.levant[b], levant_s)
+        copy1(weights_s, sensing.dq_weights[b], weights_s)
+        copy1(rate_s, actuation.rate_step[b], rate_s)
+    s_delay = sensing.delay[b] if features & F_HARDWARE else 0
+    lowpass = sensing.lowpass[b] if features & F_HARDWARE else 0.0
+    a_delay = actuation.delay[b] if features & F_HARDWARE else 0
     status, k_next = advance(
         law,
         P[b],
-        Plant(plant.robot_true[b], plant.robot_nom[b], plant.q0[b], plant.dq0[b], plant.bound[b]),
+        Plant(
+            plant.robot_true[b], plant.robot_nom[b], plant.q0[b], plant.dq0[b], plant.bound[b],
+            friction_s, hardware,
+        ),
         Signals(
             signals.ref_kind, signals.ref_offset, signals.ref_terms, dist_terms[b],
             signals.ref_tab, signals.dist_tab,
         ),
         grid,
-        Sensing(noise_s),
-        Actuation(limits_s, alpha),
+        Sensing(noise_s, hardware, resolution_s, s_delay, weights_s, lowpass, levant_s),
+        Actuation(limits_s, alpha, hardware, a_delay, rate_s),
         State(rng_s, acc_s, w_s, aux_s, z_s),
         Record(record.every, record.rec[b]),
         k0,
@@ -237,12 +262,15 @@ def _single_block(
 _single_block_jit = compile_kernel(_single_block)
 
 
-def features_of(sensing: Sensing, actuation: Actuation) -> int:
-    """The loop features (``F_NOISE | F_LIMITS | F_FILTER``) that some scenario uses."""
+def features_of(sensing: Sensing, actuation: Actuation, plant: Plant) -> int:
+    """The loop features (``F_NOISE | F_LIMITS | F_FILTER | F_HARDWARE``) that some scenario
+    of a stack (:class:`~robosmc.sim.kernel_io.StackedInputs`) uses."""
+    hardware = np.any(sensing.on) or np.any(actuation.on) or np.any(plant.has_friction)
     return (
         (F_NOISE if np.any(sensing.noise_std != 0.0) else 0)
         | (F_LIMITS if np.any(np.isfinite(actuation.tau_max)) else 0)
         | (F_FILTER if np.any(actuation.filter_alpha > 0.0) else 0)
+        | (F_HARDWARE if hardware else 0)
     )
 
 
@@ -260,7 +288,7 @@ def run_single(
     state = new_state(n, batch=(1,))
     state.rng[:] = stacked.rng()
     record = new_record(n, grid.n_steps, record_every, batch=(1,))
-    features = features_of(stacked.sensing, stacked.actuation)
+    features = features_of(stacked.sensing, stacked.actuation, stacked.plant)
     block = min(block, grid.n_steps + 1)
     ref_tab, dist_tab = np.zeros((3, n, block)), np.zeros((2, n, block))
     dist_terms = signals.dist_terms[0]
@@ -372,7 +400,7 @@ def run_two_link_batch(
     n_steps, dt = grid.n_steps, grid.dt
     plant, sensing, actuation = stacked.plant, stacked.sensing, stacked.actuation
     dist_terms, shared_dist = stacked.signals.dist_terms, stacked.shared_dist
-    features = features_of(sensing, actuation)
+    features = features_of(sensing, actuation, plant)
     state = new_state(n, batch=(B,))
     state.rng[:] = stacked.rng()
     record = new_record(n, n_steps, record_every, batch=(B,))

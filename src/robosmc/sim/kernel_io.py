@@ -33,7 +33,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from robosmc.config import Scenario
+from robosmc.config import DQ_ESTIMATORS, Scenario, per_joint
 from robosmc.control.laws import STATE_WIDTH, law_id
 from robosmc.metrics import ACC_WIDTH, chatter_pole, first_scored_index
 from robosmc.references import REFERENCE_KINDS
@@ -42,13 +42,20 @@ from robosmc.robots.base import Array
 from robosmc.robots.build import build_robots
 from robosmc.robots.two_link import TwoLinkArm
 from robosmc.sim.loop import N_RECORDED, WORK_ROWS
+from robosmc.sim.stages import FRICTION_ROWS, levant_gains, lowpass_gain
+
+NO_JOINTS = np.zeros(0)  # a per-joint field of a stage that is off
+NO_FRICTION = np.zeros((FRICTION_ROWS, 0))
+NO_LEVANT = np.ones(3)
+DQ_EXACT_WEIGHTS = np.eye(len(DQ_ESTIMATORS))[0]
 
 
 class Plant(NamedTuple):
-    """The robots of a run and where it starts.
+    """The robots of a run, where it starts, and the plant's joint friction.
 
     ``robot_true`` / ``robot_nom`` are the analytic arm's packed parameters in compiled
-    code, or (readable path, door loop) robot objects or placeholders.
+    code, or (readable path, door loop) robot objects or placeholders. ``friction`` is the
+    table (5, n) of :func:`robosmc.sim.stages.friction_torque` (docs/model.md §7).
     """
 
     robot_true: Any
@@ -56,6 +63,8 @@ class Plant(NamedTuple):
     q0: Array  # (n,) [rad]
     dq0: Array  # (n,) [rad/s]
     bound: float  # |q| or |dq| beyond this stop the run
+    friction: Array = NO_FRICTION  # (5, n): b, f_c, f_s, v_s, v_eps (robosmc.sim.stages)
+    has_friction: bool = False  # False: friction is not evaluated (the table may be empty)
 
 
 class Signals(NamedTuple):
@@ -85,16 +94,30 @@ class Grid(NamedTuple):
 
 
 class Sensing(NamedTuple):
-    """What the controller measures: q and dq plus Gaussian noise of these std."""
+    """What the controller measures (:func:`robosmc.sim.stages.measure`, docs/model.md §7).
+
+    q and dq plus Gaussian noise of these std; with ``on``, an encoder, a delay and a dq
+    estimator after it.
+    """
 
     noise_std: Array  # [q_std, dq_std]
+    on: bool = False  # False: the measurement is q, dq plus noise (the fields below unused)
+    resolution: Array = NO_JOINTS  # (n,) [rad] encoder step 2 pi / counts, 0: ideal
+    delay: int = 0  # [control samples]
+    dq_weights: Array = DQ_EXACT_WEIGHTS  # (4,) one-hot: the dq estimator (DQ_ESTIMATORS)
+    lowpass: float = 0.0  # the "filtered" estimator's low-pass gain a
+    levant: Array = NO_LEVANT  # (3,) Levant's gains (robosmc.sim.stages.levant_gains)
 
 
 class Actuation(NamedTuple):
-    """What becomes of the commanded torque: first-order low-pass, then saturation."""
+    """What becomes of the commanded torque (:func:`robosmc.sim.stages.actuate`): transport
+    delay, motor lag, rate limit, saturation (docs/model.md §7)."""
 
     tau_max: Array  # (n,) [N m], inf for none
-    filter_alpha: float  # pole of the low-pass per control period (0: none)
+    filter_alpha: float  # the motor lag's pole per control period, exp(-T_c / T_m) (0: none)
+    on: bool = False  # False: no delay and no rate limit (the fields below unused)
+    delay: int = 0  # [control samples]
+    rate_step: Array = NO_JOINTS  # (n,) [N m] largest change per control sample, rho T_c
 
 
 class State(NamedTuple):
@@ -184,7 +207,9 @@ def pack(scenario: Scenario, robots: tuple[Any, Any] | None = None) -> RunInputs
     ref = scenario.reference
     tau_max = np.full(n, np.inf) if sim.tau_max is None else np.array(sim.tau_max, dtype=float)
     t_control = sim.dt * sim.control_every
-    alpha = 0.0 if sim.tau_filter_tc is None else math.exp(-t_control / sim.tau_filter_tc)
+    motor_tc = scenario.actuation.motor_tc
+    motor_tc = sim.tau_filter_tc if motor_tc is None else motor_tc
+    alpha = 0.0 if motor_tc is None else math.exp(-t_control / motor_tc)
     return RunInputs(
         law=law_id(scenario.controller.name),
         P=scenario.controller.gains.to_array(n),
@@ -194,6 +219,7 @@ def pack(scenario: Scenario, robots: tuple[Any, Any] | None = None) -> RunInputs
             q0=np.array(scenario.initial.q0, dtype=float),
             dq0=np.array(scenario.initial.dq0, dtype=float),
             bound=float(sim.state_bound),
+            **_friction(scenario, n),
         ),
         signals=Signals(
             ref_kind=REFERENCE_KINDS[ref.kind],
@@ -210,11 +236,56 @@ def pack(scenario: Scenario, robots: tuple[Any, Any] | None = None) -> RunInputs
             first_scored=first_scored_index(sim.dt),
             chatter_pole=chatter_pole(sim.chatter_cutoff, sim.dt),
         ),
-        sensing=Sensing(
-            noise_std=np.array([scenario.noise.q_std, scenario.noise.dq_std], dtype=float)
-        ),
-        actuation=Actuation(tau_max=tau_max, filter_alpha=alpha),
+        sensing=_sensing(scenario, n, t_control),
+        actuation=_actuation(scenario, n, t_control, tau_max, alpha),
         seed=int(scenario.noise.seed),
+    )
+
+
+def _friction(scenario: Scenario, n: int) -> dict[str, Any]:
+    """The plant's friction table (5, n) of docs/model.md §7 and whether it is on."""
+    f = scenario.friction
+    coulomb = per_joint(f.coulomb, n) * f.scale
+    breakaway = coulomb if f.breakaway is None else per_joint(f.breakaway, n) * f.scale
+    table = np.stack(
+        [
+            per_joint(f.viscous, n) * f.scale,
+            coulomb,
+            breakaway,
+            per_joint(f.stribeck_velocity, n),
+            per_joint(f.smoothing_velocity, n),
+        ]
+    )
+    return {"friction": table, "has_friction": bool(np.any(table[:3] != 0.0))}
+
+
+def _sensing(scenario: Scenario, n: int, t_control: float) -> Sensing:
+    m = scenario.sensing
+    counts = per_joint(m.encoder_counts, n)
+    resolution = np.where(counts > 0, 2.0 * np.pi / np.where(counts > 0, counts, 1.0), 0.0)
+    estimator = DQ_ESTIMATORS.index(m.dq_estimator)
+    return Sensing(
+        noise_std=np.array([scenario.noise.q_std, scenario.noise.dq_std], dtype=float),
+        on=bool(np.any(resolution > 0.0) or m.delay > 0 or estimator != 0),
+        resolution=resolution,
+        delay=int(m.delay),
+        dq_weights=np.eye(len(DQ_ESTIMATORS))[estimator],
+        lowpass=lowpass_gain(t_control, m.dq_cutoff),
+        levant=levant_gains(m.levant_lipschitz),
+    )
+
+
+def _actuation(
+    scenario: Scenario, n: int, t_control: float, tau_max: Array, alpha: float
+) -> Actuation:
+    a = scenario.actuation
+    rate = np.full(n, np.inf) if a.rate_limit is None else per_joint(a.rate_limit, n)
+    return Actuation(
+        tau_max=tau_max,
+        filter_alpha=alpha,
+        on=bool(a.delay > 0 or a.rate_limit is not None),
+        delay=int(a.delay),
+        rate_step=rate * t_control,
     )
 
 

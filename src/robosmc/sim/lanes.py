@@ -20,8 +20,10 @@ What makes the loop over lanes vectorizable:
   tables filled per sample (per lane when the scenarios' disturbances differ), so their
   sizes are constants; ``advance`` leaves its sample loop by a single exit and
   :func:`~robosmc.sim.loop.check_state` has no early return;
-* the features a batch does not use (noise, torque limits, filter) enter as constants, as
-  in the scalar kernel.
+* the features a batch does not use (noise, torque limits, filter, the hardware stages)
+  enter as constants, as in the scalar kernel; the hardware stages
+  (:mod:`robosmc.sim.stages`) are branch-free in a scenario's parameters, so one compiled
+  loop serves every combination of them.
 
 Each lane computes exactly what a single run computes, in the same order (no fast-math, no
 fused multiply-add), so a batch gives the same numbers bit for bit with or without lanes.
@@ -43,13 +45,16 @@ from robosmc.robots.base import Array
 from robosmc.robots.two_link import N_PARAMS
 from robosmc.sim.kernel_io import Actuation, Plant, Record, Sensing, Signals, State
 from robosmc.sim.loop import N_RECORDED, W_DQ, W_Q, WORK_ROWS, advance
+from robosmc.sim.stages import FRICTION_ROWS, N_ESTIMATORS
 
 LANES = 8  # scenarios per group: two AVX2 vectors of doubles, one AVX-512 vector
 MAX_GAINS = 8  # columns of a law's packed gains (n, P) that a lane holds
 N_TWO_LINK = 2  # joints: the batched engine runs the analytic two-link arm
 # Features of the loop that a batch compiles in only when one of its scenarios uses them;
 # without them the loop's branches on the noise, the torque limits and the filter fold away.
-F_NOISE, F_LIMITS, F_FILTER = 1, 2, 4
+# F_HARDWARE: any hardware stage (encoder, delays, dq estimator, rate limit, friction;
+# docs/model.md §7), each selected at run time by its parameters (one compiled loop for all).
+F_NOISE, F_LIMITS, F_FILTER, F_HARDWARE = 1, 2, 4, 8
 
 
 def to_lanes(a: Array, lanes: int = LANES) -> Array:
@@ -82,9 +87,10 @@ def advance_lanes(
     (B, 2, n); ``signals`` the block's reference table and (when shared by every scenario)
     external-torque table, ``grid`` the time grid, ``k0 <= k < k1`` the block's samples.
     """
-    robot_true, robot_nom, q0, dq0, bound = plant
+    robot_true, robot_nom = plant.robot_true, plant.robot_nom
+    q0, dq0, bound = plant.q0, plant.dq0, plant.bound
     noise_std = sensing.noise_std
-    tau_max, filter_alpha = actuation
+    tau_max, filter_alpha = actuation.tau_max, actuation.filter_alpha
     rng, acc, work, aux, z = state
     ref_tab, dist_tab = signals.ref_tab, signals.dist_tab
     dt = grid.dt
@@ -110,6 +116,15 @@ def advance_lanes(
     noise_s = stack_array(noise_std, (2, LANES))
     limits_s = stack_array(tau_max, (N_TWO_LINK, LANES))
     alpha_s = stack_array(filter_alpha, (LANES,))
+    friction_s = stack_array(plant.friction, (FRICTION_ROWS, N_TWO_LINK, LANES))
+    resolution_s = stack_array(sensing.resolution, (N_TWO_LINK, LANES))
+    s_delay_s = stack_array(sensing.delay, (LANES,))
+    weights_s = stack_array(sensing.dq_weights, (N_ESTIMATORS, LANES))
+    lowpass_s = stack_array(sensing.lowpass, (LANES,))
+    levant_s = stack_array(sensing.levant, (3, LANES))
+    a_delay_s = stack_array(actuation.delay, (LANES,))
+    rate_s = stack_array(actuation.rate_step, (N_TWO_LINK, LANES))
+    hardware = (features & F_HARDWARE) != 0
     status_s = stack_array(status, (LANES,))
     k_next_s = stack_array(k_next, (LANES,))
     q_stop_s = stack_array(q_stop, (2, N_TWO_LINK, LANES))
@@ -144,6 +159,15 @@ def advance_lanes(
         copy2(noise_s, noise_std[g], noise_s)
     if features & F_FILTER:
         copy1(alpha_s, filter_alpha[g], alpha_s)
+    if features & F_HARDWARE:
+        copy3(friction_s, plant.friction[g], friction_s)
+        copy2(resolution_s, sensing.resolution[g], resolution_s)
+        copy1(s_delay_s, sensing.delay[g], s_delay_s)
+        copy2(weights_s, sensing.dq_weights[g], weights_s)
+        copy1(lowpass_s, sensing.lowpass[g], lowpass_s)
+        copy2(levant_s, sensing.levant[g], levant_s)
+        copy1(a_delay_s, actuation.delay[g], a_delay_s)
+        copy2(rate_s, actuation.rate_step[g], rate_s)
     for lane in range(n_lanes):
         status_s[lane] = status[b0 + lane]
         k_next_s[lane] = k_next[b0 + lane]
@@ -176,15 +200,18 @@ def advance_lanes(
                     P_s[:, :, lane],
                     Plant(
                         rt_s[:, lane], rn_s[:, lane], q0_s[:, lane], dq0_s[:, lane],
-                        bound_s[lane],
+                        bound_s[lane], friction_s[:, :, lane], hardware,
                     ),
                     Signals(
                         signals.ref_kind, signals.ref_offset, signals.ref_terms,
                         dist_terms[b0 + lane], ref_row, dist_rows[:, :, lane],
                     ),
                     grid,
-                    Sensing(noise_l),
-                    Actuation(limits_l, alpha_l),
+                    Sensing(
+                        noise_l, hardware, resolution_s[:, lane], s_delay_s[lane],
+                        weights_s[:, lane], lowpass_s[lane], levant_s[:, lane],
+                    ),
+                    Actuation(limits_l, alpha_l, hardware, a_delay_s[lane], rate_s[:, lane]),
                     State(
                         rng_s[:, lane], acc_s[:, :, lane], w_s[:, :, lane], aux_s[:, :, lane],
                         z_s[:, :, :, lane],
@@ -202,14 +229,20 @@ def advance_lanes(
             st, kn = advance(
                 law,
                 P_s[:, :, lane],
-                Plant(rt_s[:, lane], rn_s[:, lane], q0_s[:, lane], dq0_s[:, lane], bound_s[lane]),
+                Plant(
+                    rt_s[:, lane], rn_s[:, lane], q0_s[:, lane], dq0_s[:, lane], bound_s[lane],
+                    friction_s[:, :, lane], hardware,
+                ),
                 Signals(
                     signals.ref_kind, signals.ref_offset, signals.ref_terms, no_terms, ref_row,
                     dist_rows[:, :, lane],
                 ),
                 grid,
-                Sensing(noise_l),
-                Actuation(limits_l, alpha_l),
+                Sensing(
+                    noise_l, hardware, resolution_s[:, lane], s_delay_s[lane], weights_s[:, lane],
+                    lowpass_s[lane], levant_s[:, lane],
+                ),
+                Actuation(limits_l, alpha_l, hardware, a_delay_s[lane], rate_s[:, lane]),
                 State(
                     rng_s[:, lane], acc_s[:, :, lane], w_s[:, :, lane], aux_s[:, :, lane],
                     z_s[:, :, :, lane],

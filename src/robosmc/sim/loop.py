@@ -10,11 +10,15 @@ Timing (tested in ``tests/test_sim.py``):
 
 * grid ``t_k = k dt``, ``k = 0 … N``; the controller runs at every ``control_every``-th
   sample, the first at ``t = 0``;
-* at a control sample: measure (q, dq) (+ noise), evaluate the reference, run the law, form
-  ``tau = M0 (ddq_ref + w) + C0 dq + G0``, low-pass filter and clip it; the law's states
-  advance by forward Euler over the control period ``control_every · dt``;
+* at a control sample: measure (q, dq) (:func:`robosmc.sim.stages.measure`: noise, and
+  where on encoder, delay, dq estimator), evaluate the reference, run the law, form
+  ``tau = M0 (ddq_ref + w) + C0 dq + G0`` and pass it through the actuator
+  (:func:`robosmc.sim.stages.actuate`: delay, motor lag, rate limit, saturation); the
+  law's states advance by forward Euler over the control period ``control_every · dt``;
 * the torque is held (zero-order hold) while the plant advances by one classic RK4 step
-  per sample, ``tau_ext`` evaluated at the stage times ``t_k``, ``t_k + dt/2``, ``t_{k+1}``;
+  per sample, ``tau_ext`` evaluated at the stage times ``t_k``, ``t_k + dt/2``, ``t_{k+1}``,
+  the joint friction (where on, :func:`robosmc.sim.stages.friction_sub`) at each stage's
+  velocity (docs/model.md §7);
 * per sample: the metrics' running sums (always) and, every ``record_every`` samples when
   traces are kept, the true q, dq, the reference, the applied tau, w, s, d_hat and the true
   lumped disturbance ``d = ddq - ddq_ref - w`` (acceleration units), ``ddq`` being the true
@@ -36,15 +40,16 @@ from robosmc.control.laws import law_init, law_step
 from robosmc.disturbances import sinusoid_sum_into
 from robosmc.metrics import metrics_update
 from robosmc.references import reference_into
-from robosmc.rng import gauss_pair
 from robosmc.robots.dispatch import robot_forward_dynamics, robot_inverse_dynamics
+from robosmc.sim.stages import ACTUATOR_ROWS, SENSOR_ROWS, actuate, friction_sub, measure
 
 STATUS_OK, STATUS_NONFINITE, STATUS_BOUND = 0, 1, 2
 STATUS_REASONS = {
     STATUS_NONFINITE: "state became non-finite",
     STATUS_BOUND: "|q| or |dq| exceeded state_bound",
 }
-# Rows of the work buffer. Rows up to W_TAU_EXT carry state from one sample to the next.
+# Rows of the work buffer. Rows up to W_TAU_EXT carry state from one sample to the next,
+# and so do the hardware stages' rows from W_SENSOR on (robosmc.sim.stages).
 (
     W_Q,
     W_DQ,
@@ -74,7 +79,9 @@ STATUS_REASONS = {
     W_E_TRUE,
     W_EST_ERR,
 ) = range(27)
-WORK_ROWS = 27
+W_SENSOR = 27  # SENSOR_ROWS rows: the state of robosmc.sim.stages.measure
+W_ACTUATOR = W_SENSOR + SENSOR_ROWS  # ACTUATOR_ROWS rows: the state of stages.actuate
+WORK_ROWS = W_ACTUATOR + ACTUATOR_ROWS
 # Signals of the record, second axis of ``rec`` (R, N_RECORDED, n).
 RECORDED = ("q", "dq", "q_ref", "dq_ref", "ddq_ref", "tau", "w", "s", "d_hat", "d")
 R_Q, R_DQ, R_Q_REF, R_DQ_REF, R_DDQ_REF, R_TAU, R_W, R_S, R_D_HAT, R_D = range(10)
@@ -119,14 +126,17 @@ def advance(law, P, plant, signals, grid, sensing, actuation, state, record, k_s
     law, P : the law's id and its packed gains (n, P) (:mod:`robosmc.control.laws`).
     plant : Plant — the true robot (plant) and the nominal one (controller), packed two-link
         parameters or, in Python, any object with ``*_into`` dynamics methods; the initial
-        state (used when ``k_start == 0``); the divergence bound on |q| and |dq|.
+        state (used when ``k_start == 0``); the divergence bound on |q| and |dq|; the joint
+        friction.
     signals : Signals — the reference (:mod:`robosmc.references`), the external torque table
         (n, K, 3) (:mod:`robosmc.disturbances`); ``ref_tab`` (3, n, k_stop - k_start) and
         ``dist_tab`` (2, n, k_stop - k_start: tau_ext at t_k + dt/2 and t_k+1) precomputed
         for the block, or empty to evaluate inline.
     grid : Grid — dt, N, the control period in samples, the first scored sample.
-    sensing : Sensing — [q_std, dq_std] of the measurement noise.
-    actuation : Actuation — per-joint torque limit (inf for none), low-pass pole (0: none).
+    sensing : Sensing — [q_std, dq_std] of the measurement noise; encoder, delay and dq
+        estimator (:func:`robosmc.sim.stages.measure`).
+    actuation : Actuation — delay, motor lag, rate limit and per-joint torque limit
+        (:func:`robosmc.sim.stages.actuate`).
     state : State — the generator, the metric sums (n, ACC_WIDTH), the work rows, the law's
         [s, d_hat] and its state; carried from one call to the next.
     record : Record — every ``record.every``-th sample into ``record.rec`` (R, N_RECORDED, n);
@@ -144,6 +154,8 @@ def advance(law, P, plant, signals, grid, sensing, actuation, state, record, k_s
     q0 = plant.q0
     dq0 = plant.dq0
     bound = plant.bound
+    friction = plant.friction
+    has_friction = plant.has_friction
     ref_kind = signals.ref_kind
     ref_offset = signals.ref_offset
     ref_terms = signals.ref_terms
@@ -154,9 +166,6 @@ def advance(law, P, plant, signals, grid, sensing, actuation, state, record, k_s
     n_steps = grid.n_steps
     control_every = grid.control_every
     first_scored = grid.first_scored
-    noise_std = sensing.noise_std
-    tau_max = actuation.tau_max
-    filter_alpha = actuation.filter_alpha
     rng = state.rng
     acc = state.acc
     work = state.work
@@ -192,9 +201,10 @@ def advance(law, P, plant, signals, grid, sensing, actuation, state, record, k_s
     dq_s4 = work[W_DQ_S4]
     e_true = work[W_E_TRUE]
     est_err = work[W_EST_ERR]
+    sens = work[W_SENSOR : W_SENSOR + SENSOR_ROWS]
+    act = work[W_ACTUATOR : W_ACTUATOR + ACTUATOR_ROWS]
     z_now = z[0]
     z_next = z[1]
-    has_noise = noise_std[0] != 0.0 or noise_std[1] != 0.0
     hoisted_ref = ref_tab.shape[2] > 0
     hoisted_dist = dist_tab.shape[2] > 0
     keep = rec.shape[0] > 0
@@ -224,14 +234,8 @@ def advance(law, P, plant, signals, grid, sensing, actuation, state, record, k_s
             reference_into(ref_kind, ref_offset, ref_terms, t, q_ref, dq_ref, ddq_ref)
 
         if phase == 0:
-            for i in range(n):
-                qm[i] = q[i]
-                dqm[i] = dq[i]
-            if has_noise:
-                for i in range(n):
-                    zq, zdq = gauss_pair(rng)
-                    qm[i] += noise_std[0] * zq
-                    dqm[i] += noise_std[1] * zdq
+            k_control = k // control_every  # the control sample's index
+            measure(sensing, k_control, t_control, q, dq, rng, sens, qm, dqm)
             for i in range(n):
                 e[i] = qm[i] - q_ref[i]
                 de[i] = dqm[i] - dq_ref[i]
@@ -243,15 +247,7 @@ def advance(law, P, plant, signals, grid, sensing, actuation, state, record, k_s
                     z_now[i, c] = z_next[i, c]
                 ddq_cmd[i] = ddq_ref[i] + w[i]
             robot_inverse_dynamics(robot_nom, qm, dqm, ddq_cmd, tau_cmd)
-            for i in range(n):
-                if filter_alpha > 0.0:
-                    tau[i] = filter_alpha * tau[i] + (1.0 - filter_alpha) * tau_cmd[i]
-                else:
-                    tau[i] = tau_cmd[i]
-                if tau[i] > tau_max[i]:
-                    tau[i] = tau_max[i]
-                elif tau[i] < -tau_max[i]:
-                    tau[i] = -tau_max[i]
+            actuate(actuation, k_control, tau_cmd, act, tau)
         phase += 1
         if phase == control_every:
             phase = 0
@@ -259,6 +255,8 @@ def advance(law, P, plant, signals, grid, sensing, actuation, state, record, k_s
         # RK4 stage 1 at t_k: also the true acceleration that defines d.
         for i in range(n):
             tau_stage[i] = tau[i] + tau_ext[i]
+        if has_friction:
+            friction_sub(friction, dq, tau_stage)
         robot_forward_dynamics(robot_true, q, dq, tau_stage, a1)
         for i in range(n):
             e_true[i] = q[i] - q_ref[i]
@@ -292,15 +290,23 @@ def advance(law, P, plant, signals, grid, sensing, actuation, state, record, k_s
             q_s[i] = q[i] + h * dq[i]
             dq_s2[i] = dq[i] + h * a1[i]
             tau_stage[i] = tau[i] + tau_ext_half[i]
+        if has_friction:
+            friction_sub(friction, dq_s2, tau_stage)
         robot_forward_dynamics(robot_true, q_s, dq_s2, tau_stage, a2)
         for i in range(n):
             q_s[i] = q[i] + h * dq_s2[i]
             dq_s3[i] = dq[i] + h * a2[i]
+        if has_friction:
+            for i in range(n):
+                tau_stage[i] = tau[i] + tau_ext_half[i]
+            friction_sub(friction, dq_s3, tau_stage)
         robot_forward_dynamics(robot_true, q_s, dq_s3, tau_stage, a3)
         for i in range(n):
             q_s[i] = q[i] + dt * dq_s3[i]
             dq_s4[i] = dq[i] + dt * a3[i]
             tau_stage[i] = tau[i] + tau_ext_next[i]
+        if has_friction:
+            friction_sub(friction, dq_s4, tau_stage)
         robot_forward_dynamics(robot_true, q_s, dq_s4, tau_stage, a4)
         for i in range(n):
             q[i] += dt / 6.0 * (dq[i] + 2.0 * dq_s2[i] + 2.0 * dq_s3[i] + dq_s4[i])

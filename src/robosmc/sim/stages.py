@@ -1,0 +1,336 @@
+"""The hardware stages of the sampled-data loop (docs/model.md §7, docs/hardware.md).
+
+Three stages wrap the law in :func:`robosmc.sim.loop.advance`, each off by default:
+
+* :func:`measure` — what the controller sees at a control sample ``t_c = c T_c``: the
+  plant's q (and dq) plus Gaussian noise, quantized by the encoder, delayed by ``d``
+  control samples, then differentiated by the chosen dq estimator;
+* :func:`actuate` — what becomes of the torque the law computes: transport delay, the
+  motor's first-order lag, a rate limit, the saturation;
+* :func:`friction_sub` — the joint friction of the plant, subtracted from the torque at
+  every RK4 stage (the controller does not know it).
+
+They are plain functions in the numba subset (:func:`robosmc._jit.jitable`) with no branch
+on a scenario's parameters: every estimator is computed and the chosen one selected, the
+delay lines are rings of :data:`SLOTS` rows written at row ``c % SLOTS`` (the same for every
+scenario) and read by selects, so that the batched engine's loop over SIMD lanes
+(:mod:`robosmc.sim.lanes`) stays vectorized with the stages on. A stage's state lives in the
+rows of an array the caller owns (``sens`` (SENSOR_ROWS, n), ``act`` (ACTUATOR_ROWS, n)):
+the loop keeps them in its work rows, and a user's own loop (``robosmc.Controller``) may
+keep them anywhere.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba.extending import intrinsic, overload
+
+from robosmc._jit import jitable
+from robosmc._vmath import _double_from_bits, exp, pow2
+from robosmc.config import DQ_ESTIMATORS, MAX_DELAY
+from robosmc.rng import gauss_pair
+
+N_ESTIMATORS = len(DQ_ESTIMATORS)
+SLOTS = MAX_DELAY + 1  # rows of a delay line: a delay of d <= MAX_DELAY control samples
+DQ_EXACT, DQ_DIFFERENCE, DQ_FILTERED, DQ_LEVANT = (
+    DQ_ESTIMATORS.index(name) for name in ("exact", "difference", "filtered", "levant")
+)
+# Levant's second-order differentiator: lambda_0, lambda_1, lambda_2 (docs/model.md §7).
+LEVANT_LAMBDA = (1.1, 1.5, 2.0)
+# Rows of the sensor's state: the delay lines of q_m and dq_m, the previous (delayed) q_m,
+# the low-pass output, Levant's z0, z1, z2; then the estimates of the sample (scratch).
+S_RING_Q = 0
+S_RING_DQ = SLOTS
+S_PREV = 2 * SLOTS
+S_LOWPASS = S_PREV + 1
+S_Z0 = S_PREV + 2
+S_Z1 = S_PREV + 3
+S_Z2 = S_PREV + 4
+S_DIFF = S_PREV + 5
+S_LEVANT = S_PREV + 6
+SENSOR_ROWS = S_PREV + 7
+# Rows of the actuator's state: the delay line of the commanded torque.
+ACTUATOR_ROWS = SLOTS
+# Rows of a friction table (5, n): b, f_c, f_s, v_s, v_eps.
+F_VISCOUS, F_COULOMB, F_BREAKAWAY, F_STRIBECK, F_SMOOTHING = range(5)
+FRICTION_ROWS = 5
+_MANTISSA = (1 << 52) - 1
+_ONE_BITS = 1023 << 52
+
+
+# --------------------------------------------------------------------------- arithmetic
+
+
+def _bits(x: float) -> int:
+    """The bits of the float ``x`` as an integer (a bitcast when compiled)."""
+    return int(np.float64(x).view(np.int64))
+
+
+def _from_bits(b: int) -> float:
+    """The float whose bits are ``b`` (a bitcast when compiled)."""
+    return float(np.int64(b).view(np.float64))
+
+
+@intrinsic
+def _bits_of_double(typingctx, x):
+    from numba import types
+
+    if not isinstance(x, types.Float):
+        return None
+
+    def codegen(context, builder, signature, args):
+        import llvmlite.ir as llvmir
+
+        return builder.bitcast(args[0], llvmir.IntType(64))
+
+    return types.int64(x), codegen
+
+
+@overload(_bits, jit_options={"forceinline": True})
+def _bits_jit(x):
+    def impl(x):
+        return _bits_of_double(np.float64(x))
+
+    return impl
+
+
+@overload(_from_bits, jit_options={"forceinline": True})
+def _from_bits_jit(b):
+    def impl(b):
+        return _double_from_bits(np.int64(b))
+
+    return impl
+
+
+@jitable
+def cbrt(x: float) -> float:
+    """The real cube root of ``x >= 0`` in branch-free arithmetic (within 2 ulp).
+
+    ``x = m 2^e`` with m in [1, 2) is split by its bits into ``(m 2^r) 2^(3 q)``, r in
+    {0, 1, 2}; the cube root of ``m 2^r`` in [1, 8) starts from a quadratic fit and takes
+    three Halley steps (cubic convergence), then is scaled by ``2^q``. 0 gives 0, inf inf;
+    subnormal arguments (below 2.2e-308) are not supported.
+    """
+    b = _bits(x)
+    e = float((b >> 52) - 1023)
+    m = _from_bits((b & _MANTISSA) | _ONE_BITS)
+    q = np.floor(e / 3.0)
+    r = e - 3.0 * q
+    m = m * (1.0 + r + 0.5 * r * (r - 1.0))  # 2^r for r in {0, 1, 2}, without a branch
+    y = 0.8015231 + m * (0.24785614 - 0.01273232 * m)  # within 4 %
+    y3 = y * y * y  # three Halley steps, written out: no loop left for the lanes' vectorizer
+    y = y * (y3 + 2.0 * m) / (2.0 * y3 + m)
+    y3 = y * y * y
+    y = y * (y3 + 2.0 * m) / (2.0 * y3 + m)
+    y3 = y * y * y
+    y = y * (y3 + 2.0 * m) / (2.0 * y3 + m)
+    y = y * pow2(q)
+    y = 0.0 if x == 0.0 else y
+    return x if x > 1.7976931348623157e308 else y
+
+
+@jitable
+def tanh(x: float) -> float:
+    """``tanh x = 1 - 2 / (exp(2x) + 1)`` on the branch-free :func:`robosmc._vmath.exp`."""
+    return 1.0 - 2.0 / (exp(2.0 * x) + 1.0)
+
+
+# --------------------------------------------------------------------------- the plant
+
+
+@jitable
+def friction_torque(fr, i, v):
+    """The friction torque of joint ``i`` at velocity ``v`` (docs/model.md §7).
+
+    ``tau_f = b v + (f_c + (f_s - f_c) exp(-(v / v_s)^2)) tanh(v / v_eps)`` with the rows of
+    the friction table ``fr`` (5, n): b, f_c, f_s, v_s, v_eps (:data:`F_VISCOUS` …).
+    """
+    fc = fr[F_COULOMB, i]
+    u = v / fr[F_STRIBECK, i]
+    level = fc + (fr[F_BREAKAWAY, i] - fc) * exp(-(u * u))
+    return fr[F_VISCOUS, i] * v + level * tanh(v / fr[F_SMOOTHING, i])
+
+
+@jitable
+def friction_sub(fr, v, tau):
+    """``tau[i] -= tau_f(v[i])`` for every joint: the friction at an RK4 stage's velocity."""
+    for i in range(tau.shape[0]):
+        tau[i] -= friction_torque(fr, i, v[i])
+
+
+# --------------------------------------------------------------------------- sensing
+
+
+@jitable
+def lowpass_step(y, x, a):
+    """One step of the first-order low-pass ``y_k = y_{k-1} + a (x_k - y_{k-1})``.
+
+    With ``a = T_c / (T_c + 1 / (2 pi f_c))`` (:func:`lowpass_gain`) this is the backward-
+    Euler discretisation of ``1 / (1 + s / (2 pi f_c))``.
+    """
+    return y + a * (x - y)
+
+
+def lowpass_gain(t_control: float, cutoff: float) -> float:
+    """The low-pass gain ``a = T_c / (T_c + 1 / (2 pi f_c))`` of :func:`lowpass_step`."""
+    return t_control / (t_control + 1.0 / (2.0 * math.pi * cutoff))
+
+
+def levant_gains(lipschitz: float) -> np.ndarray:
+    """``[lambda_2 L^(1/3), lambda_1 L^(2/3), lambda_0 L]`` of Levant's differentiator."""
+    l0, l1, l2 = LEVANT_LAMBDA
+    return np.array([l2 * lipschitz ** (1.0 / 3.0), l1 * lipschitz ** (2.0 / 3.0), l0 * lipschitz])
+
+
+@jitable
+def _ring_slots(c, d):
+    """The row written at control sample ``c``, and the row holding sample ``max(c - d, 0)``
+    (row 0 holds sample 0 until c = SLOTS > d)."""
+    slot = c % SLOTS
+    read = slot - d
+    read = read + SLOTS if read < 0 else read
+    return slot, 0 if c < d else read
+
+
+@jitable
+def _ring_read(ring, row0, read, i):
+    """``ring[row0 + read, i]``, read as ``sum_s ring[row0 + s, i] * (s == read)``.
+
+    ``read`` may differ from one SIMD lane to the next; each row's address does not, so the
+    lanes' loop vectorizes (a chain of selects, or an indexed load, becomes a load from a
+    per-lane address, which it does not). Exact for finite values: the other rows add zeros.
+    """
+    x = 0.0
+    for s in range(SLOTS):
+        x += ring[row0 + s, i] * (1.0 if s == read else 0.0)
+    return x
+
+
+@jitable
+def measure(sensing, c, t_control, q, dq, rng, sens, qm, dqm):
+    """What the controller sees at control sample ``c`` (time ``c T_c``): ``qm``, ``dqm``.
+
+    In this order (docs/model.md §7): the plant's ``q``, ``dq`` plus Gaussian noise of
+    ``sensing.noise_std`` (drawn from ``rng``); q quantized by the encoder,
+    ``q_m = r round(q / r)`` (``r = sensing.resolution``, 0: ideal); both delayed by
+    ``sensing.delay = d`` control samples (before ``c = d`` the measurement of ``c = 0``);
+    then dq from the estimator that ``sensing.dq_weights`` (one-hot over
+    :data:`robosmc.config.DQ_ESTIMATORS`) picks: the delayed noisy dq ("exact"), the difference
+    ``(q_m,c - q_m,c-1) / T_c`` (0 at c = 0), that difference low-passed
+    (:func:`lowpass_step`, ``sensing.lowpass``), or Levant's differentiator of order 2 by
+    forward Euler at ``T_c`` (its state starting at ``(q_m,0, 0, 0)``, its output z1).
+
+    Parameters
+    ----------
+    sensing : Sensing record (:mod:`robosmc.sim.kernel_io`).
+    c : int
+        The control sample's index, 0 at t = 0 (the stages' state is reset there).
+    t_control : float
+        The control period T_c [s].
+    q, dq : (n,) the plant's state; rng : the noise generator (:mod:`robosmc.rng`).
+    sens : (SENSOR_ROWS, n) the stage's state, carried from one control sample to the next.
+    qm, dqm : (n,) out: the measurement.
+    """
+    noise_std = sensing.noise_std
+    n = q.shape[0]
+    for i in range(n):
+        qm[i] = q[i]
+        dqm[i] = dq[i]
+    if noise_std[0] != 0.0 or noise_std[1] != 0.0:
+        for i in range(n):
+            zq, zdq = gauss_pair(rng)
+            qm[i] += noise_std[0] * zq
+            dqm[i] += noise_std[1] * zdq
+    if not sensing.on:
+        return
+    resolution = sensing.resolution
+    weights = sensing.dq_weights
+    a = sensing.lowpass
+    g0 = sensing.levant[0]
+    g1 = sensing.levant[1]
+    g2 = sensing.levant[2]
+    slot, read = _ring_slots(c, sensing.delay)
+    # Short loops over the joints, one step each, so that LLVM unrolls every one of them
+    # (the lanes' loop vectorizes only without an inner loop left).
+    for i in range(n):  # the encoder, into the delay lines
+        r = resolution[i]
+        x = qm[i]
+        sens[S_RING_Q + slot, i] = r * np.rint(x / r) if r > 0.0 else x
+        sens[S_RING_DQ + slot, i] = dqm[i]
+    for i in range(n):  # the delayed pair
+        qm[i] = _ring_read(sens, S_RING_Q, read, i)
+    for i in range(n):
+        dqm[i] = _ring_read(sens, S_RING_DQ, read, i)
+    if c == 0:  # the estimators' start: a difference of 0, Levant's (q_m,0, 0, 0)
+        for i in range(n):
+            sens[S_PREV, i] = qm[i]
+            sens[S_LOWPASS, i] = 0.0
+            sens[S_Z0, i] = qm[i]
+            sens[S_Z1, i] = 0.0
+            sens[S_Z2, i] = 0.0
+    for i in range(n):  # the difference and the low-pass
+        diff = (qm[i] - sens[S_PREV, i]) / t_control
+        sens[S_PREV, i] = qm[i]
+        sens[S_DIFF, i] = diff
+        sens[S_LOWPASS, i] = lowpass_step(sens[S_LOWPASS, i], diff, a)
+    for i in range(n):  # Levant's differentiator: its output z1, then one Euler step
+        z0 = sens[S_Z0, i]
+        z1 = sens[S_Z1, i]
+        z2 = sens[S_Z2, i]
+        sens[S_LEVANT, i] = z1
+        sigma = z0 - qm[i]
+        sign = (1.0 if sigma > 0.0 else 0.0) - (1.0 if sigma < 0.0 else 0.0)
+        root = cbrt(abs(sigma))
+        sens[S_Z0, i] = z0 + t_control * (z1 - g0 * root * root * sign)
+        sens[S_Z1, i] = z1 + t_control * (z2 - g1 * root * sign)
+        sens[S_Z2, i] = z2 - t_control * g2 * sign
+    for i in range(n):  # the chosen estimate, by weights 0 and 1 (exact for finite values)
+        dqm[i] = (
+            dqm[i] * weights[DQ_EXACT]
+            + sens[S_DIFF, i] * weights[DQ_DIFFERENCE]
+            + sens[S_LOWPASS, i] * weights[DQ_FILTERED]
+            + sens[S_LEVANT, i] * weights[DQ_LEVANT]
+        )
+
+
+# --------------------------------------------------------------------------- actuation
+
+
+@jitable
+def actuate(actuation, c, tau_cmd, act, tau):
+    """The torque applied from control sample ``c`` on, from the commanded ``tau_cmd``.
+
+    In this order (docs/model.md §7): a transport delay of ``actuation.delay = d`` control
+    samples (before ``c = d``: the first commanded torque); the motor's first-order lag
+    ``tau <- alpha tau + (1 - alpha) u`` (``alpha = exp(-T_c / T_m)``, the exact
+    discretisation over ``T_c``; ``actuation.filter_alpha``, 0: none); the rate limit
+    ``|tau_c - tau_c-1| <= rho T_c`` (``actuation.rate_step``); the saturation
+    ``|tau| <= actuation.tau_max``. ``tau`` (n,) holds the applied torque of the previous
+    control sample on entry (0 before the first), the new one on return: the lag, the rate
+    limit and the saturation act on the torque the motor delivers, which therefore never
+    leaves the saturation bounds. ``act`` (ACTUATOR_ROWS, n) is the delay line's state.
+    """
+    tau_max = actuation.tau_max
+    filter_alpha = actuation.filter_alpha
+    on = actuation.on
+    rate_step = actuation.rate_step
+    slot, read = _ring_slots(c, actuation.delay)
+    for i in range(tau.shape[0]):
+        u = tau_cmd[i]
+        if on:
+            act[slot, i] = u
+            u = _ring_read(act, 0, read, i)
+        if filter_alpha > 0.0:
+            u = filter_alpha * tau[i] + (1.0 - filter_alpha) * u
+        if on:
+            step = rate_step[i]
+            change = u - tau[i]
+            u = tau[i] + step if change > step else u
+            u = tau[i] - step if change < -step else u
+        if u > tau_max[i]:
+            u = tau_max[i]
+        elif u < -tau_max[i]:
+            u = -tau_max[i]
+        tau[i] = u
