@@ -1,17 +1,20 @@
 """``robosmc`` command line: thin wrappers around the functions the tests import.
 
 Every command validates its input before it writes anything; a bad input prints one line
-``robosmc: error: …`` naming the field and exits with code 2.
+``robosmc: error: …`` naming the field and exits with code 2. A study that cannot finish
+(no scheduler, no worker left, a task that keeps failing) prints one line and exits 1.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 
 from robosmc.errors import RobosmcError
+from robosmc.limits import ALLOW_LARGE_ENV, add_allow_large
 
 EXIT_USAGE = 2
 
@@ -129,6 +132,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--t-final", type=float, default=20.0, help="horizon [s] (paper: 20)")
     p.add_argument("--no-refine", action="store_true", help="skip the dt = 1e-5 check")
     p.add_argument("--quiet", action="store_true", help="no progress output")
+    add_allow_large(p)
     _add_animate_arguments(p)
     p.set_defaults(func=_cmd_paper)
 
@@ -136,6 +140,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("scenario", type=Path, help="scenario file (.toml)")
     p.add_argument("--out", type=Path, required=True, help="output folder")
     p.add_argument("--quiet", action="store_true", help="no progress output")
+    add_allow_large(p)
     _add_animate_arguments(p)
     p.set_defaults(func=_cmd_run)
 
@@ -200,14 +205,22 @@ def _add_study_commands(sub) -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``robosmc`` console script."""
     args = build_parser().parse_args(argv)
+    saved = os.environ.get(ALLOW_LARGE_ENV)
+    if getattr(args, "allow_large", False):  # seen by this process and its LocalCluster
+        os.environ[ALLOW_LARGE_ENV] = "1"
     try:
         return int(args.func(args) or 0)
-    except RobosmcError as exc:
+    except RobosmcError as exc:  # a bad input exits 2; a study that could not finish, 1
         print(f"robosmc: error: {exc}", file=sys.stderr)
-        return EXIT_USAGE
+        return int(getattr(exc, "exit_code", EXIT_USAGE))
     except KeyboardInterrupt:
         print("robosmc: interrupted", file=sys.stderr)
         return 130
+    finally:
+        if saved is None:
+            os.environ.pop(ALLOW_LARGE_ENV, None)
+        else:
+            os.environ[ALLOW_LARGE_ENV] = saved
 
 
 if __name__ == "__main__":  # pragma: no cover

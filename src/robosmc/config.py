@@ -56,6 +56,7 @@ from robosmc.limits import check_steps
 from robosmc.metrics import DEFAULT_CHATTER_CUTOFF
 from robosmc.references import REFERENCE_KINDS, paper_reference
 from robosmc.robots.build import robot_dof
+from robosmc.robots.pinocchio_robot import check_urdf_path
 from robosmc.robots.two_link import VARIANTS, TwoLinkParams
 
 NOMINAL_KINDS = ("scale", "random", "same")
@@ -613,6 +614,7 @@ def _path_keys(where: str) -> list[str | int]:
 def _dotted(prefix: str, keys: Iterable[str | int]) -> str:
     out = prefix
     for k in keys:
+        k = k if isinstance(k, int) or k else '""'  # an empty key, named as TOML writes it
         out = f"{out}[{k}]" if isinstance(k, int) else (f"{out}.{k}" if out else k)
     return out
 
@@ -777,9 +779,12 @@ def _read_toml(path: str | Path) -> dict[str, Any]:
     robot = data.get("robot")
     for key in ("urdf", "mjcf", "nominal_urdf"):
         if isinstance(robot, dict) and isinstance(robot.get(key), str) and robot[key]:
-            file = Path(robot[key]).expanduser()
-            if not file.is_absolute():
-                robot[key] = str((path.parent / file).resolve())
+            try:
+                file = check_urdf_path(robot[key], f"robot.{key}").expanduser()
+                if not file.is_absolute():
+                    robot[key] = str((path.parent / file).resolve())
+            except (OSError, RuntimeError) as exc:  # ~nobody/, a loop of links
+                raise ConfigError(f"robot.{key}", f"{robot[key]!r}: {exc}") from None
     return data
 
 

@@ -12,7 +12,10 @@ The ceilings (``docs/studies.md``, *Limits*):
 - :data:`MAX_STUDY_STEPS` plant steps of a whole study (rows × steps per run);
 - :data:`MAX_WORKERS_PER_CPU` LocalCluster worker processes per CPU core;
 - :data:`MEMORY_FRACTION` of the machine's RAM for the memory a command is estimated to
-  hold at once (a run's record, a study's row descriptions and table, the workers).
+  hold at once (a run's record, a study's row descriptions and table, the workers);
+- :data:`NO_WORKER_TIMEOUT_S`: a sweep whose cluster has had no worker (or whose scheduler
+  has not answered) for this long stops, its stored results kept
+  (``--worker-timeout``, or :data:`WORKER_TIMEOUT_ENV`).
 
 ``--allow-large`` on the command line, or the environment variable
 :data:`ALLOW_LARGE_ENV` set to ``1``, lifts the count ceilings and lets the memory estimate
@@ -23,6 +26,7 @@ remote cluster need it in their own environment.
 
 from __future__ import annotations
 
+import argparse
 import os
 
 from robosmc.errors import ConfigError
@@ -33,6 +37,8 @@ MAX_ROWS = 10**7  # rows per study, runs per tune generation
 MAX_STUDY_STEPS = 10**12  # plant steps of a whole study
 MAX_WORKERS_PER_CPU = 4  # LocalCluster worker processes per CPU core
 MEMORY_FRACTION = 0.5  # of the RAM, for what one command holds at once
+NO_WORKER_TIMEOUT_S = 60.0  # a sweep whose cluster has had no worker this long stops [s]
+WORKER_TIMEOUT_ENV = "ROBOSMC_WORKER_TIMEOUT"  # seconds, instead of NO_WORKER_TIMEOUT_S
 HINT = f"--allow-large or {ALLOW_LARGE_ENV}=1 lifts the limit"
 
 
@@ -139,3 +145,12 @@ def check_workers(workers: int, field: str = "--workers", per_worker_bytes: floa
     check_count(field, workers, MAX_WORKERS_PER_CPU * cpus, what)
     if per_worker_bytes:
         check_memory(field, workers * per_worker_bytes, f"{workers} worker processes")
+
+
+def add_allow_large(parser: argparse.ArgumentParser) -> None:
+    """Add ``--allow-large`` to a command (``robosmc.cli.main`` sets :data:`ALLOW_LARGE_ENV`)."""
+    parser.add_argument(
+        "--allow-large",
+        action="store_true",
+        help="accept runs and studies beyond the size limits (docs/studies.md, Limits)",
+    )

@@ -142,18 +142,146 @@ def _captured_stderr() -> Iterator[list[str]]:
                     lines.append(line.removeprefix("Error:").strip())
 
 
+MAX_PATH_LENGTH = 4096  # characters of a path (Linux's PATH_MAX)
+MAX_NAME_LENGTH = 255  # characters of one component of a path (NAME_MAX)
+INERTIA_RTOL = 1e-9  # tolerance of the inertia checks, relative to the largest moment
+
+
+def check_urdf_path(text: str | os.PathLike[str], field: str = "urdf") -> Path:
+    """The path of a URDF file, refused with one line where no file can have it.
+
+    Raises
+    ------
+    ConfigError
+        Naming ``field``: a NUL or other control character, a path longer than
+        :data:`MAX_PATH_LENGTH` or a component longer than :data:`MAX_NAME_LENGTH`
+        characters.
+    """
+    text = os.fspath(text)
+    if any(ord(ch) < 32 for ch in text):
+        raise ConfigError(field, f"the path holds a NUL or control character: {text[:80]!r}")
+    if len(text) > MAX_PATH_LENGTH:
+        raise ConfigError(field, f"a path of {len(text)} characters (at most {MAX_PATH_LENGTH})")
+    longest = max((len(part) for part in Path(text).parts), default=0)
+    if longest > MAX_NAME_LENGTH:
+        raise ConfigError(
+            field, f"a path component of {longest} characters (at most {MAX_NAME_LENGTH})"
+        )
+    return Path(text)
+
+
+def _floats(where: str, element: ET.Element, keys: Sequence[str]) -> list[float]:
+    out = []
+    for key in keys:
+        raw = element.get(key, "0")
+        try:
+            value = float(raw)
+        except ValueError:
+            raise ConfigError("urdf", f"{where}: {key} = {raw!r} is not a number") from None
+        if not np.isfinite(value):
+            raise ConfigError("urdf", f"{where}: {key} = {raw!r} must be finite")
+        out.append(value)
+    return out
+
+
+def check_inertials(root: ET.Element, source: str = "") -> None:
+    """Refuse a ``<link>`` whose ``<inertial>`` no rigid body can have, naming the link.
+
+    Its mass must be > 0 (0 only for a massless frame, inertia 0 too, such as the
+    end-effector links of example-robot-data; a joint that moves no mass at all is refused
+    by :func:`check_masses`), its 3×3 inertia about the centre of mass positive semi-definite
+    (no negative principal moment; all zero is a point mass, as in the shipped two-link
+    arm) with principal moments that satisfy the triangle inequality (each at most the sum
+    of the other two), within :data:`INERTIA_RTOL` of the largest moment. A link without
+    ``<inertial>`` (a frame) is massless and accepted.
+
+    Raises
+    ------
+    ConfigError
+        Field ``urdf``: ``"link 'x': mass -1 must be > 0"``, ...
+    """
+    lead = f"{source}: " if source else ""
+    for link in root.iter("link"):
+        inertial = link.find("inertial")
+        if inertial is None:
+            continue
+        where = f"{lead}link {link.get('name', '?')!r}"
+        mass = inertial.find("mass")
+        if mass is None:
+            raise ConfigError("urdf", f"{where}: <inertial> without <mass>")
+        (m,) = _floats(where, mass, ("value",))
+        if m < 0.0:
+            raise ConfigError("urdf", f"{where}: mass {m:g} must be > 0")
+        inertia = inertial.find("inertia")
+        if inertia is None:
+            raise ConfigError("urdf", f"{where}: <inertial> without <inertia>")
+        ixx, ixy, ixz, iyy, iyz, izz = _floats(
+            where, inertia, ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
+        )
+        if m == 0.0:  # a massless frame (an end effector's); it must carry no inertia
+            if any((ixx, ixy, ixz, iyy, iyz, izz)):
+                raise ConfigError("urdf", f"{where}: mass 0 with a nonzero inertia")
+            continue
+        inertia_matrix = np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
+        moments = np.linalg.eigvalsh(inertia_matrix)  # ascending
+        tol = INERTIA_RTOL * max(abs(moments[-1]), np.finfo(float).tiny)
+        if moments[0] < -tol:
+            raise ConfigError(
+                "urdf",
+                f"{where}: the inertia is not positive semi-definite (principal moments "
+                f"{', '.join(f'{v:.6g}' for v in moments)} kg m²)",
+            )
+        if moments[2] > moments[0] + moments[1] + tol:
+            raise ConfigError(
+                "urdf",
+                f"{where}: the principal moments {', '.join(f'{v:.6g}' for v in moments)} "
+                "kg m² break the triangle inequality (the largest exceeds the sum of the "
+                "other two): no rigid body has this inertia",
+            )
+
+
+def check_masses(model: Any) -> None:
+    """Refuse a model with a joint that moves no mass (a zero column of ``M``).
+
+    Raises
+    ------
+    ConfigError
+        Field ``urdf``, naming the joint and the link it moves.
+    """
+    subtree = np.array([float(model.inertias[i].mass) for i in range(model.njoints)])
+    for i in range(model.njoints - 1, 0, -1):  # children come after their parents
+        subtree[model.parents[i]] += subtree[i]
+    for i in range(1, model.njoints):
+        if not subtree[i] > 0.0:
+            links = [f.name for f in model.frames if f.parentJoint == i and f.name]
+            link = links[-1] if links else "?"
+            raise ConfigError(
+                "urdf",
+                f"link {link!r}: joint {model.names[i]!r} moves no mass (its links and "
+                "those beyond have mass 0): the mass matrix would be singular",
+            )
+
+
 def _check_urdf_file(path: Path) -> None:
     """Fail early, with the reason, on a missing file or XML that is not a URDF robot."""
-    if not path.is_file():
+    check_urdf_path(path)
+    try:
+        found = path.is_file()
+    except OSError as exc:
+        raise ConfigError("urdf", f"cannot read {path}: {exc.strerror or exc}") from None
+    if not found:
         raise ConfigError("urdf", f"URDF file not found: {path}")
     try:
         root = ET.parse(path).getroot()
     except ET.ParseError as exc:
         raise ConfigError("urdf", f"{path}: not well-formed XML ({exc})") from None
+    except (OSError, RecursionError) as exc:
+        raise ConfigError("urdf", f"cannot read {path}: {exc}") from None
     if root.tag != "robot":
         raise ConfigError("urdf", f"{path}: the root element is <{root.tag}>, not <robot>")
     if root.find("link") is None:
         raise ConfigError("urdf", f"{path}: the <robot> has no <link>")
+    check_inertials(root, str(path))
 
 
 def _build_model(path: Path) -> Any:
@@ -435,6 +563,7 @@ class PinocchioRobot:
         path = Path(path)
         model = _build_model(path)
         check_model(model)  # before locking: a continuous finger is refused even if locked
+        check_masses(model)
         model = _lock(model, lock_joints)
         names = [model.names[i] for i in range(1, model.njoints)]
         if armature is not None:

@@ -7,7 +7,13 @@ imported when a command runs, so ``robosmc --help`` works without them.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import math
+import os
+from collections.abc import Iterator
 from pathlib import Path
+
+from robosmc.limits import NO_WORKER_TIMEOUT_S, WORKER_TIMEOUT_ENV, add_allow_large
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
@@ -35,15 +41,16 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     from robosmc.studies.store import check_study_folder
 
     check_study_folder(spec, args.out)  # a folder it may not use: refused before any cluster
-    result = run_study(
-        spec,
-        args.out,
-        scheduler=args.scheduler,
-        workers=args.workers,
-        chunk_size=args.chunk_size,
-        progress=not args.quiet,
-        report=not args.no_report,
-    )
+    with _cluster_settings(args):
+        result = run_study(
+            spec,
+            args.out,
+            scheduler=args.scheduler,
+            workers=args.workers,
+            chunk_size=args.chunk_size,
+            progress=not args.quiet,
+            report=not args.no_report,
+        )
     if result.report is not None:
         print(result.report)
     return 0
@@ -69,13 +76,14 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     from robosmc.studies.tune import run_tune
 
     check_before(args.out, study_job(spec, "tune"))  # refused before any cluster
-    result = run_tune(
-        spec,
-        args.out,
-        scheduler=args.scheduler,
-        workers=args.workers,
-        progress=not args.quiet,
-    )
+    with _cluster_settings(args):
+        result = run_tune(
+            spec,
+            args.out,
+            scheduler=args.scheduler,
+            workers=args.workers,
+            progress=not args.quiet,
+        )
     print(result.report)
     return 0
 
@@ -109,7 +117,49 @@ def _cluster_options(p: argparse.ArgumentParser) -> None:
         help="LocalCluster worker processes (default: CPU count); with --scheduler, "
         "wait for N workers",
     )
+    p.add_argument(
+        "--worker-timeout",
+        type=_seconds,
+        default=None,
+        metavar="S",
+        help="stop (results kept, resumable) after S seconds without a worker "
+        f"(default {NO_WORKER_TIMEOUT_S:g})",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress output")
+    add_allow_large(p)
+
+
+def _seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number of seconds, got {text!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be > 0, got {text!r}")
+    return value
+
+
+@contextlib.contextmanager
+def _cluster_settings(args: argparse.Namespace) -> Iterator[None]:
+    """Check ``--scheduler`` (and that it answers) or ``--workers`` before anything is
+    written; ``--worker-timeout`` set while the command runs."""
+    from robosmc.studies.run import check_local_workers, check_scheduler_address, probe_scheduler
+
+    if args.scheduler is not None:
+        check_scheduler_address(args.scheduler)
+        probe_scheduler(args.scheduler)  # before the output folder is made
+    else:
+        check_local_workers(args.workers)
+    saved = os.environ.get(WORKER_TIMEOUT_ENV)
+    if args.worker_timeout is not None:
+        os.environ[WORKER_TIMEOUT_ENV] = repr(args.worker_timeout)
+    try:
+        yield
+    finally:
+        if saved is None:
+            os.environ.pop(WORKER_TIMEOUT_ENV, None)
+        else:
+            os.environ[WORKER_TIMEOUT_ENV] = saved
 
 
 def add_commands(sub) -> None:

@@ -26,6 +26,7 @@ any running Dask scheduler (``tcp://host:8786``) with workers that can import ro
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import logging
 import math
@@ -40,7 +41,13 @@ from typing import Any
 
 from robosmc._io import atomic_write_text
 from robosmc.config import dump_toml
-from robosmc.errors import RobosmcError
+from robosmc.errors import ConfigError, RobosmcError
+from robosmc.limits import (
+    NO_WORKER_TIMEOUT_S,
+    WORKER_TIMEOUT_ENV,
+    check_workers,
+    cpu_count,
+)
 from robosmc.progress import Progress
 from robosmc.studies.spec import StudySpec
 from robosmc.studies.store import open_study_folder
@@ -48,12 +55,22 @@ from robosmc.studies.store import open_study_folder
 MAX_AUTO_CHUNK = 250  # rows per task at most when the size is chosen automatically
 TASKS_PER_WORKER = 8  # automatic chunk size: about this many tasks per worker thread
 WAIT_FOR_WORKERS_S = 600  # --scheduler with --workers N: how long to wait for N workers
+CONNECT_TIMEOUT_S = 10  # --scheduler: how long to wait for its answer
+POLL_S = 1.0  # how often the driver checks its cluster while it waits [s]
+WAIT_S = 0.02  # the driver's sleep between looks at its finished tasks [s]
+FETCH_TIMEOUT_S = 30.0  # a finished task's result not fetched in this long: its worker died
+WORKER_BYTES = 256 * 2**20  # memory of one LocalCluster worker process, robosmc imported
 
 _BATCH_LOCK = threading.Lock()  # numba's parallel kernels: one call at a time per process
 
 
 class StudyError(RobosmcError):
-    """A study that could not be completed (a task failed for good, no scheduler...)."""
+    """A study that could not be completed (a task failed for good, no scheduler...).
+
+    Not a bad input: the command line exits with :attr:`exit_code` 1.
+    """
+
+    exit_code = 1
 
 
 # --------------------------------------------------------------------------- the task
@@ -160,6 +177,129 @@ def auto_chunk_size(n_rows: int, n_threads: int) -> int:
 
 # --------------------------------------------------------------------------- the cluster
 
+SCHEDULER_SCHEMES = ("tcp", "tls", "ws", "wss", "ucx", "inproc")
+MAX_ADDRESS_LENGTH = 1000
+
+
+def check_scheduler_address(address: str) -> str:
+    """Refuse what cannot be a Dask scheduler address; return it.
+
+    An address is ``scheme://host:port`` with a Dask scheme (:data:`SCHEDULER_SCHEMES`), or
+    ``host:port`` (TCP).
+
+    Raises
+    ------
+    ConfigError
+        Naming ``--scheduler``: a web address (``http://``: a dashboard, not a scheduler), an
+        unknown scheme, no port or a port outside 1–65535, control characters, or an
+        address longer than :data:`MAX_ADDRESS_LENGTH` characters.
+    """
+    field = "--scheduler"
+    if not isinstance(address, str) or not address.strip():
+        raise ConfigError(field, f"must be an address like tcp://host:8786, got {address!r}")
+    if len(address) > MAX_ADDRESS_LENGTH:
+        raise ConfigError(field, f"an address of {len(address)} characters is not an address")
+    if any(ord(ch) < 32 or ord(ch) == 127 for ch in address) or " " in address:
+        raise ConfigError(field, f"{address!r} holds a space or a control character")
+    scheme, sep, rest = address.partition("://")
+    if not sep:
+        scheme, rest = "tcp", address
+    if scheme in ("http", "https"):
+        raise ConfigError(
+            field,
+            f"{address!r} is a web address (a dashboard?); a Dask scheduler's address is "
+            "tcp://host:8786",
+        )
+    if scheme not in SCHEDULER_SCHEMES:
+        raise ConfigError(
+            field, f"unknown scheme {scheme!r} in {address!r} (known: tcp, tls, ws, wss, ucx)"
+        )
+    if scheme == "inproc":
+        return address
+    host, sep, port = rest.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 1 <= int(port) <= 65535:
+        raise ConfigError(
+            field, f"{address!r} is not host:port with a port in 1-65535 (tcp://host:8786)"
+        )
+    return address
+
+
+def check_local_workers(workers: int | None) -> int:
+    """The LocalCluster's worker count (default: the CPU count), refused beyond the limits.
+
+    Raises
+    ------
+    ConfigError
+        Naming ``--workers``: more than :data:`~robosmc.limits.MAX_WORKERS_PER_CPU` per CPU
+        core, or more memory than the machine has (:data:`WORKER_BYTES` each).
+    """
+    n = workers or cpu_count()
+    check_workers(n, "--workers", WORKER_BYTES)
+    return n
+
+
+async def _identity(address: str, timeout: float) -> dict[str, Any]:
+    from distributed.comm import connect
+
+    comm = await connect(address, timeout=timeout)
+    try:
+        await comm.write({"op": "identity", "reply": True})
+        return await comm.read()
+    finally:
+        comm.abort()
+
+
+def probe_scheduler(address: str, timeout: float | None = None) -> dict[str, Any]:
+    """Ask ``address`` who it is, within ``timeout`` seconds (default
+    :data:`CONNECT_TIMEOUT_S`); return the scheduler's identity.
+
+    Raises
+    ------
+    StudyError
+        If nothing answers in time, or what answers is not a Dask scheduler (a web server,
+        a dashboard, another protocol).
+    """
+    timeout = CONNECT_TIMEOUT_S if timeout is None else timeout
+    try:
+        info = asyncio.run(asyncio.wait_for(_identity(address, timeout), timeout + 1.0))
+    except TimeoutError:
+        raise StudyError(
+            f"cannot reach a Dask scheduler at {address}: no answer within {timeout:g} s"
+        ) from None
+    except OSError as exc:  # refused, unroutable, no route: Dask's message says which
+        raise StudyError(f"cannot reach a Dask scheduler at {address}: {exc}") from None
+    except Exception as exc:  # a web server's answer read as a frame can be anything
+        why = f"{type(exc).__name__}: {exc}".splitlines()[0][:200]
+        raise StudyError(
+            f"cannot reach a Dask scheduler at {address}: it does not answer as one ({why})"
+        ) from None
+    if not isinstance(info, dict) or info.get("type") != "Scheduler":
+        raise StudyError(f"{address} answers, but not as a Dask scheduler")
+    return info
+
+
+_NOISY = ("distributed", "tornado", "asyncio")
+
+
+@contextlib.contextmanager
+def _quiet_dask() -> Iterator[None]:
+    """Dask's own logging silenced (its teardown after a lost scheduler logs dozens of lines)."""
+    names = [n for n in logging.root.manager.loggerDict if n.partition(".")[0] in _NOISY]
+    loggers = [logging.getLogger(name) for name in (*_NOISY, *names)]
+    levels = [log.level for log in loggers]
+    for log in loggers:
+        log.setLevel(logging.CRITICAL + 1)
+    try:
+        yield
+    finally:
+        for log, level in zip(loggers, levels, strict=True):
+            log.setLevel(level)
+
+
+def _close(closing: Any, timeout: float) -> None:
+    with _quiet_dask(), contextlib.suppress(Exception):
+        closing.close(timeout=timeout)
+
 
 @contextlib.contextmanager
 def dask_client(
@@ -179,12 +319,18 @@ def dask_client(
         LocalCluster: its number of worker processes (default: the CPU count). With a
         scheduler: wait until at least this many workers are connected.
     quiet : bool
-        Silence Dask's logging below errors.
+        Silence Dask's own logging while the client is open (what fails is raised, in one
+        line); False keeps its warnings and errors.
 
     Raises
     ------
+    ConfigError
+        For a malformed scheduler address (:func:`check_scheduler_address`) or a
+        LocalCluster beyond the limits (:func:`check_local_workers`).
     StudyError
-        If the scheduler cannot be reached.
+        If the scheduler cannot be reached or is not one (:func:`probe_scheduler`, within
+        :data:`CONNECT_TIMEOUT_S`), or too few workers connect within
+        :data:`WAIT_FOR_WORKERS_S`.
     """
     try:
         from distributed import Client, LocalCluster
@@ -192,12 +338,22 @@ def dask_client(
         raise StudyError(
             "robosmc sweep needs Dask distributed: pip install 'robosmc[studies]'"
         ) from exc
+    with contextlib.ExitStack() as stack:
+        if quiet:
+            stack.enter_context(_quiet_dask())
+        yield from _client(Client, LocalCluster, scheduler, workers, quiet)
+
+
+def _client(Client, LocalCluster, scheduler, workers, quiet) -> Iterator[Any]:
     level = logging.ERROR if quiet else logging.WARNING
     if scheduler:
+        check_scheduler_address(scheduler)
+        probe_scheduler(scheduler)
         try:
-            client = Client(scheduler, timeout="20s")
-        except (OSError, TimeoutError) as exc:
-            raise StudyError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
+            client = Client(scheduler, timeout=CONNECT_TIMEOUT_S)
+        except Exception as exc:
+            why = f"{type(exc).__name__}: {exc}".splitlines()[0][:200]
+            raise StudyError(f"cannot reach the Dask scheduler at {scheduler}: {why}") from None
         try:
             if workers:
                 try:
@@ -210,9 +366,9 @@ def dask_client(
                     ) from None
             yield client
         finally:
-            client.close()
+            _close(client, CONNECT_TIMEOUT_S)
         return
-    n = workers or os.cpu_count() or 1
+    n = check_local_workers(workers)
     cluster = LocalCluster(
         n_workers=n,
         threads_per_worker=1,
@@ -226,13 +382,79 @@ def dask_client(
         try:
             yield client
         finally:
-            client.close()
+            _close(client, CONNECT_TIMEOUT_S)
     finally:
-        cluster.close()
+        _close(cluster, CONNECT_TIMEOUT_S)
+
+
+def worker_timeout_s() -> float:
+    """How long a sweep waits with no worker before it stops [s]: the environment variable
+    :data:`~robosmc.limits.WORKER_TIMEOUT_ENV` (``robosmc sweep --worker-timeout S`` sets
+    it), else :data:`~robosmc.limits.NO_WORKER_TIMEOUT_S`.
+
+    Raises
+    ------
+    ConfigError
+        Naming the variable, for a value that is not a positive number of seconds.
+    """
+    text = os.environ.get(WORKER_TIMEOUT_ENV, "").strip()
+    if not text:
+        return NO_WORKER_TIMEOUT_S
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value > 0):
+        raise ConfigError(WORKER_TIMEOUT_ENV, f"must be a number of seconds > 0, got {text!r}")
+    return value
 
 
 def _n_threads(client: Any) -> int:
     return max(1, sum(client.nthreads().values()))
+
+
+class _Watch:
+    """The cluster's pulse, taken every :data:`POLL_S` while the driver waits for results.
+
+    :meth:`check` raises :class:`StudyError` once the scheduler has had no running worker,
+    or has not answered, for ``worker_timeout`` seconds.
+    """
+
+    def __init__(self, client: Any, worker_timeout: float):
+        self.client = client
+        self.timeout = worker_timeout
+        self.last_seen = self.last_answer = time.monotonic()
+        self.next_poll = 0.0
+
+    def check(self) -> None:
+        now = time.monotonic()
+        if now < self.next_poll:
+            return
+        self.next_poll = now + POLL_S
+        client = self.client
+        try:
+            running = client.sync(
+                client.scheduler.ncores_running, callback_timeout=max(POLL_S, 5.0)
+            )
+        except Exception:  # the scheduler is gone, or does not answer
+            running = None
+        else:
+            self.last_answer = now
+        if running:
+            self.last_seen = now
+        where = getattr(client, "scheduler", None)
+        where = getattr(where, "address", None) or "the scheduler"
+        if running is None and now - self.last_answer > self.timeout:
+            raise StudyError(
+                f"lost the Dask scheduler ({where}): no answer for {self.timeout:g} s; the "
+                "chunks stored so far are kept and the same command resumes"
+            )
+        if now - self.last_seen > self.timeout:
+            raise StudyError(
+                f"no Dask worker at {where} for {self.timeout:g} s (every worker died or "
+                "none connected); the chunks stored so far are kept and the same command "
+                "resumes"
+            )
 
 
 @dataclass(frozen=True)
@@ -252,6 +474,7 @@ def run_tasks(
     evaluate: Callable[[ChunkTask], dict[str, Any]] = run_chunk,
     max_attempts: int = 3,
     tag: str = "robosmc",
+    worker_timeout: float | None = None,
 ) -> dict[str, int]:
     """Run ``tasks`` on the cluster; call ``on_done`` in this process as each finishes.
 
@@ -259,7 +482,10 @@ def run_tasks(
     was lost with its worker before it was fetched); one the scheduler gave up on
     (:class:`distributed.KilledWorker`) or cancelled is resubmitted, at most
     ``max_attempts`` times in all. Any other error in a task stops everything and raises
-    :class:`StudyError`.
+    :class:`StudyError`; so does a cluster that has had no running worker, or a scheduler
+    that has not answered, for ``worker_timeout`` seconds (default
+    :func:`worker_timeout_s`; every worker killed, none connected, the scheduler gone):
+    what ``on_done`` stored is kept.
 
     Returns
     -------
@@ -293,39 +519,53 @@ def run_tasks(
         pending[new] = (task, attempt + 1)
         ac.add(new)
 
-    try:
-        for fut in ac:
-            task, attempt = pending[fut]
-            if fut.status == "finished":
-                try:
-                    result = fut.result()
-                except Exception:  # its result was lost with its worker while fetched
-                    if fut.status != "error":
-                        ac.add(fut)  # the scheduler computes it again
-                        continue
-                else:
-                    pending.pop(fut)
-                    fut.release()
-                    on_done(TaskDone(task, result, attempt))
-                    continue
-            if fut.status == "error":
-                exc = fut.exception()
-                if isinstance(exc, KilledWorker):
-                    retry(fut, task, attempt, exc)
-                    continue
+    watch = _Watch(client, worker_timeout_s() if worker_timeout is None else worker_timeout)
+    fetch_s = max(1.0, min(watch.timeout, FETCH_TIMEOUT_S))
+
+    def handle(fut) -> None:
+        task, attempt = pending[fut]
+        if fut.status == "finished":
+            try:
+                result = fut.result(timeout=fetch_s)
+            except Exception:  # its result was lost with its worker while fetched
+                if fut.status != "error":
+                    ac.add(fut)  # the scheduler computes it again
+                    return
+            else:
                 pending.pop(fut)
                 fut.release()
-                raise StudyError(
-                    f"rows {task.start}-{task.stop - 1} failed (attempt {attempt}): "
-                    f"{type(exc).__name__}: {exc}"
-                ) from exc
-            if fut.status == "cancelled":
-                retry(fut, task, attempt, None)
-                continue
-            ac.add(fut)  # finished, then lost with its worker: it is being recomputed
+                on_done(TaskDone(task, result, attempt))
+                return
+        if fut.status == "error":
+            exc = fut.exception()
+            if isinstance(exc, KilledWorker):
+                retry(fut, task, attempt, exc)
+                return
+            pending.pop(fut)
+            fut.release()
+            raise StudyError(
+                f"rows {task.start}-{task.stop - 1} failed (attempt {attempt}): "
+                f"{type(exc).__name__}: {exc}"
+            ) from exc
+        if fut.status == "cancelled":
+            watch.next_poll = 0.0
+            watch.check()  # cancelled by a scheduler that is going away?
+            retry(fut, task, attempt, None)
+            return
+        ac.add(fut)  # finished, then lost with its worker: it is being recomputed
+
+    try:
+        while not ac.is_empty():
+            batch = ac.next_batch(block=False) if ac.has_ready() else []
+            for fut in batch:
+                handle(fut)
+            watch.check()
+            if not batch:
+                time.sleep(WAIT_S)
     finally:
         if pending:
-            client.cancel(list(pending), force=True)
+            with _quiet_dask(), contextlib.suppress(Exception):
+                client.cancel(list(pending), force=True)
     return {"resubmitted": resubmitted}
 
 

@@ -1104,22 +1104,37 @@ def validate_study(spec: StudySpec) -> StudySpec:
     z = normal_reach(n_draws)
     first = spec.grid_point(0)
     grid = dict(spec.grid)
+    cases: list[list[tuple[dict[str, Any], str]]] = []  # per factor: (overrides, note)
     for factor in spec.random:
         derived = [p for p, origin in DERIVED_FROM.items() if origin == factor.name]
         points = [first] + [{**first, p: v} for p in derived for v in grid.get(p, ())]
         note = f" (mean ± {z:.3g} std, the reach of {n_draws} draws)"
         note = note if factor.dist.kind == "normal" else ""
-        for value in _extremes(factor.dist, z):
-            for point in points:
-                over = spec.point_overrides(point, {factor.name: value})
-                for path in derived or [factor.name]:
-                    if bad := _rejection(bases, {path: over[path]}):
-                        c, exc = bad
-                        raise ConfigError(
-                            f"random.{factor.name}",
-                            f"gives {path} = {over[path]!r}{note}, rejected for {c}: "
-                            f"{_reason(exc)}",
-                        )
+        cases.append(
+            [
+                ({path: over[path]}, note)
+                for value in _extremes(factor.dist, z)
+                for point in points
+                for over in (spec.point_overrides(point, {factor.name: value}),)
+                for path in derived or [factor.name]
+            ]
+        )
+    # Every factor at its i-th bounding value at once: one check per value for them all.
+    width = max((len(c) for c in cases), default=0)
+    merged = [
+        {k: v for c in cases for k, v in c[min(i, len(c) - 1)][0].items()} for i in range(width)
+    ]
+    if all(_rejection(bases, over) is None for over in merged):
+        return spec
+    for factor, factor_cases in zip(spec.random, cases, strict=True):  # which one, then?
+        for over, note in factor_cases:
+            if bad := _rejection(bases, over):
+                c, exc = bad
+                ((path, value),) = over.items()
+                raise ConfigError(
+                    f"random.{factor.name}",
+                    f"gives {path} = {value!r}{note}, rejected for {c}: {_reason(exc)}",
+                )
     return spec
 
 
