@@ -10,7 +10,8 @@ Panda of ``examples/panda.toml`` (Pinocchio's ``rnea`` between two kernels), pri
    errors); targets: ≤ 5 µs for the two-link arm, ≤ 10 µs for the Panda;
 2. the same control samples by the kernel's entry point alone (no argument checks);
 3. ``robosmc.simulate`` of the same scenario, per sample (warm, best of ``--repeat``):
-   what one sample of the compiled loop costs, plant and metrics included.
+   what one sample of the compiled loop costs, plant and metrics included;
+4. the floor of any compiled call from Python: a numba no-op taking one array, per call.
 
 Every figure comes from the same process, so the ratios hold on any machine.
 """
@@ -38,6 +39,21 @@ def _best(fn, repeat: int) -> float:
         fn()
         best = min(best, time.perf_counter() - tic)
     return best
+
+
+def call_floor_us(steps: int, repeat: int) -> float:
+    """µs per call of a compiled no-op taking one array, from a Python loop."""
+    from numba import njit
+
+    noop = njit(lambda x: 0)
+    x = np.zeros(2)
+    noop(x)
+
+    def run() -> None:
+        for _ in range(steps):
+            noop(x)
+
+    return _best(run, repeat) / steps * 1e6
 
 
 def measure(name: str, scenario, steps: int, repeat: int) -> dict[str, float]:
@@ -91,7 +107,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=100_000, help="calls per timed loop")
     parser.add_argument("--repeat", type=int, default=5, help="timed loops; the best counts")
-    parser.add_argument("--t-final", type=float, default=1.0, help="horizon of simulate [s]")
+    parser.add_argument("--t-final", type=float, default=2.0, help="horizon of simulate [s]")
     args = parser.parse_args(argv)
     horizon = {"sim.t_final": args.t_final}
     cases = {"two-link": robosmc.paper_scenario("stismc").replace(**horizon)}
@@ -110,8 +126,10 @@ def main(argv: list[str] | None = None) -> int:
             f"{name:<10} {r['step_us']:>9.2f} {r['kernel_us']:>9.2f} "
             f"{r['simulate_sample_us']:>10.2f} {r['target_us']:>8.1f}  {flag}"
         )
+    floor = call_floor_us(args.steps, args.repeat)
     print("step: ctrl.step from a Python loop; kernel: its compiled calls alone;")
-    print("simulate: one sample of the compiled loop (plant, RK4 and metrics included)")
+    print("simulate: one sample of the compiled loop (plant, RK4 and metrics included);")
+    print(f"floor: a compiled no-op called from Python with one array, {floor:.2f} µs/call")
     return 0
 
 

@@ -226,6 +226,7 @@ def test_the_same_torque_for_any_layout_of_the_input():
 
 
 def test_views_and_what_each_law_has():
+    assert robosmc.Controller is Controller
     for law in LAW_NAMES:
         ctrl = Controller.from_scenario(robosmc.paper_scenario(law))
         record = LAWS[law]

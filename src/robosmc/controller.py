@@ -5,9 +5,9 @@
 loop, a MuJoCo plant, a test harness. It types none of the maths again: one small kernel,
 :func:`controller_sample`, calls the very functions :func:`robosmc.sim.loop.advance` calls
 at a control sample — the dq estimator (:func:`robosmc.sim.stages.measure`), the reference
-(:func:`~robosmc.references.reference_into`), the law
-(:func:`~robosmc.control.laws.law_init`, :func:`~robosmc.control.laws.law_step`), the
-nominal inverse dynamics of the analytic arm
+(:func:`~robosmc.references.reference_into`), the law's part of the sample
+(:func:`~robosmc.control.laws.law_sample`: the errors, ``law_init`` / ``law_step``, the
+acceleration command), the nominal inverse dynamics of the analytic arm
 (:func:`~robosmc.robots.dispatch.robot_inverse_dynamics`), the torque limit
 (:func:`robosmc.sim.stages.actuate`) — and the loop's state check
 (:func:`~robosmc.sim.loop.check_state`). Any other nominal robot's inverse dynamics runs
@@ -42,7 +42,7 @@ from numba import typeof
 
 from robosmc._jit import compile_kernel, jitable, kernel_codegen
 from robosmc.config import DQ_ESTIMATORS, Scenario, load_scenario
-from robosmc.control.laws import LAWS, STATE_WIDTH, law_init, law_step
+from robosmc.control.laws import LAWS, STATE_WIDTH, law_sample
 from robosmc.references import reference_into
 from robosmc.rng import RNG_STATE_SIZE
 from robosmc.robots.base import Array
@@ -229,11 +229,11 @@ def controller_sample(
 
     The statements of the control sample of :func:`robosmc.sim.loop.advance`, in its
     order: the dq estimator (:func:`~robosmc.sim.stages.measure`), the reference, the
-    errors ``e = q_m - q_ref``, ``de = dq_m - dq_ref``, the law (started by
-    :func:`~robosmc.control.laws.law_init` at the first sample after a reset) over the
-    control period, ``ddq_cmd = ddq_ref + w``, the nominal inverse dynamics
-    ``tau = M0 ddq_cmd + C0 dq_m + G0`` (eq. 3), the torque limit
-    (:func:`~robosmc.sim.stages.actuate`).
+    law's part (:func:`~robosmc.control.laws.law_sample`: the errors
+    ``e = q_m - q_ref``, ``de = dq_m - dq_ref``, the law started at the first sample after
+    a reset, one step over the control period, ``ddq_cmd = ddq_ref + w``), the nominal
+    inverse dynamics ``tau = M0 ddq_cmd + C0 dq_m + G0`` (docs/model.md §3.1), the torque
+    limit (:func:`~robosmc.sim.stages.actuate`).
 
     Parameters
     ----------
@@ -295,16 +295,10 @@ def controller_sample(
     scalars[S_COUNT] = c + 1
     measure(sensing, c, t_control, q, dq, rng, sens, qm, dqm)
     reference_into(ref_kind, ref_offset, ref_terms, t, q_ref, dq_ref, ddq_ref)
-    for i in range(n):
-        e[i] = qm[i] - q_ref[i]
-        de[i] = dqm[i] - dq_ref[i]
-    if c == 0:
-        law_init(law, P, e, de, z_now)
-    law_step(law, P, z_now, e, de, t_control, w, z_next, aux)
-    for i in range(n):
-        for j in range(z_now.shape[1]):
-            z_now[i, j] = z_next[i, j]
-        ddq_cmd[i] = ddq_ref[i] + w[i]
+    law_sample(
+        law, P, c == 0, t_control, qm, dqm, q_ref, dq_ref, ddq_ref, e, de, w, z_now, z_next, aux,
+        ddq_cmd,
+    )  # fmt: skip
     if mode == MODE_LAW:
         return CALL_OK
     robot_inverse_dynamics(robot_nom, qm, dqm, ddq_cmd, tau_cmd)

@@ -151,3 +151,43 @@ def law_step(law, P, z, e, de, dt, w, z_next, aux):
         ntsmc_step(P, z, e, de, dt, w, z_next, aux)
     else:
         stismc_step(P, z, e, de, dt, w, z_next, aux)
+
+
+@jitable_literal
+def law_sample(
+    law,
+    P,
+    first,
+    t_control,
+    qm,
+    dqm,
+    q_ref,
+    dq_ref,
+    ddq_ref,
+    e,
+    de,
+    w,
+    z_now,
+    z_next,
+    aux,
+    ddq_cmd,
+):
+    """The law's part of one control sample (docs/model.md §3.1, §4), for every driver.
+
+    From the measurement ``qm``, ``dqm`` and the reference: the errors ``e = qm - q_ref``,
+    ``de = dqm - dq_ref``; the law's state started by :func:`law_init` at the ``first``
+    sample; one :func:`law_step` over the control period ``t_control``, its next state
+    copied into ``z_now``; the acceleration command ``ddq_cmd = ddq_ref + w``, which the
+    nominal inverse dynamics then turns into torque. Called by the simulator's loop
+    (:func:`robosmc.sim.loop.advance`) and by :class:`robosmc.Controller`.
+    """
+    for i in range(e.shape[0]):
+        e[i] = qm[i] - q_ref[i]
+        de[i] = dqm[i] - dq_ref[i]
+    if first:
+        law_init(law, P, e, de, z_now)
+    law_step(law, P, z_now, e, de, t_control, w, z_next, aux)
+    for i in range(e.shape[0]):
+        for c in range(z_now.shape[1]):
+            z_now[i, c] = z_next[i, c]
+        ddq_cmd[i] = ddq_ref[i] + w[i]
