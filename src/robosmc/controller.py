@@ -29,7 +29,9 @@ Which stages are the controller's (:func:`split_stages`, docs/controller.md):
 Stepped against the project's own plant (RK4 under the zero-order hold on the scenario's
 grid, the sensor's and the actuator's stages of :func:`split_stages` around it), the
 torques and the trajectory equal :func:`robosmc.simulate`'s to 1e-12 for every law
-(``tests/test_controller.py``).
+(``tests/test_controller.py``). One combination does not split exactly: a motor lag with a
+torque limit that binds, which the simulator applies to the lagged torque and the
+controller to its command (docs/controller.md).
 """
 
 from __future__ import annotations
