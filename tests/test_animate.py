@@ -16,7 +16,9 @@ from robosmc.animate import (
     animate_run,
     frame_indices,
     mp4_available,
+    record_rerun,
     report_lines,
+    rerun_available,
     two_link_points,
     two_link_skeleton,
     urdf_skeleton,
@@ -208,11 +210,62 @@ def test_run_animate_writes_and_embeds_the_gif(tmp_path, no_figures):
     scenario = _copy_with(tmp_path, paper_toml_path(), {"t_final": f"t_final = {T_SHORT}"})
     out = tmp_path / "out"
     args = ["run", str(scenario), "--out", str(out), "--quiet", "--animate-fps", "20"]
+    rrd = tmp_path / "run.rrd"
+    if rerun_available():  # the same run also writes a Rerun recording
+        args += ["--rerun", str(rrd)]
     assert main(args) == 0  # an --animate-* knob implies --animate
     with Image.open(out / "animation.gif") as im:
         assert im.n_frames == math.floor(T_SHORT * 20 + 1e-9) + 1
     report = (out / "report.md").read_text(encoding="utf-8")
     assert "## Animation" in report and "(animation.gif)" in report
+    assert rrd.is_file() == rerun_available()
+
+
+def test_rerun_without_rerun_sdk_exits_2_before_running(tmp_path, capsys, monkeypatch):
+    import robosmc.animate
+
+    monkeypatch.setattr(robosmc.animate, "rerun_available", lambda: False)
+    scenario = _copy_with(tmp_path, paper_toml_path(), {"t_final": f"t_final = {T_SHORT}"})
+    out, rrd = tmp_path / "out", tmp_path / "run.rrd"
+    assert main(["run", str(scenario), "--out", str(out), "--quiet", "--rerun", str(rrd)]) == 2
+    err = capsys.readouterr().err
+    assert "rerun:" in err and "pip install rerun-sdk" in err
+    assert not out.exists() and not rrd.exists()
+
+
+def _rerun_columns(path) -> dict[str, tuple[np.ndarray, list]]:
+    """Entity path -> (times [s], values) of a recording, read back with Rerun's reader."""
+    chunk = pytest.importorskip("rerun.chunk", reason="this rerun-sdk has no RrdReader")
+    out = {}
+    for c in chunk.RrdReader(path).stream():
+        batch = c.to_record_batch()
+        if "t" in batch.schema.names:
+            t = np.asarray(batch.column("t").cast("int64")) * 1e-9
+            out[c.entity_path] = (t, batch.column(batch.schema.names[-1]).to_pylist())
+    return out
+
+
+def test_rerun_recording_holds_the_signals_and_the_poses(short_run, tmp_path):
+    pytest.importorskip("rerun")
+    path = record_rerun(short_run, tmp_path / "run.rrd", fps=25.0, max_samples=50)
+    columns = _rerun_columns(path)
+    n = short_run.q.shape[1]
+    for name in ("q", "tau", "d_hat"):
+        for j in range(n):
+            t, values = columns[f"/signals/stismc/{name}/joint{j + 1}"]
+            assert 40 <= len(t) <= 50 and t[0] == 0.0 and t[-1] == pytest.approx(T_SHORT)
+            k = np.rint(t / short_run.dt).astype(int)  # the samples recorded
+            np.testing.assert_array_equal(np.ravel(values), getattr(short_run, name)[k, j])
+    t, strips = columns["/robot/stismc/links"]
+    assert len(t) == math.floor(T_SHORT * 25 + 1e-9) + 1
+    k = np.rint(t / short_run.dt).astype(int)
+    pts = two_link_points(TwoLinkParams(), short_run.q[k])  # the arm in the x-z plane
+    for row, pose in zip(strips, pts, strict=True):
+        (base, elbow), (elbow2, tip) = np.asarray(row[0]), np.asarray(row[1])
+        assert base.tolist() == [0.0, 0.0, 0.0]
+        np.testing.assert_allclose(elbow, elbow2)
+        np.testing.assert_allclose(tip[[0, 2]], pose[2], atol=1e-6)  # float32 in the file
+        assert tip[1] == 0.0
 
 
 @pytest.mark.parametrize(

@@ -28,6 +28,7 @@ ffmpeg writer) needs ffmpeg on the ``PATH``.
 from __future__ import annotations
 
 import importlib
+import importlib.util
 import math
 import shutil
 from collections.abc import Callable, Sequence
@@ -55,7 +56,10 @@ __all__ = [
     "animate_run",
     "frame_indices",
     "mp4_available",
+    "record_rerun",
     "report_lines",
+    "require_rerun",
+    "rerun_available",
     "skeleton_of",
     "two_link_points",
     "two_link_skeleton",
@@ -69,6 +73,9 @@ DEFAULT_MAX_FRAMES = 150
 MAX_FPS = 50.0  # GIF delays are whole centiseconds, and viewers slow shorter ones down
 PATH_POINTS = 600  # samples of each drawn end-effector path
 REFERENCE_POSE_COLOR = "0.75"
+RERUN_MAX_SAMPLES = 20_000  # samples of each signal in a Rerun recording
+RERUN_FPS = 30.0  # robot poses per second of the run in a Rerun recording
+RERUN_HINT = "pip install rerun-sdk  (or the robosmc[rerun] extra)"
 
 
 def mp4_available() -> bool:
@@ -331,6 +338,20 @@ class Animation:
         return self.frame_step * self.fps
 
 
+def _shared_runs(results: Any) -> list[SimResult]:
+    """The runs as a list, checked to share their robot, reference and time grid."""
+    runs = [results] if not isinstance(results, Sequence) else list(results)
+    if not runs:
+        raise ValueError("need at least one run")
+    first = runs[0]
+    for r in runs[1:]:
+        if r.scenario.robot != first.scenario.robot or r.t.shape != first.t.shape:
+            raise ValueError("the runs must share their robot and time grid")
+        if not np.array_equal(r.q_ref, first.q_ref):
+            raise ValueError("the runs must share their reference")
+    return runs
+
+
 def _square_limits(points: Array, margin: float = 0.08) -> tuple[Array, float]:
     """Centre and half-width of a cube (square) holding every point (rows), with a margin."""
     lo, hi = np.nanmin(points, axis=0), np.nanmax(points, axis=0)
@@ -365,16 +386,9 @@ def animate_run(
     ValueError
         For runs that do not share their robot, reference samples or time grid.
     """
-    runs = [results] if not isinstance(results, Sequence) else list(results)
-    if not runs:
-        raise ValueError("animate_run needs at least one run")
+    runs = _shared_runs(results)
     opts = options if options is not None else AnimationOptions()
     first = runs[0]
-    for r in runs[1:]:
-        if r.scenario.robot != first.scenario.robot or r.t.shape != first.t.shape:
-            raise ValueError("the animated runs must share their robot and time grid")
-        if not np.array_equal(r.q_ref, first.q_ref):
-            raise ValueError("the animated runs must share their reference")
     sk = skeleton_of(first.scenario.robot)
     t = first.t
     idx = frame_indices(t, opts.fps, opts.max_frames)
@@ -544,3 +558,111 @@ def report_lines(anim: Animation, folder: str | Path | None = None) -> list[str]
         f"{anim.frame_step:.3g} s of the run, at {anim.fps:g} frames/s ({speed}).",
         "",
     ]
+
+
+# --------------------------------------------------------------------------- Rerun
+
+
+def rerun_available() -> bool:
+    """Whether the optional ``rerun-sdk`` is installed."""
+    return importlib.util.find_spec("rerun") is not None
+
+
+def require_rerun() -> None:
+    """Raise :class:`~robosmc.errors.ConfigError` (``rerun``) unless rerun-sdk is installed."""
+    if not rerun_available():
+        raise ConfigError("rerun", f"a Rerun recording needs rerun-sdk; {RERUN_HINT}")
+
+
+def _rerun() -> Any:
+    require_rerun()
+    return importlib.import_module("rerun")
+
+
+def record_rerun(
+    results: SimResult | Sequence[SimResult],
+    path: str | Path,
+    *,
+    fps: float = RERUN_FPS,
+    max_samples: int = RERUN_MAX_SAMPLES,
+) -> Path:
+    """Write a Rerun recording (``.rrd``) of runs, for the Rerun viewer (``rerun FILE.rrd``).
+
+    On the timeline ``t`` (the run's time [s]):
+
+    - ``signals/q_ref/joint<j>`` and, per law, ``signals/<law>/{q,tau,d_hat}/joint<j>``:
+      scalars [rad, N m, rad/s²] (``d_hat`` for the proposed law only), at most
+      ``max_samples`` samples evenly spread over the run;
+    - ``robot/q_ref`` and ``robot/<law>``: the stick figure of :func:`skeleton_of` (``links``,
+      line strips) and its vertices, the joints' positions (``joints``), ``fps`` poses per
+      second of the run; the two-link arm in the x-z plane (z up);
+    - ``robot/reference_path``: the end effector's path under ``q_ref`` (static).
+
+    Parameters
+    ----------
+    results : SimResult or sequence of SimResult
+        The runs; several must share their robot, reference and time grid.
+    path : str or Path
+        The file to write.
+    fps : float
+        Robot poses per second of the run.
+    max_samples : int
+        Most samples of each signal.
+
+    Returns
+    -------
+    Path
+        ``path``.
+
+    Raises
+    ------
+    ConfigError
+        Naming ``rerun`` when rerun-sdk is not installed.
+    """
+    rr = _rerun()
+    runs = _shared_runs(results)
+    first = runs[0]
+    sk = skeleton_of(first.scenario.robot)
+    t = first.t
+    path = Path(path)
+    rec = rr.RecordingStream("robosmc")
+    rec.save(str(path))
+    sig = np.unique(np.rint(np.linspace(0, t.shape[0] - 1, max_samples)).astype(int))
+    at = [rr.TimeColumn("t", duration=t[sig])]
+
+    def scalars(entity: str, values: Array) -> None:
+        for j in range(values.shape[1]):
+            column = rr.Scalars.columns(scalars=np.ascontiguousarray(values[sig, j]))
+            rec.send_columns(f"{entity}/joint{j + 1}", indexes=at, columns=column)
+
+    scalars("signals/q_ref", first.q_ref)
+    for r in runs:
+        for name in ("q", "tau", "d_hat"):
+            values = getattr(r, name)
+            if values is not None:
+                scalars(f"signals/{r.controller}/{name}", values)
+
+    def to_3d(xy: Array) -> Array:  # a planar figure in the x-z plane, z up
+        return xy if sk.dim == 3 else np.insert(xy, 1, 0.0, axis=-1)
+
+    idx = frame_indices(t, fps, t.shape[0])
+    at_frames = [rr.TimeColumn("t", duration=t[idx])]
+    segs = [v for v in range(len(sk.parents)) if sk.parents[v] >= 0]
+    pairs = np.array([[sk.parents[v], v] for v in segs])
+    for name, q in [("q_ref", first.q_ref), *((r.controller, r.q) for r in runs)]:
+        pose = to_3d(sk.positions(q[idx]))  # (frames, vertices, 3)
+        strips = pose[:, pairs].reshape(-1, 2, 3)
+        links = rr.LineStrips3D.columns(strips=strips).partition([len(segs)] * len(idx))
+        joints = rr.Points3D.columns(positions=pose.reshape(-1, 3))
+        rec.send_columns(f"robot/{name}/links", indexes=at_frames, columns=links)
+        rec.send_columns(
+            f"robot/{name}/joints",
+            indexes=at_frames,
+            columns=joints.partition([pose.shape[1]] * len(idx)),
+        )
+    path_idx = np.unique(np.rint(np.linspace(0, t.shape[0] - 1, PATH_POINTS)).astype(int))
+    ref_path = to_3d(sk.positions(first.q_ref[path_idx])[:, sk.tip])
+    rec.log("robot/reference_path", rr.LineStrips3D([ref_path]), static=True)
+    rec.flush()
+    rec.disconnect()
+    return path

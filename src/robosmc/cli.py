@@ -42,7 +42,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from robosmc.experiments.single import run_scenario_file
 
     animate = _animate_options(args)
-    run_scenario_file(args.scenario, args.out, progress=not args.quiet, animate=animate)
+    run_scenario_file(
+        args.scenario, args.out, progress=not args.quiet, animate=animate, rerun=args.rerun
+    )
     return 0
 
 
@@ -142,6 +144,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress output")
     add_allow_large(p)
     _add_animate_arguments(p)
+    p.add_argument(
+        "--rerun",
+        type=Path,
+        metavar="FILE.rrd",
+        help="also write a Rerun recording (q, q_ref, tau, d_hat, the robot's poses); "
+        "needs rerun-sdk",
+    )
     p.set_defaults(func=_cmd_run)
 
     p = sub.add_parser("bench", help="measure speed against a baseline in the same run")

@@ -30,7 +30,13 @@ import numpy as np
 
 from robosmc._io import atomic_output_dir
 from robosmc._version import package_version
-from robosmc.animate import AnimationOptions, animate_run, report_lines
+from robosmc.animate import (
+    AnimationOptions,
+    animate_run,
+    record_rerun,
+    report_lines,
+    require_rerun,
+)
 from robosmc.config import dump_toml, load_run_file, with_controller
 from robosmc.metrics import ALL_METRICS, ESTIMATE_SETTLE_TIME, UNITS, summary
 from robosmc.outdir import check_before, input_job
@@ -181,6 +187,7 @@ def run_scenario_file(
     *,
     progress: bool = True,
     animate: AnimationOptions | None = None,
+    rerun: str | Path | None = None,
 ) -> dict[str, Any]:
     """Run one scenario TOML file and write its metrics, figures and report into ``out``.
 
@@ -199,6 +206,9 @@ def run_scenario_file(
     animate : AnimationOptions, optional
         Also write an animation of every law's arm following the reference
         (``animation.gif``, :mod:`robosmc.animate`) and embed it in ``report.md``.
+    rerun : str or Path, optional
+        Also write a Rerun recording of the runs to this ``.rrd`` file, after the output
+        folder (:func:`robosmc.animate.record_rerun`; needs the optional rerun-sdk).
 
     Returns
     -------
@@ -216,6 +226,8 @@ def run_scenario_file(
         nothing is written.
     """
     run_file = load_run_file(path)
+    if rerun is not None:
+        require_rerun()  # before any run: say what to install
     job = input_job("run", path)
     check_before(out, job)  # another job's folder, or the input inside it: before any run
     scenario = run_file.scenario
@@ -295,11 +307,14 @@ def run_scenario_file(
     Progress("robosmc run", enabled=progress).say(
         f"done in {sum(seconds.values()):.2f} s; wrote {out}"
     )
+    paths = {name: out / name for name in written}
+    if rerun is not None:
+        paths["rerun"] = record_rerun(list(results.values()), rerun)
     for law, m in per_law.items():
         print(_by_metric(m).to_text(f"{scenario.name} ({law})"), end="", flush=True)
     return {
         "scenario": scenario,
         "metrics": metrics,
         "seconds": seconds[scenario.controller.name] if single else seconds,
-        "paths": {name: out / name for name in written},
+        "paths": paths,
     }
