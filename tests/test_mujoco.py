@@ -286,6 +286,9 @@ def test_panda_under_each_law_mujoco_plant_agrees_with_pinocchio(panda_pair):
         err = np.max(np.abs(a.q - b.q))
         assert a.status == b.status == 0
         assert 0.0 < err <= bound, (law, err, bound)
+        # At t_0 both plants see the same state, torque and tau_ext(t_0): d agrees exactly.
+        assert np.allclose(a.d[0], b.d[0], rtol=1e-10, atol=1e-10)
+        assert np.allclose(a.tau[0], b.tau[0], rtol=1e-12, atol=1e-12)
         seen.add(law)
     assert seen == set(LAW_NAMES)
 

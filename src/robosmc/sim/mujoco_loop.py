@@ -282,7 +282,8 @@ def run_loop_mujoco(
     ctrl += (s_view, d_hat)
     args = (0, qpos, qvel, qacc, ctrl, vec, dist, dt, False, grid, bound, acc, rec, every)
     mujoco_sample_jit(*args)  # compile (or load) once, then skip numba's type dispatch
-    acc[:] = 0.0
+    acc[:] = 0.0  # what that call booked is undone: the sums, and tau_ext back at t = 0
+    sinusoid_sum_into(dist, 0.0, tau_ext)
     sample = _entry_point(mujoco_sample_jit, args)
     tic = perf()
 
