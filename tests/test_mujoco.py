@@ -309,10 +309,12 @@ def test_the_hold_error_vanishes_at_least_as_fast_as_dt():
     assert errs[0] / errs[1] > 1.8, errs
 
 
-def test_without_the_disturbance_the_plants_agree_to_rounding():
-    """With tau_ext = 0 nothing is held but the torque, as in the loop: equal to 1e-12."""
+@pytest.mark.parametrize("control_every", [1, 5])
+def test_without_the_disturbance_the_plants_agree_to_rounding(control_every):
+    """With tau_ext = 0 nothing is held but the torque, as in the loop: equal to 1e-12,
+    also with a control period of several samples."""
     _, s_pin, s_mj = next(iter(_panda_scenarios(0.02)))
-    off = {"disturbance.amplitude_scale": 0.0}
+    off = {"disturbance.amplitude_scale": 0.0, "sim.control_every": control_every}
     a = robosmc.simulate(s_pin.replace(**off), backend="python")
     b = robosmc.simulate(s_mj.replace(**off))
     assert np.max(np.abs(a.q - b.q)) <= 1e-12 and np.max(np.abs(a.dq - b.dq)) <= 1e-12
