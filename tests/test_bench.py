@@ -31,3 +31,16 @@ def test_bench_batch_json_fields():
         assert key in res
     assert set(res["single_run_ms"]) == {"ctc", "smc", "ntsmc", "stismc"}
     assert res["threads"] == 1 and res["batch_scenario_steps_per_s"] > 0
+
+
+def test_bench_hardware_times_both_batches_and_their_ratio():
+    from robosmc.bench import HARDWARE, bench_hardware
+
+    # Limits and a filter that change nothing: the kernels of tests/test_batch.py's batches
+    # (every feature on), so that this test compiles nothing new.
+    fields = {**HARDWARE, "sim.tau_max": [1e6, 1e6], "sim.tau_filter_tc": 1e-9}
+    res = bench_hardware(8, t_final=0.05, threads=1, repeat=1, hardware=fields)
+    ideal, hardware = res["ideal_scenario_steps_per_s"], res["hardware_scenario_steps_per_s"]
+    assert ideal > 0 and hardware > 0 and res["ratio"] == hardware / ideal
+    assert res["diverged"] == {"ideal": 0, "hardware": 0}
+    assert res["hardware"] == fields and res["threads"] == 1

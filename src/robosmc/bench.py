@@ -8,6 +8,10 @@
   proposed law (true masses ±20 %), beside the same work as single compiled runs in a loop
   and beside a numpy-vectorized implementation (:mod:`robosmc.bench_numpy`); plus the peak
   resident memory of the process and the single-run times.
+* ``--batch B --hardware``: the same B runs ideal and with the hardware non-idealities of
+  docs/model.md §7 all on (:data:`HARDWARE`: noise, encoder, Levant's differentiator,
+  measurement and actuation delay, friction), timed alternately in one process, their
+  throughputs and the ratio.
 """
 
 from __future__ import annotations
@@ -147,6 +151,89 @@ def _mc_scenarios(b: int, t_final: float, seed: int = 0) -> list:
     return expand(base, {"robot.m1": m1 * factors[0], "robot.m2": m2 * factors[1]})
 
 
+# Every hardware stage on at once (docs/model.md §7), at levels the proposed law tracks with.
+HARDWARE: dict[str, Any] = {
+    "noise.q_std": 1e-4,  # [rad]
+    "noise.dq_std": 1e-3,  # [rad/s]
+    "sensing.encoder_counts": 65536,  # [counts/rev]
+    "sensing.dq_estimator": "levant",
+    "sensing.delay": 1,  # [control samples]
+    "actuation.delay": 1,  # [control samples]
+    "friction.viscous": 0.05,  # [N m s/rad]
+    "friction.coulomb": 0.2,  # [N m]
+}
+
+
+def bench_hardware(
+    b: int = 1024,
+    *,
+    t_final: float = 20.0,
+    threads: int | None = None,
+    repeat: int = 2,
+    progress: bool = False,
+    hardware: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Scenario-steps per second of the batched engine, ideal runs vs :data:`HARDWARE` on.
+
+    The B runs of ``robosmc bench --batch`` (the proposed law, masses ±20 %), once as they
+    are and once with every hardware stage on; the two batches are timed alternately,
+    ``repeat`` times each, and the best of each kept, so that both see the same machine.
+    ``hardware`` replaces :data:`HARDWARE` (scenario fields by dotted path).
+
+    Returns
+    -------
+    dict
+        ``ideal_scenario_steps_per_s``, ``hardware_scenario_steps_per_s``, their ``ratio``
+        (hardware / ideal), ``diverged`` per batch, ``threads``, ``hardware`` (the fields).
+    """
+    import numba
+
+    from robosmc.sim.simulate import simulate_batch
+
+    fields = HARDWARE if hardware is None else hardware
+    ideal = _mc_scenarios(b, t_final)
+    batches = {"ideal": ideal, "hardware": [s.replace(**fields) for s in ideal]}
+    n_steps = ideal[0].sim.n_steps
+    for scenarios in batches.values():
+        simulate_batch(scenarios[:2], threads=threads)  # compile or load the cache
+    best = dict.fromkeys(batches, float("inf"))
+    diverged = {}
+    for _ in range(repeat):
+        for name, scenarios in batches.items():
+            t0 = time.perf_counter()
+            res = simulate_batch(scenarios, threads=threads, progress=progress)
+            best[name] = min(best[name], time.perf_counter() - t0)
+            diverged[name] = int(res.diverged.sum())
+    rates = {name: b * n_steps / wall for name, wall in best.items()}
+    return {
+        "batch": b,
+        "t_final": t_final,
+        "threads": threads if threads is not None else numba.get_num_threads(),
+        "ideal_scenario_steps_per_s": rates["ideal"],
+        "hardware_scenario_steps_per_s": rates["hardware"],
+        "ratio": rates["hardware"] / rates["ideal"],
+        "diverged": diverged,
+        "hardware": dict(fields),
+        "peak_rss_mb": peak_rss_mb(),
+    }
+
+
+def format_hardware(res: dict[str, Any]) -> str:
+    """A plain-text table of :func:`bench_hardware`'s result."""
+    fields = ", ".join(f"{k} = {v}" for k, v in res["hardware"].items())
+    lines = [
+        f"Batch of {res['batch']} paper runs of the proposed law (masses ±20 %), "
+        f"T = {res['t_final']:g} s, dt = 1e-4 s, metrics only, {res['threads']} thread(s):",
+        f"{'batch':<10} {'scenario-steps/s':>17} {'diverged':>9}",
+        f"{'ideal':<10} {res['ideal_scenario_steps_per_s']:>17.3e} {res['diverged']['ideal']:>9}",
+        f"{'hardware':<10} {res['hardware_scenario_steps_per_s']:>17.3e} "
+        f"{res['diverged']['hardware']:>9}",
+        f"hardware / ideal: {res['ratio']:.2f}",
+        f"hardware: {fields}",
+    ]
+    return "\n".join(lines)
+
+
 def peak_rss_mb() -> float:
     """Peak resident memory of this process so far [MiB].
 
@@ -270,6 +357,15 @@ def format_batch(res: dict[str, Any]) -> str:
 
 def main(args: argparse.Namespace) -> int:
     """CLI entry of ``robosmc bench``."""
+    if getattr(args, "hardware", False):
+        res = bench_hardware(
+            1024 if args.batch is None else args.batch,
+            t_final=args.t_final,
+            threads=args.threads,
+            progress=not args.json,
+        )
+        print(json.dumps(res, indent=2) if args.json else format_hardware(res))
+        return 0
     if args.batch is not None:
         res = bench_batch(
             args.batch, t_final=args.t_final, threads=args.threads, progress=not args.json

@@ -170,6 +170,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="also benchmark the batched engine on B scenarios (e.g. 1024)",
     )
     p.add_argument("--threads", type=int, default=None, help="threads of the batched engine")
+    p.add_argument(
+        "--hardware",
+        action="store_true",
+        help="batched engine: ideal runs beside runs with every hardware stage on, and the "
+        "ratio (B from --batch, default 1024)",
+    )
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.set_defaults(func=_cmd_bench)
 
