@@ -333,3 +333,18 @@ def test_front_door_batch_and_timings():
     assert np.array_equal(batch.metrics["rms"][0], one.loop_metrics["rms"])
     assert one.t[-1] == pytest.approx(s.sim.t_final) and one.d_hat is not None
     assert timings.n_steps == s.sim.n_steps and timings.ratio >= 1.0
+
+
+def test_a_run_that_leaves_the_bound_stops_where_the_loop_stops():
+    """Divergence is the loop's: the same stop time and reason as the analytic arm."""
+    base = robosmc.paper_scenario("ctc").replace(
+        **{"sim.t_final": 0.5, "sim.state_bound": 1.6}  # q2 climbs from 1.5 towards 2.0
+    )
+    mj = base.replace(**{"robot.kind": "mujoco", "robot.integrator": "RK4"})
+    theirs, ours = robosmc.simulate(base), robosmc.simulate(mj)
+    assert ours.diverged and theirs.diverged and ours.status == theirs.status
+    assert ours.t_stop == theirs.t_stop
+    assert ours.q.shape == theirs.q.shape
+    assert np.max(np.abs(ours.q - theirs.q)) <= 1e-6
+    with pytest.raises(robosmc.errors.SimulationDiverged):
+        robosmc.simulate(mj, on_divergence="raise")
