@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import difflib
 import functools
+import json
 import math
 import operator
 import re
@@ -614,7 +615,8 @@ def _path_keys(where: str) -> list[str | int]:
 def _dotted(prefix: str, keys: Iterable[str | int]) -> str:
     out = prefix
     for k in keys:
-        k = k if isinstance(k, int) or k else '""'  # an empty key, named as TOML writes it
+        if isinstance(k, str) and not (k and k.isprintable()):  # "", a newline: quoted
+            k = json.dumps(k, ensure_ascii=False)
         out = f"{out}[{k}]" if isinstance(k, int) else (f"{out}.{k}" if out else k)
     return out
 
@@ -669,11 +671,11 @@ def _schema_error(
     info = _resolve(info, node)
     path = _dotted(prefix, keys)
     got = "" if node is _MISSING else f", got {node!r}"
-    if key := re.fullmatch(r"Object contains unknown field `(.*)`", what):
+    if key := re.fullmatch(r"Object contains unknown field `(.*)`", what, re.S):
         valid = _struct_keys(info)
         hint = did_you_mean(key[1], valid) or f" (valid: {', '.join(valid)})"
         return ConfigError(_dotted(path, [key[1]]), f"unknown key{hint}")
-    if key := re.fullmatch(r"Object missing required field `(.*)`", what):
+    if key := re.fullmatch(r"Object missing required field `(.*)`", what, re.S):
         tag = getattr(info, "tag", None)
         where = f" for {info.tag_field} = {tag!r}" if tag else ""
         return ConfigError(_dotted(path, [key[1]]), f"is required{where}")

@@ -83,6 +83,7 @@ import numpy as np
 from robosmc.config import (
     DEFAULT_TAGS,
     Scenario,
+    _dotted,
     _Table,
     convert,
     did_you_mean,
@@ -141,8 +142,7 @@ def _is_shared(path: str) -> bool:
 
 
 def _unknown(where: str, key: str, valid: Sequence[str]) -> ConfigError:
-    where = f"{where}.{key}" if where else key
-    return ConfigError(where, f"unknown key{did_you_mean(key, valid)}")
+    return ConfigError(_dotted(where, [key]), f"unknown key{did_you_mean(key, valid)}")
 
 
 def _rewrap(prefix: str, exc: ConfigError) -> ConfigError:
@@ -640,7 +640,7 @@ def _flatten(where: str, data: Mapping[str, Any], leaf) -> list[tuple[str, Any]]
     """(dotted path, value) pairs of nested tables; ``leaf(value)`` says where to stop."""
     out = []
     for key, value in data.items():
-        path = f"{where}.{key}" if where else key
+        path = _dotted(where, [key])  # "", a newline: quoted
         if isinstance(value, Mapping) and not leaf(value):
             out += _flatten(path, value, leaf)
         else:
@@ -919,7 +919,9 @@ def study_from_dict(data: Mapping[str, Any], root: str | Path | None = None) -> 
     gains = []
     for c, table in f.gains.items():
         if c not in controllers:
-            raise ConfigError(f"gains.{c}", f"{c!r} is not one of the study's controllers")
+            raise ConfigError(
+                _dotted("gains", [c]), f"{c!r} is not one of the study's controllers"
+            )
         gains.append((c, tuple((k, _plain(v)) for k, v in table.items())))
 
     valid = _valid_paths(base, controllers)
