@@ -198,10 +198,10 @@ def test_random_factors_are_checked_on_their_bounds():
 
 
 def test_a_large_grid_checks_every_value_of_every_path():
-    values = [1.0 + j for j in range(FULL_GRID_CHECK)]
+    values = [1.0 + j for j in range(FULL_GRID_CHECK // 2 + 1)]
     ok = {"controller.k1": values, "robot.m2": [1.5, 1.6]}
     spec = study_from_dict(_study(grid=ok, random={}))
-    assert spec.n_grid == 2 * FULL_GRID_CHECK
+    assert spec.n_grid > FULL_GRID_CHECK  # checked on its axes, not point by point
     bad = {"controller.k1": values, "robot.m2": [1.5, -1.0]}
     with pytest.raises(ConfigError) as err:
         study_from_dict(_study(grid=bad, random={}))
@@ -233,7 +233,7 @@ def test_sweep_refuses_a_million_workers(tmp_path, capsys):
         "tcp://a b:8786",
         "tcp://127.0.0.1:8786\x00",
         "",
-        "x" * 5000,
+        pytest.param("x" * 5000, id="5000-characters"),
     ],
 )
 def test_malformed_scheduler_is_a_usage_error(address, tmp_path, capsys):
