@@ -297,6 +297,55 @@ def test_lock_released_on_error_and_refuses_other_processes(tmp_path):
     assert code.returncode != 0 and "in use" in code.stderr
 
 
+SWEEP = """
+import json, sys
+from robosmc.studies.run import run_study
+from robosmc.studies.spec import load_study
+
+def made_up(delay):  # a task without a simulation (pickled by value: defined in __main__)
+    def evaluate(task):
+        import time
+        import numpy as np
+        time.sleep(delay if task.start else 0.0)  # rows 0-1 at once, then slowly
+        B = task.stop - task.start
+        return {"start": task.start, "stop": task.stop, "metrics": {"rms": np.ones((B, 2))},
+                "status": np.zeros(B, dtype=int), "t_stop": np.full(B, np.nan),
+                "reasons": [None] * B, "wall_s": 0.0, "host": "made-up"}
+    return evaluate
+
+res = run_study(load_study(sys.argv[1]), sys.argv[2], workers=1, chunk_size=2, progress=False,
+                report=False, evaluate=made_up(float(sys.argv[3])),
+                on_chunk=lambda rec: print("stored", flush=True))
+print(json.dumps({"reused": res.rows_reused, "computed": res.rows_computed,
+                  "bad": len(res.bad_chunks)}))
+"""
+
+
+def test_a_sweep_running_refuses_a_second_and_resumes_after_kill_9(tmp_path, capsys):
+    pytest.importorskip("distributed")
+    spec = load_study(_study(tmp_path / "src", samples=2))  # 8 rows, chunks of 2
+    out = tmp_path / "D"
+    argv = [sys.executable, "-c", SWEEP, str(spec.source), str(out)]
+    first = subprocess.Popen(  # its later chunks take 30 s each: it is killed long before
+        [*argv, "30.0"], stdout=subprocess.PIPE, text=True, start_new_session=True
+    )
+    try:
+        assert first.stdout.readline().strip() == "stored"  # it holds the lock, mid-study
+        for mode in ([], ["--report-only"], ["--export-sample", "2"]):
+            cmd = ["sweep", str(spec.source), "--out", str(out), "--quiet", *mode]
+            _refused(cmd, capsys, "in use", f"pid {first.pid}")
+    finally:
+        os.killpg(first.pid, signal.SIGKILL)  # the driver and the workers it started
+        first.wait()
+    kept = sorted(p.name for p in (out / "chunks").glob("*.parquet"))
+    assert kept
+    again = subprocess.run([*argv, "0"], capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0, again.stderr
+    res = json.loads(again.stdout.strip().splitlines()[-1])
+    assert res == {"reused": 2 * len(kept), "computed": spec.n_rows - 2 * len(kept), "bad": 0}
+    assert not (out / "quarantine").exists()
+
+
 # --------------------------------------------------------------------------- 4. one job per folder
 
 

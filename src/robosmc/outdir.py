@@ -371,7 +371,7 @@ def check_before(out: str | Path, job: Job) -> Path:
     """
     resolved = check_owner(out, job)
     if resolved.is_dir():
-        ensure_unlocked(resolved)
+        ensure_unlocked(out)
     return resolved
 
 
