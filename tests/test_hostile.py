@@ -107,6 +107,19 @@ def test_run_cli_refuses_a_huge_horizon_in_one_line(tmp_path, capsys, monkeypatc
     assert os.environ.get(ALLOW_LARGE_ENV) is None
 
 
+def test_run_cli_refuses_a_record_that_cannot_fit(tmp_path, capsys, monkeypatch):
+    import robosmc.limits
+
+    monkeypatch.delenv(ALLOW_LARGE_ENV, raising=False)
+    monkeypatch.setattr(robosmc.limits, "total_memory", lambda: 2**30)  # a 1 GiB machine
+    path = _write(tmp_path, "[sim]\nt_final = 1000.0\n", "long.toml")  # 10^7 steps
+    out = tmp_path / "out"
+    assert main(["run", str(path), "--out", str(out)]) == 2
+    err = _one_line(capsys)
+    assert "sim.t_final: recording 1 run(s)" in err and "GiB" in err
+    assert not out.exists()
+
+
 def test_memory_beyond_the_machine_is_refused_even_when_large_is_allowed(monkeypatch):
     ram = total_memory()
     if ram is None:  # pragma: no cover - not POSIX

@@ -38,9 +38,26 @@ def _cmd_paper(args: argparse.Namespace) -> int:
     return 0
 
 
+def _check_record_memory(path: Path) -> None:
+    """Refuse a run whose record (every signal at every sample, per law) cannot fit."""
+    from robosmc.config import load_run_file
+    from robosmc.limits import check_memory, count_text
+    from robosmc.robots.build import robot_dof
+    from robosmc.sim.loop import N_RECORDED
+
+    run_file = load_run_file(path)
+    sim = run_file.scenario.sim
+    runs = len(run_file.compare or ()) or 1
+    samples = sim.n_steps + 1
+    nbytes = runs * samples * N_RECORDED * robot_dof(run_file.scenario.robot) * 8
+    what = f"recording {runs} run(s) of {count_text(samples)} samples"
+    check_memory("sim.t_final", nbytes, what)
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
     from robosmc.experiments.single import run_scenario_file
 
+    _check_record_memory(args.scenario)
     animate = _animate_options(args)
     run_scenario_file(
         args.scenario, args.out, progress=not args.quiet, animate=animate, rerun=args.rerun
