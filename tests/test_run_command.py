@@ -11,6 +11,7 @@ import pytest
 import robosmc
 from robosmc.cli import main
 from robosmc.experiments.paper import paper_toml_path
+from robosmc.outdir import LOCK, MANIFEST
 
 
 def _copy_with(tmp_path, replacements: dict[str, str], name: str = "scenario.toml"):
@@ -34,7 +35,7 @@ def run_out(tmp_path_factory):
 
 
 def test_writes_the_expected_files(run_out):
-    names = {p.name for p in run_out.iterdir()}
+    names = {p.name for p in run_out.iterdir() if p.name not in (MANIFEST, LOCK)}
     assert names == {
         "metrics.json",
         "metrics.csv",
