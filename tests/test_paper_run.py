@@ -16,6 +16,7 @@ from robosmc.experiments.paper import FIGURE_START, PAPER_CONTROLLERS, PAPER_STA
 from robosmc.experiments.paper_report import VERDICT_WORDS
 from robosmc.experiments.paper_run import CSV_COLUMNS, PAPER_TABLE2, start_key
 from robosmc.metrics import TABLE_METRICS, UNITS
+from robosmc.outdir import LOCK, MANIFEST
 from robosmc.progress import Progress
 
 T_SHORT = 1.2  # [s] long enough to score the estimate (after 1 s), short enough to be fast
@@ -39,7 +40,7 @@ def _rows(out):
 
 
 def test_writes_every_output(paper_out):
-    names = {p.name for p in paper_out.iterdir()}
+    names = {p.name for p in paper_out.iterdir() if p.name not in (MANIFEST, LOCK)}
     expected = {"table2.csv", "metrics.json", "report.md"} | {f"fig{k}.png" for k in range(2, 10)}
     assert names == expected
     for k in range(2, 10):
