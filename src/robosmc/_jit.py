@@ -291,20 +291,23 @@ def copy3(dst, src, like):
 def kernel_codegen() -> Iterator[None]:
     """LLVM options under which the loop kernels are compiled (on a cache miss).
 
-    Runtime loop unrolling is turned off: LLVM would otherwise unroll each small kernel's
-    loop over the joints for an unknown length before inlining it, leaving remainder loops
-    that it never unrolls again, even where the length is a constant (the batched engine's
-    two-link loop); with them, the loop's vectors cannot be promoted to registers. The
-    option is process-wide in LLVM, so it is set only around robosmc's kernel calls and
-    reset afterwards to the value LLVM uses on x86 at -O3 (on); numba code that another
-    thread compiles meanwhile sees it too (harmless: it only changes how loops unroll).
+    Runtime and partial loop unrolling are turned off: LLVM would otherwise unroll each
+    small kernel's loop over the joints for an unknown length before inlining it, leaving
+    remainder ("epil") loops that it never unrolls again, even where the length is a
+    constant (the batched engine's two-link loop); with them, the loop's vectors cannot be
+    promoted to registers and the lane loop does not vectorize. The options are
+    process-wide in LLVM, so they are set only around robosmc's kernel calls and reset
+    afterwards to the values LLVM uses on x86 at -O3 (on); numba code that another thread
+    compiles meanwhile sees them too (harmless: they only change how loops unroll).
     numba's cache does not key on it: a kernel cached before is used as it was.
     """
     llvm.set_option("robosmc", "-unroll-runtime=false")
+    llvm.set_option("robosmc", "-unroll-allow-partial=false")
     try:
         yield
     finally:
         llvm.set_option("robosmc", "-unroll-runtime=true")
+        llvm.set_option("robosmc", "-unroll-allow-partial=true")
 
 
 # --------------------------------------------------------------------------- literal calls
