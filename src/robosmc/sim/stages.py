@@ -11,13 +11,17 @@ Three stages wrap the law in :func:`robosmc.sim.loop.advance`, each off by defau
   every RK4 stage (the controller does not know it).
 
 They are plain functions in the numba subset (:func:`robosmc._jit.jitable`) with no branch
-on a scenario's parameters: every estimator is computed and the chosen one selected, the
-delay lines are rings of :data:`SLOTS` rows written at row ``c % SLOTS`` (the same for every
-scenario) and read by selects, so that the batched engine's loop over SIMD lanes
-(:mod:`robosmc.sim.lanes`) stays vectorized with the stages on. A stage's state lives in the
-rows of an array the caller owns (``sens`` (SENSOR_ROWS, n), ``act`` (ACTUATOR_ROWS, n)):
-the loop keeps them in its work rows, and a user's own loop (``robosmc.Controller``) may
-keep them anywhere.
+on a scenario's parameters: every estimator is computed and the chosen one picked by
+weights, the delay lines are rings of :data:`SLOTS` rows written at row ``c % SLOTS`` (the
+same for every scenario) and read by weights, so that one compiled loop serves every
+combination of stages, delays and estimators, in the batched engine's SIMD lanes
+(:mod:`robosmc.sim.lanes`) too. LLVM does not yet vectorize the lanes' loop with the stages
+compiled in (the ring's store at a row that depends on ``c`` defeats its proof that the
+lanes do not overlap): it runs them as scalar code, with the same numbers.
+
+A stage's state lives in the rows of an array the caller owns (``sens`` (SENSOR_ROWS, n),
+``act`` (ACTUATOR_ROWS, n)): the loop keeps them in its work rows, and a user's own loop
+(``robosmc.Controller``) may keep them anywhere.
 """
 
 from __future__ import annotations
@@ -25,10 +29,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba.extending import intrinsic, overload
 
 from robosmc._jit import jitable
-from robosmc._vmath import _double_from_bits, exp, pow2
+from robosmc._vmath import exp, float_bits, float_from_bits, pow2
 from robosmc.config import DQ_ESTIMATORS, MAX_DELAY
 from robosmc.rng import gauss_pair
 
@@ -63,47 +66,6 @@ _ONE_BITS = 1023 << 52
 # --------------------------------------------------------------------------- arithmetic
 
 
-def _bits(x: float) -> int:
-    """The bits of the float ``x`` as an integer (a bitcast when compiled)."""
-    return int(np.float64(x).view(np.int64))
-
-
-def _from_bits(b: int) -> float:
-    """The float whose bits are ``b`` (a bitcast when compiled)."""
-    return float(np.int64(b).view(np.float64))
-
-
-@intrinsic
-def _bits_of_double(typingctx, x):
-    from numba import types
-
-    if not isinstance(x, types.Float):
-        return None
-
-    def codegen(context, builder, signature, args):
-        import llvmlite.ir as llvmir
-
-        return builder.bitcast(args[0], llvmir.IntType(64))
-
-    return types.int64(x), codegen
-
-
-@overload(_bits, jit_options={"forceinline": True})
-def _bits_jit(x):
-    def impl(x):
-        return _bits_of_double(np.float64(x))
-
-    return impl
-
-
-@overload(_from_bits, jit_options={"forceinline": True})
-def _from_bits_jit(b):
-    def impl(b):
-        return _double_from_bits(np.int64(b))
-
-    return impl
-
-
 @jitable
 def cbrt(x: float) -> float:
     """The real cube root of ``x >= 0`` in branch-free arithmetic (within 2 ulp).
@@ -113,9 +75,9 @@ def cbrt(x: float) -> float:
     three Halley steps (cubic convergence), then is scaled by ``2^q``. 0 gives 0, inf inf;
     subnormal arguments (below 2.2e-308) are not supported.
     """
-    b = _bits(x)
+    b = float_bits(x)
     e = float((b >> 52) - 1023)
-    m = _from_bits((b & _MANTISSA) | _ONE_BITS)
+    m = float_from_bits((b & _MANTISSA) | _ONE_BITS)
     q = np.floor(e / 3.0)
     r = e - 3.0 * q
     m = m * (1.0 + r + 0.5 * r * (r - 1.0))  # 2^r for r in {0, 1, 2}, without a branch
@@ -263,13 +225,15 @@ def measure(sensing, c, t_control, q, dq, rng, sens, qm, dqm):
         qm[i] = _ring_read(sens, S_RING_Q, read, i)
     for i in range(n):
         dqm[i] = _ring_read(sens, S_RING_DQ, read, i)
-    if c == 0:  # the estimators' start: a difference of 0, Levant's (q_m,0, 0, 0)
-        for i in range(n):
-            sens[S_PREV, i] = qm[i]
-            sens[S_LOWPASS, i] = 0.0
-            sens[S_Z0, i] = qm[i]
-            sens[S_Z1, i] = 0.0
-            sens[S_Z2, i] = 0.0
+    # The estimators' start at c = 0: a difference of 0, Levant's state (q_m,0, 0, 0); by
+    # weights 0 and 1, exact for finite values (a branch would stop the lanes' vectorizer).
+    keep = 0.0 if c == 0 else 1.0
+    for i in range(n):
+        sens[S_PREV, i] = sens[S_PREV, i] * keep + qm[i] * (1.0 - keep)
+        sens[S_LOWPASS, i] = sens[S_LOWPASS, i] * keep
+        sens[S_Z0, i] = sens[S_Z0, i] * keep + qm[i] * (1.0 - keep)
+        sens[S_Z1, i] = sens[S_Z1, i] * keep
+        sens[S_Z2, i] = sens[S_Z2, i] * keep
     for i in range(n):  # the difference and the low-pass
         diff = (qm[i] - sens[S_PREV, i]) / t_control
         sens[S_PREV, i] = qm[i]
