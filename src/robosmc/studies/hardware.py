@@ -234,9 +234,11 @@ def _level_text(path: str, value: Any, spec: StudySpec) -> str:
         k = math.log2(value)
         return f"2^{k:.0f} counts/rev" if k == int(k) else f"{value} counts/rev"
     if path == "sensing.delay":
-        return f"{value}-sample delay"
+        return "no delay" if value == 0 else f"{value}-sample delay"
     if path == "friction.scale":
-        return "friction" if value == 1.0 else f"friction × {value:g}"
+        if value in (0.0, 1.0):
+            return "friction" if value else "no friction"
+        return f"friction × {value:g}"
     if path == "sensing.dq_estimator":
         return f"{value} dq"
     return f"{path} = {value}"
