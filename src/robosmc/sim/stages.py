@@ -12,12 +12,9 @@ Three stages wrap the law in :func:`robosmc.sim.loop.advance`, each off by defau
 
 They are plain functions in the numba subset (:func:`robosmc._jit.jitable`) with no branch
 on a scenario's parameters: every estimator is computed and the chosen one picked by
-weights, the delay lines are rings of :data:`SLOTS` rows written at row ``c % SLOTS`` (the
-same for every scenario) and read by weights, so that one compiled loop serves every
-combination of stages, delays and estimators, in the batched engine's SIMD lanes
-(:mod:`robosmc.sim.lanes`) too. LLVM does not yet vectorize the lanes' loop with the stages
-compiled in (the ring's store at a row that depends on ``c`` defeats its proof that the
-lanes do not overlap): it runs them as scalar code, with the same numbers.
+weights, the delay lines are shift registers of :data:`SLOTS` rows (every row at a constant
+index) read by weights, so that one compiled loop serves every combination of stages,
+delays and estimators, in the batched engine's SIMD lanes (:mod:`robosmc.sim.lanes`) too.
 
 A stage's state lives in the rows of an array the caller owns (``sens`` (SENSOR_ROWS, n),
 ``act`` (ACTUATOR_ROWS, n)): the loop keeps them in its work rows, and a user's own loop
@@ -147,13 +144,18 @@ def levant_gains(lipschitz: float) -> np.ndarray:
 
 
 @jitable
-def _ring_slots(c, d):
-    """The row written at control sample ``c``, and the row holding sample ``max(c - d, 0)``
-    (row 0 holds sample 0 until c = SLOTS > d)."""
-    slot = c % SLOTS
-    read = slot - d
-    read = read + SLOTS if read < 0 else read
-    return slot, 0 if c < d else read
+def _ring_push(ring, row0, c, i, x):
+    """Shift delay line ``ring[row0 : row0 + SLOTS, i]`` by one row and write ``x`` at row 0.
+
+    After the push at control sample ``c``, row ``s`` holds the value of sample
+    ``max(c - s, 0)``: at ``c = 0`` every row takes ``x`` (by weights 0 and 1, exact for
+    finite values). Every row's index is a constant, so the SIMD lanes' loop vectorizes (a
+    store at a row that depends on ``c`` defeats LLVM's proof that the lanes do not overlap).
+    """
+    keep = 0.0 if c == 0 else 1.0
+    for s in range(SLOTS - 1, 0, -1):
+        ring[row0 + s, i] = ring[row0 + s - 1, i] * keep + x * (1.0 - keep)
+    ring[row0, i] = x
 
 
 @jitable
@@ -213,14 +215,14 @@ def measure(sensing, c, t_control, q, dq, rng, sens, qm, dqm):
     g0 = sensing.levant[0]
     g1 = sensing.levant[1]
     g2 = sensing.levant[2]
-    slot, read = _ring_slots(c, sensing.delay)
+    read = sensing.delay
     # Short loops over the joints, one step each, so that LLVM unrolls every one of them
     # (the lanes' loop vectorizes only without an inner loop left).
     for i in range(n):  # the encoder, into the delay lines
         r = resolution[i]
         x = qm[i]
-        sens[S_RING_Q + slot, i] = r * np.rint(x / r) if r > 0.0 else x
-        sens[S_RING_DQ + slot, i] = dqm[i]
+        _ring_push(sens, S_RING_Q, c, i, r * np.rint(x / r) if r > 0.0 else x)
+        _ring_push(sens, S_RING_DQ, c, i, dqm[i])
     for i in range(n):  # the delayed pair
         qm[i] = _ring_read(sens, S_RING_Q, read, i)
     for i in range(n):
@@ -280,11 +282,11 @@ def actuate(actuation, c, tau_cmd, act, tau):
     filter_alpha = actuation.filter_alpha
     on = actuation.on
     rate_step = actuation.rate_step
-    slot, read = _ring_slots(c, actuation.delay)
+    read = actuation.delay
     for i in range(tau.shape[0]):
         u = tau_cmd[i]
         if on:
-            act[slot, i] = u
+            _ring_push(act, 0, c, i, u)
             u = _ring_read(act, 0, read, i)
         if filter_alpha > 0.0:
             u = filter_alpha * tau[i] + (1.0 - filter_alpha) * u
