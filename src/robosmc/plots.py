@@ -1,4 +1,4 @@
-"""Figures of a run and of the paper's experiment (Figs 2–9); the only module using matplotlib.
+"""Figures of a run and of the paper's experiment (Figs 2–9).
 
 Every function returns :class:`matplotlib.figure.Figure` objects attached to an Agg canvas;
 nothing touches ``pyplot`` or its global state, so figures are garbage-collected like any

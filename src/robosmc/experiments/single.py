@@ -90,6 +90,12 @@ def _robot_text(scenario) -> str:
     r = scenario.robot
     if r.kind == "two_link":
         return f"robot: the paper's two-link arm, model `{r.model}`"
+    if r.kind == "mujoco":
+        from robosmc.robots.mujoco_robot import nominal_source
+
+        model = r.example or (Path(r.mjcf or r.urdf).name if (r.mjcf or r.urdf) else "")
+        plant = f"`{model}`" if model else "the paper's two-link arm"
+        return f"robot: {plant} simulated by MuJoCo, nominal model: {nominal_source(r)}"
     source = r.example if r.kind == "example" else Path(r.urdf).name
     locked = f", locked joints {', '.join(r.lock_joints)}" if r.lock_joints else ""
     nominal = {
