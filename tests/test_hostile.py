@@ -120,6 +120,19 @@ def test_run_cli_refuses_a_record_that_cannot_fit(tmp_path, capsys, monkeypatch)
     assert not out.exists()
 
 
+def test_paper_cli_refuses_records_that_cannot_fit(tmp_path, capsys, monkeypatch):
+    import robosmc.limits
+
+    monkeypatch.delenv(ALLOW_LARGE_ENV, raising=False)
+    monkeypatch.setattr(robosmc.limits, "total_memory", lambda: 2**30)  # a 1 GiB machine
+    out = tmp_path / "out"
+    # 10^6 steps per run is within the step limit; five records of them are not in 1 GiB.
+    assert main(["paper", "--t-final", "100", "--no-refine", "--out", str(out)]) == 2
+    err = _one_line(capsys)
+    assert err.startswith("robosmc: error: t_final: recording 5 runs") and "GiB" in err
+    assert not out.exists()
+
+
 def test_memory_beyond_the_machine_is_refused_even_when_large_is_allowed(monkeypatch):
     ram = total_memory()
     if ram is None:  # pragma: no cover - not POSIX

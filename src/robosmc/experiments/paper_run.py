@@ -61,9 +61,11 @@ from robosmc.experiments.paper_report import (
     render_report,
     start_key,
 )
+from robosmc.limits import check_memory, count_text
 from robosmc.metrics import METRICS, TABLE_METRICS, UNITS, summary
 from robosmc.outdir import Job, check_before
 from robosmc.progress import Progress
+from robosmc.sim.loop import N_RECORDED
 from robosmc.sim.simulate import simulate
 from robosmc.tables import Column, Table
 
@@ -148,6 +150,19 @@ def table2(res: PaperResults) -> Table:
     return Table.build(cols, rows)
 
 
+def _check_memory(jobs: list[_Job]) -> None:
+    """Refuse an experiment whose records cannot fit: the figures keep one run per law, and
+    one more run is recorded at a time (every signal at every sample)."""
+    samples = max(job.scenario.sim.n_steps + 1 for job in jobs)
+    n = len(jobs[0].scenario.initial.q0)
+    held = len(PAPER_CONTROLLERS) + 1
+    check_memory(
+        "t_final",
+        held * samples * N_RECORDED * n * 8,
+        f"recording {held} runs of {count_text(samples)} samples",
+    )
+
+
 def _terminal_title(t_final: float, dt: float) -> str:
     return (
         f"Table 2 — physical model, T = {t_final:g} s, dt = {dt:g} s "
@@ -209,6 +224,7 @@ def run_paper(
     """
     t0 = time.perf_counter()
     jobs = _plan(t_final, dt, refine, refine_dt)
+    _check_memory(jobs)
     check_before(out, PAPER_JOB)  # another job's folder: refused before any run
     runs: list[PaperRun] = []
     figure_results = []
