@@ -518,12 +518,22 @@ def test_check_path_accepts_folders_and_new_paths(tmp_path):
     assert not (tmp_path / "new").exists()
 
 
-@pytest.mark.skipif(os.geteuid() == 0, reason="root writes anywhere")
-def test_unwritable_parent_refused(tmp_path):  # pragma: no cover - not as root
+def test_unwritable_parent_refused(tmp_path, monkeypatch):
+    import robosmc.outdir
+
     ro = tmp_path / "ro"
     ro.mkdir(mode=0o500)
+    # The permission as the OS reports it (root may write anywhere, so ask os.access).
+    real_access = os.access
+    monkeypatch.setattr(
+        robosmc.outdir.os,
+        "access",
+        lambda path, mode: False if Path(path) == ro else real_access(path, mode),
+    )
     with pytest.raises(OutputDirError, match="not writable"):
         check_path(ro / "out")
+    with pytest.raises(OutputDirError, match="not writable"):
+        check_path(ro)
 
 
 def test_a_killed_writer_leaves_the_folder_free(tmp_path):
