@@ -124,13 +124,21 @@ def test_mrg32k3a_reference_outputs():
 
 
 def test_gaussian_pairs_are_box_muller_of_the_uniforms():
+    from robosmc._vmath import log, sin_cos
     from robosmc.rng import gauss_pair, rng_state, uniform_next
 
     a, b = rng_state(11), rng_state(11)
     for _ in range(500):
         u1, u2 = uniform_next(a), uniform_next(a)
-        r = math.sqrt(-2.0 * math.log(u1))
-        assert gauss_pair(b) == (r * math.cos(2 * math.pi * u2), r * math.sin(2 * math.pi * u2))
+        # Exactly the project's branch-free log and sine (the lanes vectorize them) ...
+        r = math.sqrt(-2.0 * log(u1))
+        sin, cos = sin_cos(2 * math.pi * u2)
+        pair = gauss_pair(b)
+        assert pair == (r * cos, r * sin)
+        # ... and within a few ulp of Box–Muller on libm's.
+        r_libm = math.sqrt(-2.0 * math.log(u1))
+        libm = (r_libm * math.cos(2 * math.pi * u2), r_libm * math.sin(2 * math.pi * u2))
+        np.testing.assert_allclose(pair, libm, rtol=1e-14, atol=1e-15)
     np.testing.assert_array_equal(a, b)
 
 

@@ -244,7 +244,7 @@ def log(x: float) -> float:
 
     Examples
     --------
-    >>> abs(log(2.0) - 0.6931471805599453) <= 1e-16
+    >>> bool(abs(log(2.0) - 0.6931471805599453) <= 1e-16)
     True
     """
     tiny = x < _SMALLEST_NORMAL

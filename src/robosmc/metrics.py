@@ -387,8 +387,8 @@ def summary(result) -> dict[str, Array]:
     >>> import robosmc
     >>> res = robosmc.simulate(robosmc.paper_scenario("ctc").replace(**{"sim.t_final": 0.1}))
     >>> m = robosmc.metrics.summary(res)
-    >>> sorted(m)[:3], m["rms"].shape
-    (['chattering', 'iae', 'iae_sum'], (2,))
+    >>> sorted(m)[:4], m["rms"].shape
+    (['chatter_hf', 'chatter_tv', 'chattering', 'iae'], (2,))
     """
     est = None if result.d_hat is None else result.d_hat - result.d
     sim = result.scenario.sim
