@@ -423,6 +423,60 @@ def test_every_worker_dies_then_the_sweep_stops_and_resumes(tmp_path, monkeypatc
     assert ChunkStore(out, spec).scan().n_done == spec.n_rows
 
 
+def test_the_scheduler_dies_mid_sweep_then_one_line_and_results_kept(tmp_path, monkeypatch):
+    """A real scheduler process, SIGKILLed once a chunk is stored: the sweep stops with one
+    line (not Dask's tracebacks), and what was stored is kept."""
+    pytest.importorskip("distributed")
+    pytest.importorskip("pyarrow")
+    from distributed import Client
+
+    from robosmc.studies.run import StudyError, run_study
+    from robosmc.studies.store import ChunkStore
+
+    spec = study_from_dict(STUDY)
+    out = tmp_path / "study"
+    monkeypatch.setenv(WORKER_TIMEOUT_ENV, "2")
+    address = f"tcp://127.0.0.1:{_free_port()}"
+    quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL}
+    port = address.rsplit(":", 1)[1]
+    scheduler_argv = ["--host", "127.0.0.1", "--port", port, "--dashboard-address", ":0"]
+    scheduler = subprocess.Popen(
+        [sys.executable, "-m", "distributed.cli.dask_scheduler", *scheduler_argv], **quiet
+    )
+    worker_argv = [address, "--no-nanny", "--nthreads", "1", "--no-dashboard"]
+    worker = subprocess.Popen(
+        [sys.executable, "-m", "distributed.cli.dask_worker", *worker_argv], **quiet
+    )
+    try:
+        with Client(address, timeout=60) as client:
+            client.wait_for_workers(1, timeout=60)
+
+        def kill_the_scheduler(record) -> None:
+            if scheduler.poll() is None:
+                scheduler.send_signal(signal.SIGKILL)
+                scheduler.wait()
+
+        with pytest.raises(StudyError, match="Dask scheduler") as info:
+            run_study(
+                spec,
+                out,
+                scheduler=address,
+                chunk_size=4,
+                evaluate=_zeros(0.2),
+                on_chunk=kill_the_scheduler,
+                progress=False,
+                report=False,
+            )
+        assert "\n" not in str(info.value)
+    finally:
+        for proc in (worker, scheduler):
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+    stored = ChunkStore(out, spec).scan().n_done
+    assert 4 <= stored < spec.n_rows  # what was stored before it died is kept
+
+
 # --------------------------------------------------------------------------- URDF files
 
 URDF = """<?xml version="1.0"?>
