@@ -2,16 +2,21 @@
 
 Run: ``python benchmarks/mujoco_loop.py [--t-final 2] [--repeat 3]``
 
-For the Panda of ``examples/panda.toml`` (as a MuJoCo plant, contacts and limits on, under
-the proposed law) and for the paper's arm, each with MuJoCo's RK4 and with the model's own
-integrator, prints side by side and from the same process:
+For the Panda of ``examples/mujoco_panda.toml`` (as a MuJoCo plant, contacts and limits on,
+under the proposed law; the nominal model Pinocchio's ``rnea``), with MuJoCo's RK4 and with
+the model's own integrator, and for the paper's arm with RK4 (a Pinocchio nominal, and the
+MJCF alone: ``mj_inverse`` on the nominal copy), prints side by side and from the same
+process, the two loops run in turn within each repetition:
 
-1. the whole loop (:func:`robosmc.sim.mujoco_loop.simulate_mujoco`, best of ``--repeat``)
-   per step;
-2. the time inside ``mj_forward`` and the integrator, measured around each call during an
-   instrumented run (:class:`~robosmc.sim.mujoco_loop.MujocoTimings`);
-3. the same number of bare ``mj_step`` calls in a tight Python loop on the same model;
-4. the ratios of 1 to 2 and of 1 to 3 (target: the loop ≤ 1.5 × its MuJoCo calls).
+1. the whole run (:func:`robosmc.sim.mujoco_loop.simulate_mujoco`, best of ``--repeat``)
+   per step, with the compiled loop (``compiled=True``) and with the loop driven from
+   Python (``compiled=False``: one :meth:`robosmc.Controller.step` and one call per MuJoCo
+   function per sample, as a user's own MuJoCo loop does);
+2. the time inside ``mj_forward`` and the integrator during an instrumented run of the
+   compiled loop (:class:`~robosmc.sim.mujoco_loop.MujocoTimings`: a clock read around
+   each call);
+3. as many bare ``mj_step`` calls in a tight Python loop on the same model;
+4. the ratios of each loop to 2 and to 3 (target: the loop ≤ 1.5 × its MuJoCo calls).
 """
 
 from __future__ import annotations
@@ -27,7 +32,7 @@ import numpy as np
 from robosmc.config import Scenario, load_run_file
 from robosmc.experiments.paper import paper_scenario
 from robosmc.robots.build import build_robots
-from robosmc.robots.mujoco_robot import mujoco_module
+from robosmc.robots.mujoco_robot import mujoco_module, two_link_mjcf_path
 from robosmc.sim.mujoco_loop import MujocoTimings, plant_for_run, simulate_mujoco
 
 PANDA = Path(__file__).resolve().parent.parent / "examples" / "mujoco_panda.toml"
@@ -49,24 +54,27 @@ def _bare_steps(plant, scenario: Scenario, n_steps: int, tau: np.ndarray) -> flo
 
 def _measure(name: str, scenario: Scenario, repeat: int) -> dict[str, float]:
     plant, nominal = build_robots(scenario.robot)
-    simulate_mujoco(scenario.replace(**{"sim.t_final": 1e-3}), plant, nominal)  # compile
+    short = scenario.replace(**{"sim.t_final": 1e-3})
+    for compiled in (True, False):  # compile (or load) every kernel first
+        simulate_mujoco(short, plant, nominal, compiled=compiled)
     n = scenario.sim.n_steps
-    best = np.inf
-    result = None
+    best = {True: np.inf, False: np.inf, "inside": np.inf, "bare": np.inf}
     for _ in range(repeat):
-        tic = time.perf_counter()
-        result = simulate_mujoco(scenario, plant, nominal)
-        best = min(best, time.perf_counter() - tic)
-    timings = MujocoTimings()
-    simulate_mujoco(scenario, plant, nominal, timings=timings)
-    bare = min(_bare_steps(plant, scenario, n, result.tau[0]) for _ in range(repeat))
+        for compiled in (True, False):
+            tic = time.perf_counter()
+            result = simulate_mujoco(scenario, plant, nominal, compiled=compiled)
+            best[compiled] = min(best[compiled], time.perf_counter() - tic)
+        timings = MujocoTimings()
+        simulate_mujoco(scenario, plant, nominal, compiled=True, timings=timings)
+        best["inside"] = min(best["inside"], timings.mujoco_s / timings.n_steps * n)
+        best["bare"] = min(best["bare"], _bare_steps(plant, scenario, n, result.tau[0]))
+    us = {key: value / n * 1e6 for key, value in best.items()}
     return {
         "name": name,
-        "loop_us": best / n * 1e6,
-        "inside_us": timings.mujoco_s / timings.n_steps * 1e6,
-        "bare_us": bare / n * 1e6,
-        "vs_inside": best / timings.mujoco_s,
-        "vs_bare": best / bare,
+        "loop_us": us[True],
+        "python_us": us[False],
+        "inside_us": us["inside"],
+        "bare_us": us["bare"],
     }
 
 
@@ -83,6 +91,7 @@ def main(argv: list[str] | None = None) -> int:
         ("Panda, RK4", panda.replace(**{"robot.integrator": "RK4"})),
         ("Panda, model's (Euler)", panda.replace(**{"robot.integrator": "model"})),
         ("paper arm, RK4", arm),
+        ("paper arm, RK4, MJCF", arm.replace(**{"robot.mjcf": str(two_link_mjcf_path())})),
     ]
     rows = [_measure(name, s, args.repeat) for name, s in cases]
     print(
@@ -90,12 +99,19 @@ def main(argv: list[str] | None = None) -> int:
         f"({panda.sim.n_steps} steps; best of {args.repeat}; {os.cpu_count()} cores, "
         f"Python {sys.version.split()[0]}, mujoco {mujoco_module().__version__})"
     )
-    head = f"{'case':<24}{'loop':>10}{'MuJoCo in loop':>16}{'bare mj_step':>14}"
-    print(head + f"{'loop/in':>10}{'loop/bare':>11}   [us per step]")
+    print(
+        f"{'':<24}{'loop':>9}{'Python':>9}{'MuJoCo':>9}{'bare':>9}"
+        f"{'loop/':>8}{'loop/':>8}{'Python/':>9}{'Python/':>9}"
+    )
+    print(
+        f"{'case':<24}{'':>9}{'loop':>9}{'in loop':>9}{'mj_step':>9}"
+        f"{'in':>8}{'bare':>8}{'in':>9}{'bare':>9}   [us per step]"
+    )
     for r in rows:
+        loop, python, inside, bare = r["loop_us"], r["python_us"], r["inside_us"], r["bare_us"]
         print(
-            f"{r['name']:<24}{r['loop_us']:>10.2f}{r['inside_us']:>16.2f}{r['bare_us']:>14.2f}"
-            f"{r['vs_inside']:>10.2f}{r['vs_bare']:>11.2f}"
+            f"{r['name']:<24}{loop:>9.2f}{python:>9.2f}{inside:>9.2f}{bare:>9.2f}"
+            f"{loop / inside:>8.2f}{loop / bare:>8.2f}{python / inside:>9.2f}{python / bare:>9.2f}"
         )
     return 0
 

@@ -37,7 +37,7 @@ from robosmc.robots.pinocchio_robot import (
 )
 from robosmc.robots.two_link import TwoLinkParams
 from robosmc.robots.uncertainty import scale_inertia
-from robosmc.sim.mujoco_loop import MujocoTimings, simulate_mujoco
+from robosmc.sim.mujoco_loop import MujocoTimings, run_loop_mujoco, simulate_mujoco
 
 mujoco = mujoco_module()
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
@@ -348,3 +348,62 @@ def test_a_run_that_leaves_the_bound_stops_where_the_loop_stops():
     assert np.max(np.abs(ours.q - theirs.q)) <= 1e-6
     with pytest.raises(robosmc.errors.SimulationDiverged):
         robosmc.simulate(mj, on_divergence="raise")
+
+
+# --------------------------------------------------------------------------- the compiled loop
+
+
+def _same_run(a, b) -> None:
+    """Two results bit for bit equal: every trace, the metrics, the stop."""
+    for field in ("t", "q", "dq", "q_ref", "dq_ref", "ddq_ref", "tau", "w", "s", "d_hat", "d"):
+        x, y = getattr(a, field), getattr(b, field)
+        assert (x is None and y is None) or np.array_equal(x, y), field
+    assert a.loop_metrics.keys() == b.loop_metrics.keys()
+    for key, value in a.loop_metrics.items():
+        assert np.array_equal(value, b.loop_metrics[key], equal_nan=True), key
+    assert a.status == b.status and np.array_equal(a.t_stop, b.t_stop, equal_nan=True)
+
+
+def test_compiled_loop_equals_the_python_driven_loop():
+    """The compiled loop (MuJoCo called by address) gives the Python-driven loop's numbers
+    bit for bit, for each way of running the nominal model: Pinocchio's rnea between two
+    calls (the Panda, every law, a control period of 2, a sparse record), mj_inverse in the
+    kernel (an MJCF alone), the analytic arm compiled in; and where the run stops early."""
+    from robosmc.robots.two_link import TwoLinkArm
+
+    seen = set()
+    for law, _, s_mj in _panda_scenarios(0.004):
+        plant, nominal = build_robots(s_mj.robot)
+        s = s_mj.replace(**{"sim.control_every": 2}) if law == "stismc" else s_mj
+        runs = [simulate_mujoco(s, plant, nominal, compiled=c, record_every=3) for c in (1, 0)]
+        _same_run(*runs)
+        seen.add(law)
+    assert seen == set(LAW_NAMES)
+    arm = robosmc.paper_scenario("stismc").replace(
+        **{"robot.kind": "mujoco", "robot.mjcf": str(two_link_mjcf_path()), "sim.t_final": 0.01}
+    )
+    plant, nominal = build_robots(arm.robot)
+    assert isinstance(nominal, MujocoModel)
+    _same_run(*(simulate_mujoco(arm, plant, nominal, compiled=c) for c in (True, False)))
+    analytic = robosmc.paper_scenario("stismc").replace(**{"sim.t_final": 0.01})
+    outs = []
+    for compiled in (True, False):
+        ctrl = robosmc.Controller(analytic)  # the analytic arm's nominal, compiled in
+        assert isinstance(ctrl.nominal, TwoLinkArm)
+        outs.append(run_loop_mujoco(analytic, plant, ctrl, compiled=compiled))
+    assert np.array_equal(outs[0].rec, outs[1].rec) and np.array_equal(outs[0].acc, outs[1].acc)
+    assert np.any(outs[0].rec != 0.0) and outs[0].k_next == outs[1].k_next
+    far = arm.replace(**{"controller.name": "ctc", "sim.t_final": 0.5, "sim.state_bound": 1.6})
+    runs = [simulate_mujoco(far, plant, nominal, compiled=c) for c in (True, False)]
+    assert runs[0].diverged
+    _same_run(*runs)
+
+
+def test_compiled_loop_timings_count_mujoco_inside():
+    """With timings the compiled loop reads a clock around each MuJoCo call: a share of
+    the loop's time, over the samples run."""
+    s = robosmc.paper_scenario("stismc").replace(**{"robot.kind": "mujoco", "sim.t_final": 0.02})
+    timings = MujocoTimings()
+    simulate_mujoco(s, timings=timings, compiled=True)
+    assert timings.n_steps == s.sim.n_steps
+    assert 0.0 < timings.mujoco_s < timings.loop_s and timings.ratio > 1.0

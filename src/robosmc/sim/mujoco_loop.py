@@ -17,7 +17,30 @@ loop's (:mod:`robosmc.sim.loop`):
   ``mj_implicit``: together the very computation ``mj_step`` makes, without its automatic
   reset of a bad state, which the loop reports as a divergence instead); the metrics'
   running sums (:func:`robosmc.metrics.metrics_update`) and the record every
-  ``record_every`` samples, by one compiled kernel per sample.
+  ``record_every`` samples (:func:`mujoco_sample`).
+
+Two drivers of one loop
+-----------------------
+The compiled loop (:func:`mujoco_run`, the default) runs those statements in one numba
+kernel that calls MuJoCo's C functions itself, by address: ``libmujoco`` from the
+``mujoco`` package's folder (:func:`mujoco_functions`), the ``mjModel``/``mjData`` structs
+at ``MjModel._address``/``MjData._address``, the state through the bindings' own views of
+``qpos``, ``qvel``, ``qacc``, ``qfrc_applied``. The controller's part is
+:class:`robosmc.Controller`'s two kernels, the very compiled versions ``Controller.step``
+calls, on its own buffers. The nominal inverse dynamics run inside the kernel where they
+are compiled code (the analytic arm; ``mj_inverse`` on the nominal copy of an MJCF alone);
+Pinocchio's ``rnea`` (or any Python robot) is called from Python between two calls of the
+kernel, once per control sample, as ``Controller.step`` calls it between its kernels.
+The loop driven from Python (``compiled=False``) makes the same calls one by one: one
+``Controller.step`` per control sample, ``mj_forward`` and the integrator through the
+bindings, :func:`mujoco_sample`; it is the shape of a user's own MuJoCo loop. The two give
+the same numbers bit for bit (``tests/test_mujoco.py``).
+
+Where they differ: a state that is not finite stops both as a divergence (the Python loop
+learns it from ``Controller.step``'s refusal); and an engine error of MuJoCo (``mju_error``:
+its stack out of memory, for a model whose ``<size memory>`` is too small for its
+contacts) raises ``mujoco.FatalError`` in the Python loop, while in the compiled loop
+MuJoCo's default handler prints it and ends the process, as in any C program.
 
 The external torque is held too
 -------------------------------
@@ -36,16 +59,40 @@ and contacts (switched off by ``robot.disable``). What the loop has and this pat
 
 from __future__ import annotations
 
+import ctypes
+import functools
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
+import llvmlite.ir as llvmir
 import numpy as np
+from numba import types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
-from robosmc._jit import compile_kernel
+from robosmc._jit import compile_kernel, jitable, kernel_codegen
 from robosmc.config import Scenario
-from robosmc.controller import Controller, _entry_point
+from robosmc.controller import (
+    C_DDQ_CMD,
+    C_DDQ_REF,
+    C_DQ_REF,
+    C_DQM,
+    C_Q_REF,
+    C_QM,
+    C_TAU,
+    C_W,
+    MODE_LAW,
+    MODE_STEP,
+    Controller,
+    _entry_point,
+    controller_sample_jit,
+    controller_torque_jit,
+    state_views,
+)
 from robosmc.disturbances import sinusoid_sum_into
 from robosmc.errors import ConfigError
 from robosmc.metrics import ACC_WIDTH, metrics_update
@@ -97,6 +144,7 @@ class MujocoTimings:
         return self.loop_s / self.mujoco_s if self.mujoco_s > 0 else math.inf
 
 
+@jitable
 def mujoco_sample(
     k, qpos, qvel, qacc, ctrl, vec, dist_terms, dt, scored, grid, bound, acc, rec, every
 ):
@@ -165,6 +213,307 @@ def mujoco_sample(
 mujoco_sample_jit = compile_kernel(mujoco_sample)
 
 
+# --------------------------------------------------------------------------- the compiled loop
+#
+# MuJoCo's C functions, called from compiled code by address: ``fn(m, d)`` with the
+# addresses of the ``mjModel`` and ``mjData`` structs (``MjModel._address``). The addresses
+# are arguments, not constants, so that the kernel stays in numba's on-disk cache.
+
+
+@intrinsic
+def mj_call(typingctx, fn, m, d):
+    """``fn(m, d)``: the MuJoCo function at address ``fn`` (``void f(const mjModel*,
+    mjData*)``: ``mj_forward``, ``mj_Euler``, ``mj_implicit``, ``mj_step``, ``mj_inverse``)
+    on the structs at addresses ``m`` and ``d`` (compiled kernels only)."""
+    if not all(isinstance(t, types.Integer) for t in (fn, m, d)):
+        return None
+
+    def codegen(context, builder, signature, args):
+        ptr = llvmir.IntType(8).as_pointer()
+        fnty = llvmir.FunctionType(llvmir.VoidType(), [ptr, ptr])
+        f = builder.inttoptr(args[0], fnty.as_pointer())
+        builder.call(f, [builder.inttoptr(args[1], ptr), builder.inttoptr(args[2], ptr)])
+        return context.get_dummy_value()
+
+    return types.void(fn, m, d), codegen
+
+
+@intrinsic
+def mj_call_int(typingctx, fn, m, d, count):
+    """``fn(m, d, count)`` with an ``int`` last argument (``mj_RungeKutta(m, d, 4)``)."""
+    if not all(isinstance(t, types.Integer) for t in (fn, m, d, count)):
+        return None
+
+    def codegen(context, builder, signature, args):
+        ptr = llvmir.IntType(8).as_pointer()
+        i32 = llvmir.IntType(32)
+        fnty = llvmir.FunctionType(llvmir.VoidType(), [ptr, ptr, i32])
+        f = builder.inttoptr(args[0], fnty.as_pointer())
+        m_ptr, d_ptr = builder.inttoptr(args[1], ptr), builder.inttoptr(args[2], ptr)
+        builder.call(f, [m_ptr, d_ptr, builder.trunc(args[3], i32)])
+        return context.get_dummy_value()
+
+    return types.void(fn, m, d, count), codegen
+
+
+@intrinsic
+def clock_ns(typingctx, fn, clock_id):
+    """``clock_gettime(clock_id, &ts)`` through its address ``fn``, in integer nanoseconds."""
+    if not all(isinstance(t, types.Integer) for t in (fn, clock_id)):
+        return None
+
+    def codegen(context, builder, signature, args):
+        i64, i32 = llvmir.IntType(64), llvmir.IntType(32)
+        spec = llvmir.LiteralStructType([i64, i64])  # struct timespec on LP64
+        fnty = llvmir.FunctionType(i32, [i32, spec.as_pointer()])
+        f = builder.inttoptr(args[0], fnty.as_pointer())
+        ts = cgutils.alloca_once(builder, spec, zfill=True)
+        builder.call(f, [builder.trunc(args[1], i32), ts])
+        zero = i32(0)
+        sec = builder.load(builder.gep(ts, [zero, i32(0)]))
+        nsec = builder.load(builder.gep(ts, [zero, i32(1)]))
+        return builder.add(builder.mul(sec, i64(1_000_000_000)), nsec)
+
+    return types.int64(fn, clock_id), codegen
+
+
+# Entries of the kernel's int64 array ``mj``: the plant's and the nominal model's structs,
+# the functions, the integrator, the clock, which nominal model.
+(
+    MJ_PLANT_M,
+    MJ_PLANT_D,
+    MJ_NOMINAL_M,
+    MJ_NOMINAL_D,
+    MJ_FORWARD,
+    MJ_INTEGRATOR,
+    MJ_RK4,
+    MJ_INVERSE,
+    MJ_CLOCK,
+    MJ_CLOCK_ID,
+    MJ_NOMINAL,
+) = range(11)
+MJ_WIDTH = 11
+# Where the controller's nominal inverse dynamics runs: compiled in (the analytic arm),
+# mj_inverse on the nominal copy, or outside the kernel (Pinocchio's rnea, any Python robot).
+NOMINAL_COMPILED, NOMINAL_MUJOCO, NOMINAL_OUTSIDE = range(3)
+# Entries of the kernel's int64 array ``loop``: where the run stands between calls.
+L_K, L_PHASE, L_PENDING, L_STATUS, L_K_NEXT, L_NS, L_HAS_S, L_HAS_D_HAT = range(8)
+LOOP_WIDTH = 8
+# What a call of the kernel returns: the run is over, or it waits for the inverse dynamics.
+RUN_DONE, RUN_INVERSE = 0, 1
+
+
+def mujoco_run(
+    mj,
+    plant_io,
+    nominal_io,
+    law,
+    ref_kind,
+    n_gains,
+    n_terms,
+    consts,
+    state,
+    rng,
+    tau_nom,
+    zero,
+    vec,
+    dist_terms,
+    dt,
+    grid,
+    bound,
+    acc,
+    rec,
+    every,
+    loop,
+):
+    """The MuJoCo loop of :func:`run_loop_mujoco`, compiled: every sample from ``loop[L_K]``.
+
+    The statements of the Python-driven loop, in its order, on the same buffers: the
+    controller's sample (:func:`~robosmc.controller.controller_sample` and
+    :func:`~robosmc.controller.controller_torque`, what :meth:`Controller.step` calls) at
+    every ``control_every``-th sample, ``qfrc_applied = tau + tau_ext``, ``mj_forward``,
+    :func:`mujoco_sample`, the integrator; MuJoCo's functions called by address
+    (:func:`mj_call`).
+
+    Parameters
+    ----------
+    mj : int64 array (MJ_WIDTH,)
+        The structs' and the functions' addresses, ``MJ_RK4`` (the integrator takes the
+        stage count 4), the clock (address 0: none) and ``MJ_NOMINAL``.
+    plant_io : tuple of 4 arrays (n,)
+        The plant's ``qpos``, ``qvel``, ``qacc`` and ``qfrc_applied`` (views of its mjData).
+    nominal_io : tuple of 4 arrays (n,)
+        For ``NOMINAL_MUJOCO``: the nominal copy's ``qpos``, ``qvel``, ``qacc`` and
+        ``qfrc_inverse``; scratch otherwise.
+    law … rng : the controller's fixed arguments (``Controller._fixed``).
+    tau_nom : array (n,)
+        The nominal inverse dynamics of a control sample, as the controller's second kernel
+        reads it.
+    zero : array (n, 2)
+        Zeros: s and d_hat of a law without them.
+    vec, dist_terms, dt, grid, bound, acc, rec, every : as :func:`mujoco_sample`.
+    loop : int64 array (LOOP_WIDTH,)
+        The next sample ``L_K`` and the controller's phase; ``L_PENDING``: the inverse
+        dynamics of sample ``L_K`` were computed outside, the torque is to be finished;
+        on return ``L_STATUS`` and ``L_K_NEXT`` (as :class:`~robosmc.sim.drive.LoopOutput`),
+        ``L_NS`` the nanoseconds inside MuJoCo's calls (with a clock); ``L_HAS_S``,
+        ``L_HAS_D_HAT``: whether the law has s and d_hat.
+
+    Returns
+    -------
+    int
+        ``RUN_DONE``; or ``RUN_INVERSE`` for ``NOMINAL_OUTSIDE`` after the law's part of a
+        control sample: compute the inverse dynamics of ``q_m``, ``dq_m``, ``ddq_cmd`` into
+        ``tau_nom`` and call again.
+    """
+    qpos, qvel, qacc, qfrc = plant_io
+    nom_q, nom_dq, nom_ddq, nom_tau = nominal_io
+    # q and dq as the controller's kernels are compiled for them (any strides), so that
+    # this kernel calls the very versions Controller.step calls, compiled once.
+    q_a = qpos[::1]
+    dq_a = qvel[::1]
+    n = qpos.shape[0]
+    _, aux, rows, _, _, _ = state_views(state, n)
+    tau = rows[C_TAU]
+    qm = rows[C_QM]
+    dqm = rows[C_DQM]
+    ddq_cmd = rows[C_DDQ_CMD]
+    s = aux[:, 0] if loop[L_HAS_S] != 0 else zero[:, 0]
+    d_hat = aux[:, 1] if loop[L_HAS_D_HAT] != 0 else zero[:, 1]
+    ctrl = (tau, rows[C_Q_REF], rows[C_DQ_REF], rows[C_DDQ_REF], rows[C_W], s, d_hat)
+    tau_ext = vec[V_TAU_EXT]
+    m = mj[MJ_PLANT_M]
+    d = mj[MJ_PLANT_D]
+    forward = mj[MJ_FORWARD]
+    integrate = mj[MJ_INTEGRATOR]
+    rk4 = mj[MJ_RK4] != 0
+    clock = mj[MJ_CLOCK]
+    clock_id = mj[MJ_CLOCK_ID]
+    nominal = mj[MJ_NOMINAL]
+    # The whole control sample with the inverse dynamics compiled in, or up to ddq_cmd
+    # (a variable, not a literal: one compiled version of the controller's kernel).
+    mode = MODE_STEP if nominal == NOMINAL_COMPILED else MODE_LAW
+    n_steps = grid.n_steps
+    control_every = grid.control_every
+    k = loop[L_K]
+    phase = loop[L_PHASE]
+    spent = 0
+    t0 = 0
+    status = STATUS_OK
+    while True:
+        if loop[L_PENDING] != 0:
+            loop[L_PENDING] = 0
+            controller_torque_jit(tau_nom, consts, state, n_gains, n_terms)
+        elif phase == 0:
+            if k > 0:
+                status = check_state(qpos, qvel, bound)
+                if status != STATUS_OK:
+                    break
+            controller_sample_jit(
+                mode, k * dt, q_a, dq_a, law, ref_kind, n_gains, n_terms, consts, state, rng
+            )
+            if nominal != NOMINAL_COMPILED:
+                if nominal == NOMINAL_OUTSIDE:
+                    loop[L_K] = k
+                    loop[L_PHASE] = phase
+                    loop[L_PENDING] = 1
+                    loop[L_NS] += spent
+                    return RUN_INVERSE
+                for i in range(n):
+                    nom_q[i] = qm[i]
+                    nom_dq[i] = dqm[i]
+                    nom_ddq[i] = ddq_cmd[i]
+                mj_call(mj[MJ_INVERSE], mj[MJ_NOMINAL_M], mj[MJ_NOMINAL_D])
+                for i in range(n):
+                    tau_nom[i] = nom_tau[i]
+                controller_torque_jit(tau_nom, consts, state, n_gains, n_terms)
+        phase += 1
+        if phase == control_every:
+            phase = 0
+        for i in range(n):
+            qfrc[i] = tau[i] + tau_ext[i]
+        if clock != 0:
+            t0 = clock_ns(clock, clock_id)
+        mj_call(forward, m, d)
+        if clock != 0:
+            spent += clock_ns(clock, clock_id) - t0
+        scored = k >= grid.first_scored
+        status = mujoco_sample(
+            k, qpos, qvel, qacc, ctrl, vec, dist_terms, dt, scored, grid, bound, acc, rec, every
+        )
+        if status != STATUS_OK or k == n_steps:
+            break
+        if clock != 0:
+            t0 = clock_ns(clock, clock_id)
+        if rk4:
+            mj_call_int(integrate, m, d, 4)
+        else:
+            mj_call(integrate, m, d)
+        if clock != 0:
+            spent += clock_ns(clock, clock_id) - t0
+        k += 1
+    loop[L_K] = k
+    loop[L_PHASE] = phase
+    loop[L_STATUS] = status
+    loop[L_K_NEXT] = k if status != STATUS_OK else n_steps + 1
+    loop[L_NS] += spent
+    return RUN_DONE
+
+
+mujoco_run_jit = compile_kernel(mujoco_run)
+
+
+@functools.cache
+def mujoco_functions() -> dict[str, int] | None:
+    """Addresses of the MuJoCo functions the compiled loop calls, and of the clock.
+
+    From the ``libmujoco`` shipped in the ``mujoco`` package's folder (the library its
+    bindings load), if its version is the bindings'; ``None`` otherwise, and the loop is
+    driven from Python. ``"clock_gettime"`` is 0 where the C library has none.
+    """
+    mujoco = mujoco_module()
+    folder = Path(mujoco.__file__).resolve().parent
+    found = [
+        path
+        for pattern in ("libmujoco.so*", "libmujoco*.dylib", "mujoco.dll")
+        for path in sorted(folder.glob(pattern))
+    ]
+    if not found:
+        return None
+    try:
+        lib = ctypes.CDLL(str(found[0]))
+        lib.mj_versionString.restype = ctypes.c_char_p
+        if lib.mj_versionString().decode() != mujoco.mj_versionString():
+            return None
+        names = ("mj_forward", "mj_RungeKutta", "mj_Euler", "mj_implicit", "mj_step")
+        out = {name: ctypes.cast(getattr(lib, name), ctypes.c_void_p).value for name in names}
+        out["mj_inverse"] = ctypes.cast(lib.mj_inverse, ctypes.c_void_p).value
+    except (OSError, AttributeError):
+        return None
+    out["clock_gettime"] = 0
+    if hasattr(time, "CLOCK_MONOTONIC"):
+        try:
+            libc = ctypes.CDLL(None)
+            out["clock_gettime"] = ctypes.cast(libc.clock_gettime, ctypes.c_void_p).value
+        except (OSError, AttributeError, TypeError):
+            pass
+    return out
+
+
+def _integrator_address(mujoco: Any, model: Any, functions: dict[str, int]) -> tuple[int, int]:
+    """``(address, rk4)``: the integrator half of ``mj_step`` (:func:`_integrator`) by
+    address; ``rk4`` = 1 where it takes the stage count (``mj_RungeKutta(m, d, 4)``)."""
+    kind = int(model.opt.integrator)
+    if kind == int(mujoco.mjtIntegrator.mjINT_RK4):
+        return functions["mj_RungeKutta"], 1
+    if kind == int(mujoco.mjtIntegrator.mjINT_EULER):
+        return functions["mj_Euler"], 0
+    implicit = (mujoco.mjtIntegrator.mjINT_IMPLICIT, mujoco.mjtIntegrator.mjINT_IMPLICITFAST)
+    if kind in (int(i) for i in implicit):
+        return functions["mj_implicit"], 0
+    return functions["mj_step"], 0
+
+
 def check_mujoco_scenario(scenario: Scenario) -> None:
     """Refuse what the MuJoCo loop does not simulate (yet), naming the field.
 
@@ -219,6 +568,7 @@ def run_loop_mujoco(
     *,
     record_every: int = 1,
     timings: MujocoTimings | None = None,
+    compiled: bool | None = None,
 ) -> LoopOutput:
     """Run ``scenario`` over its whole horizon with a MuJoCo plant and ``controller``.
 
@@ -235,18 +585,33 @@ def run_loop_mujoco(
         Keep every ``record_every``-th sample (0: keep none, metrics only).
     timings : MujocoTimings, optional
         If given, filled with the loop's wall time and the time inside MuJoCo.
+    compiled : bool, optional
+        ``True``: the compiled loop (:func:`mujoco_run`), MuJoCo called from compiled code;
+        ``False``: the loop driven from Python, one call per MuJoCo function and one
+        :meth:`Controller.step` per control sample (a user's own MuJoCo loop). The two give
+        the same numbers bit for bit. Default: the compiled loop where MuJoCo's library is
+        found (:func:`mujoco_functions`), else the Python-driven one.
+
+    Raises
+    ------
+    RuntimeError
+        ``compiled=True`` where MuJoCo's library is not found.
     """
     mujoco = mujoco_module()
     check_mujoco_scenario(scenario)
     inp = pack(scenario, robots=(plant, controller.nominal))
     run = plant_for_run(plant, scenario)
     m, d = run.model, run.data
-    n, dt, n_steps = inp.n, inp.grid.dt, inp.grid.n_steps
-    control_every, first_scored = inp.grid.control_every, inp.grid.first_scored
+    n, n_steps = inp.n, inp.grid.n_steps
     if controller.n != n:
         raise ValueError(f"controller has n = {controller.n} joints, the plant has {n}")
+    functions = mujoco_functions() if compiled is not False else None
+    if compiled and functions is None:
+        raise RuntimeError("the compiled MuJoCo loop needs MuJoCo's library, not found")
+    if compiled is None and timings is not None and functions and not functions["clock_gettime"]:
+        functions = None  # no clock to time MuJoCo's calls from compiled code
     mujoco.mj_resetData(m, d)
-    qpos, qvel, qacc, qfrc = d.qpos, d.qvel, d.qacc, d.qfrc_applied
+    qpos, qvel = d.qpos, d.qvel
     qpos[:] = inp.plant.q0
     qvel[:] = inp.plant.dq0
     d.time = 0.0
@@ -256,9 +621,42 @@ def run_loop_mujoco(
     n_rec = n_steps // record_every + 1 if record_every else 0
     rec = np.zeros((n_rec, N_RECORDED, n))
     every = max(record_every, 1)
+    sinusoid_sum_into(inp.signals.dist_terms, 0.0, vec[V_TAU_EXT])
+    controller.reset(0.0, inp.plant.q0, inp.plant.dq0)
+    books = (vec, acc, rec, every)
+    if functions is None:
+        status, k_next, loop_s, mujoco_s = _python_loop(
+            mujoco, inp, run, controller, books, timings
+        )
+    else:
+        status, k_next, loop_s, mujoco_s = _compiled_loop(
+            mujoco, functions, inp, run, controller, books, timings
+        )
+    if timings is not None:
+        timings.loop_s += loop_s
+        timings.mujoco_s += mujoco_s
+        timings.n_steps += min(k_next, n_steps)
     work = np.zeros((WORK_ROWS, n))
+    work[W_Q] = qpos
+    work[W_DQ] = qvel
+    return LoopOutput(int(status), int(k_next), rec, acc, work, every)
+
+
+def _python_loop(
+    mujoco: Any,
+    inp: Any,
+    run: MujocoModel,
+    controller: Controller,
+    books: tuple,
+    timings: MujocoTimings | None,
+) -> tuple[int, int, float, float]:
+    """The loop driven from Python: ``(status, k_next, loop_s, mujoco_s)``."""
+    vec, acc, rec, every = books
+    m, d = run.model, run.data
+    n, dt, n_steps = inp.n, inp.grid.dt, inp.grid.n_steps
+    control_every, first_scored = inp.grid.control_every, inp.grid.first_scored
+    qpos, qvel, qacc, qfrc = d.qpos, d.qvel, d.qacc, d.qfrc_applied
     dist = inp.signals.dist_terms
-    sinusoid_sum_into(dist, 0.0, vec[V_TAU_EXT])
     tau_ext = vec[V_TAU_EXT]
 
     # In place of a missing s or d_hat: zeros typed as the controller's read-only, strided
@@ -276,7 +674,6 @@ def run_loop_mujoco(
     perf = time.perf_counter
     t_mj = 0.0
 
-    controller.reset(0.0, inp.plant.q0, inp.plant.dq0)
     tau = controller.tau
     ctrl = (tau, controller.q_ref, controller.dq_ref, controller.ddq_ref, controller.w)
     ctrl += (s_view, d_hat)
@@ -291,7 +688,13 @@ def run_loop_mujoco(
     phase = 0
     for k in range(n_steps + 1):
         if phase == 0:
-            step_ctrl(k * dt, qpos, qvel)
+            try:
+                step_ctrl(k * dt, qpos, qvel)
+            except ValueError:  # a non-finite state: the divergence the check below reports
+                if k == 0 or check_state(qpos, qvel, bound) == STATUS_OK:
+                    raise
+                status, k_next = check_state(qpos, qvel, bound), k
+                break
         phase += 1
         if phase == control_every:
             phase = 0
@@ -329,13 +732,78 @@ def run_loop_mujoco(
             t0 = perf()
             integrate(m, d)
             t_mj += perf() - t0
-    if timings is not None:
-        timings.loop_s += perf() - tic
-        timings.mujoco_s += t_mj
-        timings.n_steps += min(k_next, n_steps)
-    work[W_Q] = qpos
-    work[W_DQ] = qvel
-    return LoopOutput(int(status), int(k_next), rec, acc, work, every)
+    return status, k_next, perf() - tic, t_mj
+
+
+def _compiled_loop(
+    mujoco: Any,
+    functions: dict[str, int],
+    inp: Any,
+    run: MujocoModel,
+    controller: Controller,
+    books: tuple,
+    timings: MujocoTimings | None,
+) -> tuple[int, int, float, float]:
+    """The compiled loop (:func:`mujoco_run`): ``(status, k_next, loop_s, mujoco_s)``.
+
+    For a nominal model whose inverse dynamics are not compiled (Pinocchio's ``rnea``, a
+    Python robot), the kernel comes back once per control sample for them, as
+    :meth:`Controller.step` calls them between its two kernels.
+    """
+    vec, acc, rec, every = books
+    m, d = run.model, run.data
+    n = inp.n
+    nominal = controller.nominal
+    # Read from the controller as Controller.step reads them (one source for the glue).
+    fixed, tau_nom = controller._fixed, controller._tau_nom
+    outside: Callable[[], Any] | None = None
+    nominal_io: tuple = tuple(np.zeros(n) for _ in range(4))
+    nominal_m = nominal_d = 0
+    if controller._compiled_in:
+        kind = NOMINAL_COMPILED
+    elif isinstance(nominal, MujocoModel) and controller._rnea is None:
+        kind = NOMINAL_MUJOCO
+        nd = nominal.data
+        nominal_io = (nd.qpos, nd.qvel, nd.qacc, nd.qfrc_inverse)
+        nominal_m, nominal_d = nominal.model._address, nd._address
+    else:
+        kind = NOMINAL_OUTSIDE
+        qm, dqm, ddq_cmd = controller.q_measured, controller.dq_measured, controller._ddq_cmd
+        if controller._rnea is not None:
+            rnea, model, data = controller._rnea
+            outside = functools.partial(rnea, model, data, qm, dqm, ddq_cmd)
+        else:
+            outside = functools.partial(controller._inverse, qm, dqm, ddq_cmd, tau_nom)
+    integrator, rk4 = _integrator_address(mujoco, m, functions)
+    clock = functions["clock_gettime"] if timings is not None else 0
+    mj = np.zeros(MJ_WIDTH, dtype=np.int64)
+    mj[MJ_PLANT_M], mj[MJ_PLANT_D] = m._address, d._address
+    mj[MJ_NOMINAL_M], mj[MJ_NOMINAL_D] = nominal_m, nominal_d
+    mj[MJ_FORWARD], mj[MJ_INTEGRATOR], mj[MJ_RK4] = functions["mj_forward"], integrator, rk4
+    mj[MJ_INVERSE] = functions["mj_inverse"]
+    mj[MJ_CLOCK], mj[MJ_CLOCK_ID], mj[MJ_NOMINAL] = (
+        clock,
+        getattr(time, "CLOCK_MONOTONIC", 0),
+        kind,
+    )
+    loop = np.zeros(LOOP_WIDTH, dtype=np.int64)
+    loop[L_HAS_S] = controller.s is not None
+    loop[L_HAS_D_HAT] = controller.d_hat is not None
+    plant_io = (d.qpos, d.qvel, d.qacc, d.qfrc_applied)
+    grid = inp.grid
+    args = (mj, plant_io, nominal_io, *fixed, tau_nom, np.zeros((n, 2)), vec)
+    args += (inp.signals.dist_terms, grid.dt, grid, inp.plant.bound, acc, rec, every, loop)
+    perf = time.perf_counter
+    tic = perf()
+    with kernel_codegen():
+        code = mujoco_run_jit(*args)  # compiles (or loads) it, then runs
+    if code == RUN_INVERSE:
+        entry = _entry_point(mujoco_run_jit, args)
+        while code == RUN_INVERSE:
+            outside()
+            code = entry(*args)
+    loop_s = perf() - tic
+    return int(loop[L_STATUS]), int(loop[L_K_NEXT]), loop_s, float(loop[L_NS]) * 1e-9
 
 
 def simulate_mujoco(
@@ -346,6 +814,7 @@ def simulate_mujoco(
     record_every: int = 1,
     on_divergence: OnDivergence = "return",
     timings: MujocoTimings | None = None,
+    compiled: bool | None = None,
 ) -> SimResult:
     """Run ``scenario`` with a MuJoCo plant and return its record.
 
@@ -367,6 +836,9 @@ def simulate_mujoco(
         A run that stops early: a value on the result, or raised.
     timings : MujocoTimings, optional
         Filled with the loop's and MuJoCo's time.
+    compiled : bool, optional
+        The compiled loop or the Python-driven one (:func:`run_loop_mujoco`); the same
+        numbers either way.
     """
     from robosmc.robots.build import build_robots
 
@@ -378,5 +850,7 @@ def simulate_mujoco(
         nominal = built_nominal if nominal is None else nominal
     controller = Controller(scenario, nominal=nominal)
     inp = pack(scenario, robots=(plant, nominal))
-    out = run_loop_mujoco(scenario, plant, controller, record_every=record_every, timings=timings)
+    out = run_loop_mujoco(
+        scenario, plant, controller, record_every=record_every, timings=timings, compiled=compiled
+    )
     return result_from_loop(scenario, inp, out, on_divergence=on_divergence)
