@@ -8,10 +8,12 @@ the model's own integrator, and for the paper's arm with RK4 (a Pinocchio nomina
 MJCF alone: ``mj_inverse`` on the nominal copy), prints side by side and from the same
 process, the two loops run in turn within each repetition:
 
-1. the whole run (:func:`robosmc.sim.mujoco_loop.simulate_mujoco`, best of ``--repeat``)
-   per step, with the compiled loop (``compiled=True``) and with the loop driven from
+1. the loop of :func:`robosmc.sim.mujoco_loop.simulate_mujoco` per step (its wall time,
+   :class:`~robosmc.sim.mujoco_loop.MujocoTimings` without the clock; best of
+   ``--repeat``), with the compiled loop (``compiled=True``) and with the loop driven from
    Python (``compiled=False``: one :meth:`robosmc.Controller.step` and one call per MuJoCo
-   function per sample, as a user's own MuJoCo loop does);
+   function per sample, as a user's own MuJoCo loop does); what a run costs outside its
+   loop (the controller, the packing, the result) is printed apart, per run;
 2. the time inside ``mj_forward`` and the integrator during an instrumented run of the
    compiled loop (:class:`~robosmc.sim.mujoco_loop.MujocoTimings`: a clock read around
    each call);
@@ -58,12 +60,15 @@ def _measure(name: str, scenario: Scenario, repeat: int) -> dict[str, float]:
     for compiled in (True, False):  # compile (or load) every kernel first
         simulate_mujoco(short, plant, nominal, compiled=compiled)
     n = scenario.sim.n_steps
-    best = {True: np.inf, False: np.inf, "inside": np.inf, "bare": np.inf}
+    best = {True: np.inf, False: np.inf, "setup": np.inf, "inside": np.inf, "bare": np.inf}
     for _ in range(repeat):
         for compiled in (True, False):
+            loop = MujocoTimings(clock=False)  # the loop's wall time alone, run as untimed
             tic = time.perf_counter()
-            result = simulate_mujoco(scenario, plant, nominal, compiled=compiled)
-            best[compiled] = min(best[compiled], time.perf_counter() - tic)
+            result = simulate_mujoco(scenario, plant, nominal, compiled=compiled, timings=loop)
+            whole = time.perf_counter() - tic
+            best[compiled] = min(best[compiled], loop.loop_s)
+            best["setup"] = min(best["setup"], whole - loop.loop_s)
         timings = MujocoTimings()
         simulate_mujoco(scenario, plant, nominal, compiled=True, timings=timings)
         best["inside"] = min(best["inside"], timings.mujoco_s / timings.n_steps * n)
@@ -75,6 +80,7 @@ def _measure(name: str, scenario: Scenario, repeat: int) -> dict[str, float]:
         "python_us": us[False],
         "inside_us": us["inside"],
         "bare_us": us["bare"],
+        "setup_ms": best["setup"] * 1e3,
     }
 
 
@@ -113,6 +119,8 @@ def main(argv: list[str] | None = None) -> int:
             f"{r['name']:<24}{loop:>9.2f}{python:>9.2f}{inside:>9.2f}{bare:>9.2f}"
             f"{loop / inside:>8.2f}{loop / bare:>8.2f}{python / inside:>9.2f}{python / bare:>9.2f}"
         )
+    setup = ", ".join(f"{r['setup_ms']:.1f}" for r in rows)
+    print(f"per run, outside the loop (controller, packing, result) [ms]: {setup}")
     return 0
 
 

@@ -59,6 +59,7 @@ and contacts (switched off by ``robot.disable``). What the loop has and this pat
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import functools
 import math
@@ -132,11 +133,17 @@ N_VECTORS = 3
 
 @dataclass
 class MujocoTimings:
-    """Where the time of one MuJoCo run went (filled when ``timings=`` is given)."""
+    """Where the time of one MuJoCo run went (filled when ``timings=`` is given).
+
+    With ``clock`` (the default) a clock is read around each MuJoCo call: from Python
+    (``time.perf_counter``) in the Python-driven loop, ``clock_gettime`` in the compiled
+    one; without it only the loop's wall time is taken, the loop running as untimed.
+    """
 
     loop_s: float = 0.0  # [s] the whole loop, MuJoCo calls included
-    mujoco_s: float = 0.0  # [s] inside mj_forward and the integrator (perf_counter)
+    mujoco_s: float = 0.0  # [s] inside mj_forward and the integrator (with clock)
     n_steps: int = 0  # samples integrated
+    clock: bool = True  # time each MuJoCo call
 
     @property
     def ratio(self) -> float:
@@ -608,7 +615,8 @@ def run_loop_mujoco(
     functions = mujoco_functions() if compiled is not False else None
     if compiled and functions is None:
         raise RuntimeError("the compiled MuJoCo loop needs MuJoCo's library, not found")
-    if compiled is None and timings is not None and functions and not functions["clock_gettime"]:
+    timed = timings is not None and timings.clock
+    if compiled is None and timed and functions and not functions["clock_gettime"]:
         functions = None  # no clock to time MuJoCo's calls from compiled code
     mujoco.mj_resetData(m, d)
     qpos, qvel = d.qpos, d.qvel
@@ -625,12 +633,10 @@ def run_loop_mujoco(
     controller.reset(0.0, inp.plant.q0, inp.plant.dq0)
     books = (vec, acc, rec, every)
     if functions is None:
-        status, k_next, loop_s, mujoco_s = _python_loop(
-            mujoco, inp, run, controller, books, timings
-        )
+        status, k_next, loop_s, mujoco_s = _python_loop(mujoco, inp, run, controller, books, timed)
     else:
         status, k_next, loop_s, mujoco_s = _compiled_loop(
-            mujoco, functions, inp, run, controller, books, timings
+            mujoco, functions, inp, run, controller, books, timed
         )
     if timings is not None:
         timings.loop_s += loop_s
@@ -648,7 +654,7 @@ def _python_loop(
     run: MujocoModel,
     controller: Controller,
     books: tuple,
-    timings: MujocoTimings | None,
+    timed: bool,
 ) -> tuple[int, int, float, float]:
     """The loop driven from Python: ``(status, k_next, loop_s, mujoco_s)``."""
     vec, acc, rec, every = books
@@ -699,7 +705,7 @@ def _python_loop(
         if phase == control_every:
             phase = 0
         add(tau, tau_ext, out=qfrc)
-        if timings is None:
+        if not timed:
             forward(m, d)
         else:
             t0 = perf()
@@ -726,7 +732,7 @@ def _python_loop(
             break
         if k == n_steps:
             break
-        if timings is None:
+        if not timed:
             integrate(m, d)
         else:
             t0 = perf()
@@ -742,7 +748,7 @@ def _compiled_loop(
     run: MujocoModel,
     controller: Controller,
     books: tuple,
-    timings: MujocoTimings | None,
+    timed: bool,
 ) -> tuple[int, int, float, float]:
     """The compiled loop (:func:`mujoco_run`): ``(status, k_next, loop_s, mujoco_s)``.
 
@@ -761,7 +767,11 @@ def _compiled_loop(
     nominal_m = nominal_d = 0
     if controller._compiled_in:
         kind = NOMINAL_COMPILED
-    elif isinstance(nominal, MujocoModel) and controller._rnea is None:
+    elif (
+        type(nominal) is MujocoModel
+        and controller._rnea is None
+        and controller._inverse is not None
+    ):
         kind = NOMINAL_MUJOCO
         nd = nominal.data
         nominal_io = (nd.qpos, nd.qvel, nd.qacc, nd.qfrc_inverse)
@@ -775,7 +785,7 @@ def _compiled_loop(
         else:
             outside = functools.partial(controller._inverse, qm, dqm, ddq_cmd, tau_nom)
     integrator, rk4 = _integrator_address(mujoco, m, functions)
-    clock = functions["clock_gettime"] if timings is not None else 0
+    clock = functions["clock_gettime"] if timed else 0
     mj = np.zeros(MJ_WIDTH, dtype=np.int64)
     mj[MJ_PLANT_M], mj[MJ_PLANT_D] = m._address, d._address
     mj[MJ_NOMINAL_M], mj[MJ_NOMINAL_D] = nominal_m, nominal_d
@@ -795,8 +805,10 @@ def _compiled_loop(
     args += (inp.signals.dist_terms, grid.dt, grid, inp.plant.bound, acc, rec, every, loop)
     perf = time.perf_counter
     tic = perf()
-    with kernel_codegen():
-        code = mujoco_run_jit(*args)  # compiles (or loads) it, then runs
+    # The first call compiles the kernel (or loads it) under the loop kernels' LLVM options;
+    # later ones skip setting them (about a millisecond).
+    with kernel_codegen() if not mujoco_run_jit.overloads else contextlib.nullcontext():
+        code = mujoco_run_jit(*args)
     if code == RUN_INVERSE:
         entry = _entry_point(mujoco_run_jit, args)
         while code == RUN_INVERSE:
