@@ -399,6 +399,36 @@ def test_compiled_loop_equals_the_python_driven_loop():
     _same_run(*runs)
 
 
+class _PythonNominal:
+    """A nominal robot known only by ``n`` and ``inverse_dynamics_into`` (Pinocchio's
+    inside), that raises from its call number ``fail_at`` on."""
+
+    def __init__(self, robot, fail_at: int | None = None):
+        self.n, self._robot, self._fail_at, self.calls = robot.n, robot, fail_at, 0
+
+    def inverse_dynamics_into(self, q, dq, ddq, out):
+        self.calls += 1
+        if self._fail_at is not None and self.calls >= self._fail_at:
+            raise RuntimeError(f"nominal model failed at call {self.calls}")
+        self._robot.inverse_dynamics_into(q, dq, ddq, out)
+
+
+def test_compiled_loop_calls_a_python_nominal_and_raises_what_it_raises():
+    """A Python nominal model is called from the compiled loop once per control sample,
+    with the numbers of the Python-driven loop; what it raises comes out as it is."""
+    s = robosmc.paper_scenario("stismc").replace(**{"robot.kind": "mujoco", "sim.t_final": 0.01})
+    plant, nominal = build_robots(s.robot)
+    runs = []
+    for compiled in (True, False):
+        python_nominal = _PythonNominal(nominal)
+        runs.append(simulate_mujoco(s, plant, python_nominal, compiled=compiled))
+        assert python_nominal.calls >= s.sim.n_steps + 1
+    _same_run(*runs)
+    for compiled in (True, False):
+        with pytest.raises(RuntimeError, match="failed at call"):
+            simulate_mujoco(s, plant, _PythonNominal(nominal, fail_at=5), compiled=compiled)
+
+
 def test_compiled_loop_timings_count_mujoco_inside():
     """With timings the compiled loop reads a clock around each MuJoCo call: a share of
     the loop's time, over the samples run."""

@@ -29,8 +29,10 @@ at ``MjModel._address``/``MjData._address``, the state through the bindings' own
 :class:`robosmc.Controller`'s two kernels, the very compiled versions ``Controller.step``
 calls, on its own buffers. The nominal inverse dynamics run inside the kernel where they
 are compiled code (the analytic arm; ``mj_inverse`` on the nominal copy of an MJCF alone);
-Pinocchio's ``rnea`` (or any Python robot) is called from Python between two calls of the
-kernel, once per control sample, as ``Controller.step`` calls it between its kernels.
+Pinocchio's ``rnea`` (or any Python robot) is called back from the kernel, once per control
+sample, as ``Controller.step`` calls it between its kernels: a ``functools.partial`` of it
+on the controller's buffers, called through the CPython API with the GIL taken around the
+call (:func:`py_call`), as a C extension calls a Python callback.
 The loop driven from Python (``compiled=False``) makes the same calls one by one: one
 ``Controller.step`` per control sample, ``mj_forward`` and the integrator through the
 bindings, :func:`mujoco_sample`; it is the shape of a user's own MuJoCo loop. The two give
@@ -284,6 +286,46 @@ def clock_ns(typingctx, fn, clock_id):
     return types.int64(fn, clock_id), codegen
 
 
+@intrinsic
+def py_call(typingctx, api, obj):
+    """Call the Python object at address ``obj`` without arguments, the GIL taken around
+    the call; 1 if it returned, 0 if it raised (the exception then cleared).
+
+    ``api`` is an int64 array of the addresses of ``PyGILState_Ensure``,
+    ``PyObject_CallNoArgs``, ``Py_DecRef``, ``PyErr_Clear`` and ``PyGILState_Release``
+    (:func:`python_api`), in that order. The kernels run without the GIL (``nogil``), so
+    it is taken as a C extension's callback takes it. Compiled kernels only.
+    """
+    if not (isinstance(api, types.Array) and isinstance(obj, types.Integer)):
+        return None
+
+    def codegen(context, builder, signature, args):
+        i8p, i32, i64 = llvmir.IntType(8).as_pointer(), llvmir.IntType(32), llvmir.IntType(64)
+        table = context.make_array(signature.args[0])(context, builder, args[0])
+        base = table.data
+
+        def address(i):
+            return builder.load(builder.gep(base, [i64(i)]))
+
+        def function(i, ret, params):
+            fnty = llvmir.FunctionType(ret, params)
+            return builder.inttoptr(address(i), fnty.as_pointer())
+
+        void = llvmir.VoidType()
+        gil = builder.call(function(0, i32, []), [])
+        result = builder.call(function(1, i8p, [i8p]), [builder.inttoptr(args[1], i8p)])
+        ok = builder.icmp_unsigned("!=", result, i8p(None))
+        with builder.if_else(ok) as (then, otherwise):
+            with then:
+                builder.call(function(2, void, [i8p]), [result])
+            with otherwise:
+                builder.call(function(3, void, []), [])
+        builder.call(function(4, void, [i32]), [gil])
+        return builder.zext(ok, i64)
+
+    return types.int64(api, obj), codegen
+
+
 # Entries of the kernel's int64 array ``mj``: the plant's and the nominal model's structs,
 # the functions, the integrator, the clock, which nominal model.
 (
@@ -298,10 +340,19 @@ def clock_ns(typingctx, fn, clock_id):
     MJ_CLOCK,
     MJ_CLOCK_ID,
     MJ_NOMINAL,
-) = range(11)
-MJ_WIDTH = 11
+    MJ_CALLBACK,
+) = range(12)
+MJ_WIDTH = 12
+MJ_PYTHON = MJ_WIDTH  # from here: python_api()'s addresses, for py_call
+PYTHON_API = (
+    "PyGILState_Ensure",
+    "PyObject_CallNoArgs",
+    "Py_DecRef",
+    "PyErr_Clear",
+    "PyGILState_Release",
+)
 # Where the controller's nominal inverse dynamics runs: compiled in (the analytic arm),
-# mj_inverse on the nominal copy, or outside the kernel (Pinocchio's rnea, any Python robot).
+# mj_inverse on the nominal copy, or in Python (Pinocchio's rnea, any Python robot).
 NOMINAL_COMPILED, NOMINAL_MUJOCO, NOMINAL_OUTSIDE = range(3)
 # Entries of the kernel's int64 array ``loop``: where the run stands between calls.
 L_K, L_PHASE, L_PENDING, L_STATUS, L_K_NEXT, L_NS, L_HAS_S, L_HAS_D_HAT = range(8)
@@ -344,9 +395,11 @@ def mujoco_run(
 
     Parameters
     ----------
-    mj : int64 array (MJ_WIDTH,)
+    mj : int64 array (MJ_WIDTH + len(PYTHON_API),)
         The structs' and the functions' addresses, ``MJ_RK4`` (the integrator takes the
-        stage count 4), the clock (address 0: none) and ``MJ_NOMINAL``.
+        stage count 4), the clock (address 0: none), ``MJ_NOMINAL``, the callback of
+        ``NOMINAL_OUTSIDE`` (0: none) and from ``MJ_PYTHON`` on the CPython functions that
+        :func:`py_call` calls it with.
     plant_io : tuple of 4 arrays (n,)
         The plant's ``qpos``, ``qvel``, ``qacc`` and ``qfrc_applied`` (views of its mjData).
     nominal_io : tuple of 4 arrays (n,)
@@ -370,8 +423,9 @@ def mujoco_run(
     -------
     int
         ``RUN_DONE``; or ``RUN_INVERSE`` for ``NOMINAL_OUTSIDE`` after the law's part of a
-        control sample: compute the inverse dynamics of ``q_m``, ``dq_m``, ``ddq_cmd`` into
-        ``tau_nom`` and call again.
+        control sample whose callback ``MJ_CALLBACK`` (the address of a Python callable
+        that computes the inverse dynamics of ``q_m``, ``dq_m``, ``ddq_cmd`` into
+        ``tau_nom``) is 0 or raised: compute them and call again.
     """
     qpos, qvel, qacc, qfrc = plant_io
     nom_q, nom_dq, nom_ddq, nom_tau = nominal_io
@@ -397,6 +451,8 @@ def mujoco_run(
     clock = mj[MJ_CLOCK]
     clock_id = mj[MJ_CLOCK_ID]
     nominal = mj[MJ_NOMINAL]
+    callback = mj[MJ_CALLBACK]
+    python = mj[MJ_PYTHON:]
     # The whole control sample with the inverse dynamics compiled in, or up to ddq_cmd
     # (a variable, not a literal: one compiled version of the controller's kernel).
     mode = MODE_STEP if nominal == NOMINAL_COMPILED else MODE_LAW
@@ -419,13 +475,17 @@ def mujoco_run(
             controller_sample_jit(
                 mode, k * dt, q_a, dq_a, law, ref_kind, n_gains, n_terms, consts, state, rng
             )
-            if nominal != NOMINAL_COMPILED:
-                if nominal == NOMINAL_OUTSIDE:
+            if nominal == NOMINAL_OUTSIDE:
+                # The callback computes the inverse dynamics into tau_nom; without one, or
+                # where it raised, the caller computes them (and raises) from Python.
+                if callback == 0 or py_call(python, callback) == 0:
                     loop[L_K] = k
                     loop[L_PHASE] = phase
                     loop[L_PENDING] = 1
                     loop[L_NS] += spent
                     return RUN_INVERSE
+                controller_torque_jit(tau_nom, consts, state, n_gains, n_terms)
+            elif nominal == NOMINAL_MUJOCO:
                 for i in range(n):
                     nom_q[i] = qm[i]
                     nom_dq[i] = dqm[i]
@@ -505,6 +565,19 @@ def mujoco_functions() -> dict[str, int] | None:
         except (OSError, AttributeError, TypeError):
             pass
     return out
+
+
+@functools.cache
+def python_api() -> tuple[int, ...] | None:
+    """Addresses of the CPython functions of :data:`PYTHON_API` (for :func:`py_call`), or
+    ``None`` where the interpreter does not export them."""
+    try:
+        return tuple(
+            ctypes.cast(getattr(ctypes.pythonapi, name), ctypes.c_void_p).value
+            for name in PYTHON_API
+        )
+    except AttributeError:
+        return None
 
 
 def _integrator_address(mujoco: Any, model: Any, functions: dict[str, int]) -> tuple[int, int]:
@@ -753,8 +826,10 @@ def _compiled_loop(
     """The compiled loop (:func:`mujoco_run`): ``(status, k_next, loop_s, mujoco_s)``.
 
     For a nominal model whose inverse dynamics are not compiled (Pinocchio's ``rnea``, a
-    Python robot), the kernel comes back once per control sample for them, as
-    :meth:`Controller.step` calls them between its two kernels.
+    Python robot), the kernel calls them back (:func:`py_call`) at each control sample, as
+    :meth:`Controller.step` calls them between its two kernels; where the callback
+    raises (or the CPython API is not found), the kernel returns and they are called from
+    here, which raises what they raise.
     """
     vec, acc, rec, every = books
     m, d = run.model, run.data
@@ -786,7 +861,11 @@ def _compiled_loop(
             outside = functools.partial(controller._inverse, qm, dqm, ddq_cmd, tau_nom)
     integrator, rk4 = _integrator_address(mujoco, m, functions)
     clock = functions["clock_gettime"] if timed else 0
-    mj = np.zeros(MJ_WIDTH, dtype=np.int64)
+    mj = np.zeros(MJ_WIDTH + len(PYTHON_API), dtype=np.int64)
+    api = python_api()
+    if outside is not None and api is not None:
+        mj[MJ_CALLBACK] = id(outside)  # alive until the run is over
+        mj[MJ_PYTHON:] = api
     mj[MJ_PLANT_M], mj[MJ_PLANT_D] = m._address, d._address
     mj[MJ_NOMINAL_M], mj[MJ_NOMINAL_D] = nominal_m, nominal_d
     mj[MJ_FORWARD], mj[MJ_INTEGRATOR], mj[MJ_RK4] = functions["mj_forward"], integrator, rk4
