@@ -437,3 +437,18 @@ def test_compiled_loop_timings_count_mujoco_inside():
     simulate_mujoco(s, timings=timings, compiled=True)
     assert timings.n_steps == s.sim.n_steps
     assert 0.0 < timings.mujoco_s < timings.loop_s and timings.ratio > 1.0
+
+
+def test_without_libmujoco_the_python_driven_loop_runs(monkeypatch):
+    """No libmujoco of the bindings' version found: the default runs the loop from Python
+    (timed from Python), and ``compiled=True`` says why it cannot."""
+    from robosmc.sim import mujoco_loop
+
+    s = robosmc.paper_scenario("stismc").replace(**{"robot.kind": "mujoco", "sim.t_final": 0.005})
+    want = simulate_mujoco(s)
+    monkeypatch.setattr(mujoco_loop, "mujoco_functions", lambda: None)
+    timings = MujocoTimings()
+    _same_run(simulate_mujoco(s, timings=timings), want)
+    assert timings.n_steps == s.sim.n_steps and 0.0 < timings.mujoco_s < timings.loop_s
+    with pytest.raises(RuntimeError, match="library"):
+        simulate_mujoco(s, compiled=True)

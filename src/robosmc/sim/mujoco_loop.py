@@ -42,7 +42,8 @@ Where they differ: a state that is not finite stops both as a divergence (the Py
 learns it from ``Controller.step``'s refusal); and an engine error of MuJoCo (``mju_error``:
 its stack out of memory, for a model whose ``<size memory>`` is too small for its
 contacts) raises ``mujoco.FatalError`` in the Python loop, while in the compiled loop
-MuJoCo's default handler prints it and ends the process, as in any C program.
+MuJoCo's default handler prints it (and writes ``MUJOCO_LOG.TXT``) and ends the process,
+as in any C program.
 
 The external torque is held too
 -------------------------------
