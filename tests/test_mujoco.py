@@ -403,13 +403,14 @@ class _PythonNominal:
     """A nominal robot known only by ``n`` and ``inverse_dynamics_into`` (Pinocchio's
     inside), that raises from its call number ``fail_at`` on."""
 
-    def __init__(self, robot, fail_at: int | None = None):
+    def __init__(self, robot, fail_at: int | None = None, error: type = RuntimeError):
         self.n, self._robot, self._fail_at, self.calls = robot.n, robot, fail_at, 0
+        self._error = error
 
     def inverse_dynamics_into(self, q, dq, ddq, out):
         self.calls += 1
         if self._fail_at is not None and self.calls >= self._fail_at:
-            raise RuntimeError(f"nominal model failed at call {self.calls}")
+            raise self._error(f"nominal model failed at call {self.calls}")
         self._robot.inverse_dynamics_into(q, dq, ddq, out)
 
 
@@ -425,8 +426,12 @@ def test_compiled_loop_calls_a_python_nominal_and_raises_what_it_raises():
         assert python_nominal.calls >= s.sim.n_steps + 1
     _same_run(*runs)
     for compiled in (True, False):
-        with pytest.raises(RuntimeError, match="failed at call"):
-            simulate_mujoco(s, plant, _PythonNominal(nominal, fail_at=5), compiled=compiled)
+        failing = _PythonNominal(nominal, fail_at=5)
+        with pytest.raises(RuntimeError, match="failed at call 5") as err:
+            simulate_mujoco(s, plant, failing, compiled=compiled)
+        assert err.traceback[-1].name == "inverse_dynamics_into" and failing.calls == 5
+    with pytest.raises(KeyboardInterrupt):  # not swallowed by the callback
+        simulate_mujoco(s, plant, _PythonNominal(nominal, 5, KeyboardInterrupt), compiled=True)
 
 
 def test_compiled_loop_timings_count_mujoco_inside():

@@ -356,8 +356,8 @@ PYTHON_API = (
 # mj_inverse on the nominal copy, or in Python (Pinocchio's rnea, any Python robot).
 NOMINAL_COMPILED, NOMINAL_MUJOCO, NOMINAL_OUTSIDE = range(3)
 # Entries of the kernel's int64 array ``loop``: where the run stands between calls.
-L_K, L_PHASE, L_PENDING, L_STATUS, L_K_NEXT, L_NS, L_HAS_S, L_HAS_D_HAT = range(8)
-LOOP_WIDTH = 8
+L_K, L_PHASE, L_PENDING, L_STATUS, L_K_NEXT, L_NS, L_HAS_S, L_HAS_D_HAT, L_FAILED = range(9)
+LOOP_WIDTH = 9
 # What a call of the kernel returns: the run is over, or it waits for the inverse dynamics.
 RUN_DONE, RUN_INVERSE = 0, 1
 
@@ -418,7 +418,8 @@ def mujoco_run(
         dynamics of sample ``L_K`` were computed outside, the torque is to be finished;
         on return ``L_STATUS`` and ``L_K_NEXT`` (as :class:`~robosmc.sim.drive.LoopOutput`),
         ``L_NS`` the nanoseconds inside MuJoCo's calls (with a clock); ``L_HAS_S``,
-        ``L_HAS_D_HAT``: whether the law has s and d_hat.
+        ``L_HAS_D_HAT``: whether the law has s and d_hat; ``L_FAILED``: set by the
+        callback where the inverse dynamics raised.
 
     Returns
     -------
@@ -426,7 +427,8 @@ def mujoco_run(
         ``RUN_DONE``; or ``RUN_INVERSE`` for ``NOMINAL_OUTSIDE`` after the law's part of a
         control sample whose callback ``MJ_CALLBACK`` (the address of a Python callable
         that computes the inverse dynamics of ``q_m``, ``dq_m``, ``ddq_cmd`` into
-        ``tau_nom``) is 0 or raised: compute them and call again.
+        ``tau_nom``) is 0 or failed (``L_FAILED``, or it raised): compute them (or raise
+        what it raised) and call again.
     """
     qpos, qvel, qacc, qfrc = plant_io
     nom_q, nom_dq, nom_ddq, nom_tau = nominal_io
@@ -479,7 +481,7 @@ def mujoco_run(
             if nominal == NOMINAL_OUTSIDE:
                 # The callback computes the inverse dynamics into tau_nom; without one, or
                 # where it raised, the caller computes them (and raises) from Python.
-                if callback == 0 or py_call(python, callback) == 0:
+                if callback == 0 or py_call(python, callback) == 0 or loop[L_FAILED] != 0:
                     loop[L_K] = k
                     loop[L_PHASE] = phase
                     loop[L_PENDING] = 1
@@ -828,9 +830,10 @@ def _compiled_loop(
 
     For a nominal model whose inverse dynamics are not compiled (Pinocchio's ``rnea``, a
     Python robot), the kernel calls them back (:func:`py_call`) at each control sample, as
-    :meth:`Controller.step` calls them between its two kernels; where the callback
-    raises (or the CPython API is not found), the kernel returns and they are called from
-    here, which raises what they raise.
+    :meth:`Controller.step` calls them between its two kernels. What they raise is kept
+    by the callback and raised from here once the kernel has returned; where the CPython
+    API is not found, the kernel returns at each control sample and they are called from
+    here.
     """
     vec, acc, rec, every = books
     m, d = run.model, run.data
@@ -863,9 +866,20 @@ def _compiled_loop(
     integrator, rk4 = _integrator_address(mujoco, m, functions)
     clock = functions["clock_gettime"] if timed else 0
     mj = np.zeros(MJ_WIDTH + len(PYTHON_API), dtype=np.int64)
+    loop = np.zeros(LOOP_WIDTH, dtype=np.int64)
+    failure: list[BaseException] = []
     api = python_api()
     if outside is not None and api is not None:
-        mj[MJ_CALLBACK] = id(outside)  # alive until the run is over
+
+        def callback(call: Callable[[], Any] = outside) -> None:
+            # What it raises (KeyboardInterrupt too) is kept, to be raised from here.
+            try:
+                call()
+            except BaseException as exc:
+                failure.append(exc)
+                loop[L_FAILED] = 1
+
+        mj[MJ_CALLBACK] = id(callback)  # alive until the run is over
         mj[MJ_PYTHON:] = api
     mj[MJ_PLANT_M], mj[MJ_PLANT_D] = m._address, d._address
     mj[MJ_NOMINAL_M], mj[MJ_NOMINAL_D] = nominal_m, nominal_d
@@ -876,7 +890,6 @@ def _compiled_loop(
         getattr(time, "CLOCK_MONOTONIC", 0),
         kind,
     )
-    loop = np.zeros(LOOP_WIDTH, dtype=np.int64)
     loop[L_HAS_S] = controller.s is not None
     loop[L_HAS_D_HAT] = controller.d_hat is not None
     plant_io = (d.qpos, d.qvel, d.qacc, d.qfrc_applied)
@@ -892,6 +905,8 @@ def _compiled_loop(
     if code == RUN_INVERSE:
         entry = _entry_point(mujoco_run_jit, args)
         while code == RUN_INVERSE:
+            if failure:
+                raise failure[0]
             outside()
             code = entry(*args)
     loop_s = perf() - tic
