@@ -38,10 +38,10 @@ The loop driven from Python (``compiled=False``) makes the same calls one by one
 bindings, :func:`mujoco_sample`; it is the shape of a user's own MuJoCo loop. The two give
 the same numbers bit for bit (``tests/test_mujoco.py``).
 
-Where they differ: a state that is not finite stops both as a divergence (the Python loop
-learns it from ``Controller.step``'s refusal); and an engine error of MuJoCo (``mju_error``:
-its stack out of memory, for a model whose ``<size memory>`` is too small for its
-contacts) raises ``mujoco.FatalError`` in the Python loop, while in the compiled loop
+A state that is not finite stops both as a divergence (the Python loop learns it from
+``Controller.step``'s refusal). Where they differ: an engine error of MuJoCo
+(``mju_error``: its stack out of memory, for a model whose ``<size memory>`` is too small
+for its contacts) raises ``mujoco.FatalError`` in the Python loop, while in the compiled loop
 MuJoCo's default handler prints it (and writes ``MUJOCO_LOG.TXT``) and ends the process,
 as in any C program.
 
