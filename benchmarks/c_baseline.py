@@ -8,13 +8,23 @@ Compiles ``benchmarks/c_baseline/stismc_batch.c`` with the system C compiler
 proposed law for B scenarios with true masses within ±20 % through both, in this process,
 and prints scenario-steps per second side by side. The C loop does the same work per step
 (shared reference and disturbance tables, the law, the nominal inverse dynamics, RK4 on the
-true model with the engine's sine and cosine, every metric sum including the
+true model with the engine's sine and cosine, the metric sums of the paper's table and the
 disturbance-estimate error, the divergence check); both give the same RMS errors and
 estimate errors (checked and printed). The C loop is scalar: one scenario at a time per
 thread, where the engine runs eight in SIMD lanes (:mod:`robosmc.sim.lanes`).
 
 It also times one run the way a user makes it, ``robosmc.simulate`` with every signal
-recorded, beside the C loop on that one scenario and one thread.
+recorded, beside the C loop on that one scenario and one thread (best of
+``--single-repeat``, the two interleaved). The C loop does less there, and the output says
+how much of it is measurable:
+
+* its reference and disturbance tables are filled before it starts, outside its time
+  (printed: the time robosmc's table kernel takes to fill them), where ``simulate`` fills
+  its own, block by block, inside the run;
+* it keeps no traces, where ``simulate`` records ten signals per joint at every sample;
+* it leaves out two metrics that ``simulate`` also accumulates at every sample: the
+  high-pass filter of ``chatter_hf`` and the control-sample sum of ``chatter_tv``;
+* ``simulate`` also packs the scenario and builds the result (Python).
 """
 
 from __future__ import annotations
@@ -49,18 +59,23 @@ def build(tmp: Path) -> ctypes.CDLL:
     return ctypes.CDLL(str(lib))
 
 
-def run_c(lib: ctypes.CDLL, scenarios, threads: int) -> tuple[np.ndarray, np.ndarray, float]:
-    """Run the C loop: (RMS error (B, 2), RMS of d_hat - d (B, 2), wall seconds)."""
+def run_c(
+    lib: ctypes.CDLL, scenarios, threads: int
+) -> tuple[np.ndarray, np.ndarray, float, float]:
+    """Run the C loop: (RMS error (B, 2), RMS of d_hat - d (B, 2), wall seconds of the loop,
+    wall seconds of filling its tables beforehand)."""
     inputs = [pack(s) for s in scenarios]
     first = inputs[0]
     sig, grid = first.signals, first.grid
     n_steps, dt = grid.n_steps, grid.dt
     ref_tab = np.zeros((3, 2, n_steps + 1))
     dist_tab = np.zeros((2, 2, n_steps + 1))
+    t0 = time.perf_counter()
     _fill_tables_jit(
         sig.ref_kind, sig.ref_offset, sig.ref_terms, sig.dist_terms, dt, 0, n_steps + 1,
         ref_tab, dist_tab,
     )  # fmt: skip
+    fill_seconds = time.perf_counter() - t0
     # The C loop reads them sample first: (N + 1, 3, n) and (N + 1, 2, n).
     ref_tab = np.ascontiguousarray(ref_tab.transpose(2, 0, 1))
     dist_tab = np.ascontiguousarray(dist_tab.transpose(2, 0, 1))
@@ -88,7 +103,7 @@ def run_c(lib: ctypes.CDLL, scenarios, threads: int) -> tuple[np.ndarray, np.nda
         status.ctypes.data_as(ctypes.POINTER(ctypes.c_int)),
     )  # fmt: skip
     seconds = time.perf_counter() - t0
-    return rms, np.sqrt(acc[:, 8] / acc[:, 9]), seconds
+    return rms, np.sqrt(acc[:, 8] / acc[:, 9]), seconds, fill_seconds
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -111,7 +126,7 @@ def main(argv: list[str] | None = None) -> int:
     n_steps = scenarios[0].sim.n_steps
     c_times, engine_times = [], []
     single = robosmc.paper_scenario("stismc").replace(**{"sim.t_final": args.t_final})
-    single_times, c_single_times = [], []
+    single_times, c_single_times, fill_times = [], [], []
     with tempfile.TemporaryDirectory() as tmp:
         lib = build(Path(tmp))
         run_c(lib, scenarios[:2], args.threads)
@@ -121,10 +136,11 @@ def main(argv: list[str] | None = None) -> int:
             t0 = time.perf_counter()
             one = robosmc.simulate(single)
             single_times.append(time.perf_counter() - t0)
-            c_one_rms, _, c_one_s = run_c(lib, [single], 1)
+            c_one_rms, _, c_one_s, fill_s = run_c(lib, [single], 1)
             c_single_times.append(c_one_s)
+            fill_times.append(fill_s)
         for _ in range(max(args.repeat, 1)):
-            c_rms, c_est, c_s = run_c(lib, scenarios, args.threads)
+            c_rms, c_est, c_s, _ = run_c(lib, scenarios, args.threads)
             c_times.append(c_s)
             t0 = time.perf_counter()
             res = simulate_batch(scenarios, threads=args.threads)
@@ -153,6 +169,10 @@ def main(argv: list[str] | None = None) -> int:
         )
         print(f"{'robosmc.simulate (full traces)':<34} {s_one * 1e3:>9.1f} ms")
         print(f"{'scalar C loop, metrics only':<34} {c_one * 1e3:>9.1f} ms")
+        print(
+            f"{'  its tables, filled before it':<34} {min(fill_times) * 1e3:>9.1f} ms "
+            "(not in its time)"
+        )
         print(
             f"simulate / C time: {s_one / c_one:.2f}; RMS error difference "
             f"{rel(c_one_rms[0], one.loop_metrics['rms']):.1e}"

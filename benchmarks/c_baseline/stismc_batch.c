@@ -3,9 +3,11 @@
  *
  * The same work per scenario-step as robosmc.sim.loop.advance in a batch without noise,
  * torque limits or filter: the shared reference and external torque read from precomputed
- * tables, the ST-ISMC law (SPEC §3), the nominal inverse dynamics, RK4 with the true
- * forward dynamics (with the engine's sine and cosine), every metric running sum of
- * robosmc.metrics (the disturbance-estimate error d_hat - d included), the divergence check.
+ * tables, the ST-ISMC law (docs/model.md §3.6), the nominal inverse dynamics, RK4 with the
+ * true forward dynamics (with the engine's sine and cosine), the metric running sums of
+ * robosmc.metrics for the paper's table and the disturbance-estimate error d_hat - d (not
+ * the high-pass of chatter_hf nor the control-sample sum of chatter_tv), the divergence
+ * check. Its tables are filled before it runs, and it keeps no traces.
  * One OpenMP thread team over the scenarios.
  *
  * Built by benchmarks/c_baseline.py with: cc -O3 -march=native -ffp-contract=off -fopenmp

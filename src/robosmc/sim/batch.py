@@ -28,7 +28,7 @@ from typing import Any
 
 import numba
 import numpy as np
-from numba import literally, prange
+from numba import literally, prange, typeof, types
 
 from robosmc._jit import (
     call_with_literals,
@@ -49,6 +49,7 @@ from robosmc.progress import Progress
 from robosmc.references import reference_table_into
 from robosmc.rng import RNG_STATE_SIZE
 from robosmc.robots.base import Array
+from robosmc.robots.two_link import TwoLinkArm
 from robosmc.sim.kernel_io import (
     Actuation,
     Plant,
@@ -78,6 +79,8 @@ from robosmc.sim.loop import RECORDED, STATUS_OK, W_DQ, W_Q, WORK_ROWS, advance,
 from robosmc.sim.stages import FRICTION_ROWS, N_ESTIMATORS
 
 DEFAULT_BLOCK = 4096  # samples per block: the shared tables stay small, whatever T is
+SINGLE_BLOCK = 512  # samples per block of a single run: its tables live on the stack
+N_PACKED = len(TwoLinkArm().packed)  # the analytic arm's packed parameters
 
 
 def _fill_tables(ref_kind, ref_offset, ref_terms, dist_terms, dt, k0, k1, ref_tab, dist_tab):
@@ -244,22 +247,128 @@ _batch_lanes_jit = compile_kernel(_batch_lanes, parallel=True)
 
 
 def _single_block(
-    law, features, P, plant, dist_terms, sensing, actuation, state, record, signals, grid, k0,
-    k1,
+    features, law, P, plant, dist_terms, sensing, actuation, state, record, signals, grid
 ):  # fmt: skip
-    """One scenario's samples ``k0 <= k < k1`` as a batch of one: :func:`_advance_scenario`.
+    """One analytic-arm run, its whole horizon in one call: :func:`run_single`'s kernel.
 
-    Single runs of the analytic arm use it: the state lives on the stack for the whole
-    call, as in a batch. ``law`` and ``features`` are plain arguments here (one compiled
-    kernel serves every single run; the batched kernels make them compile-time constants).
+    The loop (:func:`robosmc.sim.loop.advance`) runs block by block of
+    :data:`SINGLE_BLOCK` samples, the block's reference and external torque first filled
+    into tables (:func:`_fill_tables`), as in a batch. Everything the loop carries lives on
+    the stack for the whole run and is born there (zeros, the generator copied in): the
+    work rows, the law's state and the metric sums are then promoted to registers, which
+    needs every access to them at a constant index. Hence the tables on the stack too (their
+    constant length makes the loop's inline-evaluation branch dead), and ``features``, the
+    noise and hardware bits of :func:`features_of`, a compile-time constant: the noise draw
+    and the hardware stages loop over the joints around inner loops, which index the work
+    rows by a variable, and compile away when off. The torque limits and the motor lag are
+    plain arithmetic and stay run-time values; so does the law. One kernel per ``features``
+    (at most four), compiled and cached on first use. Rows ``W_Q`` and ``W_DQ`` of the work
+    rows, the metric sums, the law's state and the generator are copied back into ``state``
+    (scenario 0 of a batch of one) at the end, the generator where it drew.
     """
-    return _advance_scenario(
-        law, features, 0, P, plant, dist_terms, sensing, actuation, state, record, signals,
-        grid, k0, k1,
-    )  # fmt: skip
+    literally(features)
+    ref_tab = stack_array(state.acc, (3, N_TWO_LINK, SINGLE_BLOCK))
+    dist_tab = stack_array(state.acc, (2, N_TWO_LINK, SINGLE_BLOCK))
+    w_s = stack_array(state.work, (WORK_ROWS, N_TWO_LINK))
+    aux_s = stack_array(state.aux, (N_TWO_LINK, 2))
+    z_s = stack_array(state.z, (2, N_TWO_LINK, STATE_WIDTH))
+    acc_s = stack_array(state.acc, (N_TWO_LINK, ACC_WIDTH))
+    rng_s = stack_array(state.rng, (RNG_STATE_SIZE,))
+    noise_s = stack_array(sensing.noise_std, (2,))
+    limits_s = stack_array(actuation.tau_max, (N_TWO_LINK,))
+    friction_s = stack_array(plant.friction, (FRICTION_ROWS, N_TWO_LINK))
+    resolution_s = stack_array(sensing.resolution, (N_TWO_LINK,))
+    levant_s = stack_array(sensing.levant, (3,))
+    weights_s = stack_array(sensing.dq_weights, (N_ESTIMATORS,))
+    weights_s[0] = 1.0  # the exact dq, unless F_HARDWARE copies the scenario's weights
+    rate_s = stack_array(actuation.rate_step, (N_TWO_LINK,))
+    copy1(limits_s, actuation.tau_max[0], limits_s)
+    # The robots and the gains on the stack too: the record's stores into the heap could
+    # otherwise alias them, and the loop would load them, and recompute what it derives
+    # from them, at every sample.
+    true_s = stack_array(plant.robot_true, (N_PACKED,))
+    nom_s = stack_array(plant.robot_nom, (N_PACKED,))
+    copy1(true_s, plant.robot_true[0], true_s)
+    copy1(nom_s, plant.robot_nom[0], nom_s)
+    gains_s = stack_array(P, (N_TWO_LINK, MAX_GAINS))
+    for i in range(N_TWO_LINK):
+        for c in range(P.shape[2]):
+            gains_s[i, c] = P[0, i, c]
+    if features & F_NOISE:
+        copy1(rng_s, state.rng[0], rng_s)
+        copy1(noise_s, sensing.noise_std[0], noise_s)
+    hardware = (features & F_HARDWARE) != 0
+    if features & F_HARDWARE:
+        copy2(friction_s, plant.friction[0], friction_s)
+        copy1(resolution_s, sensing.resolution[0], resolution_s)
+        copy1(levant_s, sensing.levant[0], levant_s)
+        copy1(weights_s, sensing.dq_weights[0], weights_s)
+        copy1(rate_s, actuation.rate_step[0], rate_s)
+    s_delay = sensing.delay[0] if features & F_HARDWARE else 0
+    lowpass = sensing.lowpass[0] if features & F_HARDWARE else 0.0
+    a_delay = actuation.delay[0] if features & F_HARDWARE else 0
+    n_samples = grid.n_steps + 1
+    status, k_next = STATUS_OK, n_samples
+    for k0 in range(0, n_samples, SINGLE_BLOCK):
+        k1 = min(k0 + SINGLE_BLOCK, n_samples)
+        _fill_tables_jit(
+            signals.ref_kind, signals.ref_offset, signals.ref_terms, dist_terms[0], grid.dt,
+            k0, k1, ref_tab, dist_tab,
+        )  # fmt: skip
+        status, k_next = advance(
+            law,
+            gains_s,
+            Plant(
+                true_s, nom_s, plant.q0[0], plant.dq0[0], plant.bound[0], friction_s,
+                hardware,
+            ),
+            Signals(
+                signals.ref_kind, signals.ref_offset, signals.ref_terms, dist_terms[0],
+                ref_tab, dist_tab,
+            ),
+            grid,
+            Sensing(noise_s, hardware, resolution_s, s_delay, weights_s, lowpass, levant_s),
+            Actuation(limits_s, actuation.filter_alpha[0], hardware, a_delay, rate_s),
+            State(rng_s, acc_s, w_s, aux_s, z_s),
+            Record(record.every, record.rec[0]),
+            k0,
+            k1,
+        )  # fmt: skip
+        if status != STATUS_OK:
+            break
+    # Copied back at constant indices only (a loop over the work rows would keep them all
+    # in memory): the final (or offending) state, the sums, the law's state, the generator.
+    for i in range(N_TWO_LINK):
+        state.work[0, W_Q, i] = w_s[W_Q, i]
+        state.work[0, W_DQ, i] = w_s[W_DQ, i]
+        for c in range(ACC_WIDTH):
+            state.acc[0, i, c] = acc_s[i, c]
+    copy2(state.aux[0], aux_s, aux_s)
+    copy3(state.z[0], z_s, z_s)
+    if features & F_NOISE:
+        copy1(state.rng[0], rng_s, rng_s)
+    return status, k_next
 
 
 _single_block_jit = compile_kernel(_single_block)
+SINGLE_FEATURES = F_NOISE | F_HARDWARE  # the features a single run's kernel is compiled for
+_SINGLE_ENTRIES: dict[tuple, Any] = {}
+
+
+def _single_entry(features: int, args: tuple) -> Any:
+    """The compiled :func:`_single_block` for ``features`` and the types of ``args``.
+
+    Compiled (or loaded from the cache) for the literal ``features`` directly: called with
+    a plain integer, numba would first try, and count as a cache miss, a compilation
+    without the literal.
+    """
+    arg_types = tuple(typeof(a) for a in args)
+    key = (features, arg_types)
+    entry = _SINGLE_ENTRIES.get(key)
+    if entry is None:
+        entry = _single_block_jit.compile((types.literal(features), *arg_types))
+        _SINGLE_ENTRIES[key] = entry
+    return entry
 
 
 def features_of(sensing: Sensing, actuation: Actuation, plant: Plant) -> int:
@@ -274,40 +383,29 @@ def features_of(sensing: Sensing, actuation: Actuation, plant: Plant) -> int:
     )
 
 
-def run_single(
-    inp: RunInputs, record_every: int = 1, block: int = DEFAULT_BLOCK
-) -> tuple[int, int, State, Record]:
+def run_single(inp: RunInputs, record_every: int = 1) -> tuple[int, int, State, Record]:
     """The whole horizon of one analytic-arm run as a batch of one (bit for bit the loop's).
 
-    Block by block: the reference and the external torque of a block's samples are filled
-    into tables by vectorized loops (:func:`_fill_tables`), then the loop runs the block.
-    Returns ``(status, k_next, state, record)`` with the batch axis dropped.
+    One call of a compiled kernel (:func:`_single_block`): block by block, the reference
+    and the external torque of a block's samples are filled into tables by vectorized loops
+    (:func:`_fill_tables`), then the loop runs the block. Returns
+    ``(status, k_next, state, record)`` with the batch axis dropped; of ``state.work`` only
+    rows ``W_Q`` and ``W_DQ`` are set (the final, or offending, state).
     """
     stacked = stack_inputs([inp])
+    if stacked.P.shape[2] > MAX_GAINS:  # pragma: no cover - no law has more gains
+        raise ValueError(f"a single run's kernel holds at most {MAX_GAINS} gains per joint")
     n, grid, signals = inp.n, stacked.grid, stacked.signals
     state = new_state(n, batch=(1,))
     state.rng[:] = stacked.rng()
     record = new_record(n, grid.n_steps, record_every, batch=(1,))
-    features = features_of(stacked.sensing, stacked.actuation, stacked.plant)
-    block = min(block, grid.n_steps + 1)
-    ref_tab, dist_tab = np.zeros((3, n, block)), np.zeros((2, n, block))
-    dist_terms = signals.dist_terms[0]
-    status, k_next = STATUS_OK, grid.n_steps + 1
+    features = features_of(stacked.sensing, stacked.actuation, stacked.plant) & SINGLE_FEATURES
+    args = (
+        stacked.law, stacked.P, stacked.plant, signals.dist_terms, stacked.sensing,
+        stacked.actuation, state, record, signals, grid,
+    )  # fmt: skip
     with kernel_codegen():
-        for k0 in range(0, grid.n_steps + 1, block):
-            k1 = min(k0 + block, grid.n_steps + 1)
-            rt, dtab = ref_tab[:, :, : k1 - k0], dist_tab[:, :, : k1 - k0]
-            _fill_tables_jit(
-                signals.ref_kind, signals.ref_offset, signals.ref_terms, dist_terms, grid.dt,
-                k0, k1, ref_tab, dist_tab,
-            )  # fmt: skip
-            status, k_next = _single_block_jit(
-                stacked.law, features, stacked.P, stacked.plant, signals.dist_terms,
-                stacked.sensing, stacked.actuation, state, record,
-                signals._replace(ref_tab=rt, dist_tab=dtab), grid, k0, k1,
-            )  # fmt: skip
-            if status != STATUS_OK:
-                break
+        status, k_next = _single_entry(features, args)(features, *args)
     return (
         int(status),
         int(k_next),
