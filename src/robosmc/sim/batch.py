@@ -355,17 +355,36 @@ SINGLE_FEATURES = F_NOISE | F_HARDWARE  # the features a single run's kernel is 
 _SINGLE_ENTRIES: dict[tuple, Any] = {}
 
 
+def _type_key(value: Any) -> Any:
+    """What numba's type of ``value`` depends on, for arrays, records of them and scalars:
+    cheaper to compute than the type itself (``numba.typeof``, a quarter of a millisecond
+    for a single run's arguments)."""
+    if isinstance(value, np.ndarray):
+        f = value.flags
+        return (
+            value.dtype.str,
+            value.ndim,
+            f.c_contiguous,
+            f.f_contiguous,
+            f.writeable,
+            f.aligned,
+        )
+    if isinstance(value, tuple):
+        return (type(value), tuple(_type_key(v) for v in value))
+    return type(value)
+
+
 def _single_entry(features: int, args: tuple) -> Any:
     """The compiled :func:`_single_block` for ``features`` and the types of ``args``.
 
     Compiled (or loaded from the cache) for the literal ``features`` directly: called with
     a plain integer, numba would first try, and count as a cache miss, a compilation
-    without the literal.
+    without the literal. Kept per ``features`` and :func:`_type_key` of the arguments.
     """
-    arg_types = tuple(typeof(a) for a in args)
-    key = (features, arg_types)
+    key = (features, _type_key(args))
     entry = _SINGLE_ENTRIES.get(key)
     if entry is None:
+        arg_types = tuple(typeof(a) for a in args)
         entry = _single_block_jit.compile((types.literal(features), *arg_types))
         _SINGLE_ENTRIES[key] = entry
     return entry
