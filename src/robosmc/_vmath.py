@@ -193,6 +193,38 @@ def _pow2_jit(n):
     return impl
 
 
+def sqrt(x: float) -> float:
+    """The square root of ``x`` (NaN for x < 0), as IEEE 754 rounds it: exactly ``math.sqrt``.
+
+    numba compiles ``math.sqrt`` and ``np.sqrt`` into a call of libm's ``sqrt``, which LLVM
+    replaces by the processor's instruction only where it can prove the argument is not
+    negative (libm may set ``errno``); a loop over SIMD lanes that keeps the call does not
+    vectorize. Compiled, this is LLVM's ``llvm.sqrt`` intrinsic: the same correctly rounded
+    result, one instruction, no call.
+    """
+    return math.sqrt(x) if x >= 0.0 else math.nan
+
+
+@intrinsic
+def _llvm_sqrt(typingctx, x):
+    if not isinstance(x, types.Float):
+        return None
+
+    def codegen(context, builder, signature, args):
+        fn = builder.module.declare_intrinsic("llvm.sqrt", [llvmir.DoubleType()])
+        return builder.call(fn, [args[0]])
+
+    return types.float64(types.float64), codegen
+
+
+@overload(sqrt, jit_options={"forceinline": True})
+def _sqrt_jit(x):
+    def impl(x):
+        return _llvm_sqrt(np.float64(x))
+
+    return impl
+
+
 @jitable
 def exp(x: float) -> float:
     """``exp x`` in branch-free arithmetic (within 2 ulp of libm for -708 <= x <= 709).

@@ -24,7 +24,7 @@ import math
 import numpy as np
 
 from robosmc._jit import jitable
-from robosmc._vmath import log, sin_cos
+from robosmc._vmath import log, sin_cos, sqrt
 
 M1 = 4294967087
 M2 = 4294944443
@@ -95,6 +95,6 @@ def gauss_pair(state):
     """
     u1 = uniform_next(state)
     u2 = uniform_next(state)
-    r = math.sqrt(-2.0 * log(u1))
+    r = sqrt(-2.0 * log(u1))
     s, c = sin_cos(TWO_PI * u2)
     return r * c, r * s

@@ -5,20 +5,19 @@
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from robosmc._jit import jitable
+from robosmc._vmath import sqrt
 
 
 @jitable
 def abs_pow(x, a):
     """``x^a`` for x >= 0, with exact fast paths for the exponents the laws use."""
     if a == 0.5:
-        return math.sqrt(x)
+        return sqrt(x)
     if a == 1.5:
-        return x * math.sqrt(x)
+        return x * sqrt(x)
     if a == 1.0:
         return x
     return x**a
@@ -50,7 +49,7 @@ def norm2(x):
     acc = 0.0
     for i in range(x.shape[0]):
         acc += x[i] * x[i]
-    return math.sqrt(acc)
+    return sqrt(acc)
 
 
 @jitable
@@ -66,9 +65,9 @@ def inv_norm_pow(x, p):
     if sq == 0.0:
         return 0.0
     if p == 1.0:
-        return 1.0 / math.sqrt(sq)
+        return 1.0 / sqrt(sq)
     if p == 0.5:
-        return 1.0 / math.sqrt(math.sqrt(sq))
+        return 1.0 / sqrt(sqrt(sq))
     if p == 2.0 / 3.0:
         return 1.0 / np.cbrt(sq)
     return sq ** (-0.5 * p)

@@ -13,12 +13,12 @@ its sliding variable.
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Callable
 
 import numpy as np
 
 from robosmc._jit import jitable
+from robosmc._vmath import sqrt
 from robosmc.control._math import inv_norm_pow
 from robosmc.control.gains import Gains, GainValue
 from robosmc.robots.base import Array
@@ -40,7 +40,7 @@ def supertwisting_component(k1, k2, k3, k4, x_i, v_i, r_half, r_one):
 def supertwisting_norms(x):
     """``(1/‖x‖^(1/2), 1/‖x‖)`` of eq. 6, both 0 at x = 0."""
     r_one = inv_norm_pow(x, 1.0)
-    return math.sqrt(r_one), r_one
+    return sqrt(r_one), r_one
 
 
 @jitable
