@@ -220,7 +220,7 @@ def metrics_update(acc, k, e, tau, est_err, scored, rate):
     from vectorizing): the control samples enter as a factor 0 or 1.
     """
     first = k == 0
-    at_control = 1.0 if k % rate.control_every == 0 else 0.0
+    at_control = 1.0 if k % max(rate.control_every, 1) == 0 else 0.0  # >= 1: see advance
     pole = rate.chatter_pole
     gain = 0.5 * (1.0 + pole)
     for i in range(e.shape[0]):

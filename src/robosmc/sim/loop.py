@@ -164,7 +164,10 @@ def advance(law, P, plant, signals, grid, sensing, actuation, state, record, k_s
     dist_tab = signals.dist_tab
     dt = grid.dt
     n_steps = grid.n_steps
-    control_every = grid.control_every
+    # >= 1 (the schema refuses less); said to LLVM too, so that it may hoist the divisions
+    # by it out of the SIMD lanes' loop (a division it cannot prove safe stays behind a
+    # zero check, and that branch stops the loop from vectorizing).
+    control_every = max(grid.control_every, 1)
     first_scored = grid.first_scored
     rng = state.rng
     acc = state.acc
@@ -222,6 +225,10 @@ def advance(law, P, plant, signals, grid, sensing, actuation, state, record, k_s
     status = STATUS_OK
     k_next = k_stop
     phase = k_start % control_every  # samples since the last control sample
+    # The index of the last control sample, counted rather than divided at each one: a
+    # division under the branch below cannot be hoisted out of the SIMD lanes' loop (it
+    # might trap), and its overflow check stops that loop from vectorizing.
+    k_control = k_start // control_every
     for k in range(k_start, k_stop):
         t = k * dt
         j = k - k_start
@@ -233,8 +240,7 @@ def advance(law, P, plant, signals, grid, sensing, actuation, state, record, k_s
         else:
             reference_into(ref_kind, ref_offset, ref_terms, t, q_ref, dq_ref, ddq_ref)
 
-        if phase == 0:
-            k_control = k // control_every  # the control sample's index
+        if phase == 0:  # k_control == k // control_every
             measure(sensing, k_control, t_control, q, dq, rng, sens, qm, dqm)
             for i in range(n):
                 e[i] = qm[i] - q_ref[i]
@@ -251,6 +257,7 @@ def advance(law, P, plant, signals, grid, sensing, actuation, state, record, k_s
         phase += 1
         if phase == control_every:
             phase = 0
+            k_control += 1
 
         # RK4 stage 1 at t_k: also the true acceleration that defines d.
         for i in range(n):
