@@ -291,23 +291,51 @@ def copy3(dst, src, like):
 def kernel_codegen() -> Iterator[None]:
     """LLVM options under which the loop kernels are compiled (on a cache miss).
 
-    Runtime and partial loop unrolling are turned off: LLVM would otherwise unroll each
-    small kernel's loop over the joints for an unknown length before inlining it, leaving
-    remainder ("epil") loops that it never unrolls again, even where the length is a
-    constant (the batched engine's two-link loop); with them, the loop's vectors cannot be
-    promoted to registers and the lane loop does not vectorize. The options are
-    process-wide in LLVM, so they are set only around robosmc's kernel calls and reset
-    afterwards to the values LLVM uses on x86 at -O3 (on); numba code that another thread
-    compiles meanwhile sees them too (harmless: they only change how loops unroll).
-    numba's cache does not key on it: a kernel cached before is used as it was.
+    * Runtime and partial loop unrolling are turned off: LLVM would otherwise unroll each
+      small kernel's loop over the joints for an unknown length before inlining it, leaving
+      remainder ("epil") loops that it never unrolls again, even where the length is a
+      constant (the batched engine's two-link loop); with them, the loop's vectors cannot be
+      promoted to registers and the lane loop does not vectorize.
+    * The full-unroll threshold is raised from 300 to 5000: the measurement noise's loop
+      over the joints (two Box–Muller draws per joint) is larger than 300, stays a loop
+      inside the lane loop, and the lane loop then does not vectorize.
+    * The vectorizer may emit up to 1000 runtime alias checks (LLVM: 8 comparisons, 100
+      merged pointers, 128 checks): with the hardware stages on, the lane loop touches
+      more stack arrays than LLVM's defaults let it check, and stays scalar (measured: the
+      lanes' throughput with every hardware stage on, ``robosmc bench --hardware``, rises
+      some 3.5x with them). The checks run once per entry of the lane loop.
+
+    The options are process-wide in LLVM, so they are set only around robosmc's kernel
+    calls and reset afterwards to LLVM's defaults on x86 at -O3; numba code that another
+    thread compiles meanwhile sees them too (harmless: they only change how loops unroll
+    and when they vectorize). numba's cache does not key on them: a kernel cached before
+    is used as it was.
     """
-    llvm.set_option("robosmc", "-unroll-runtime=false")
-    llvm.set_option("robosmc", "-unroll-allow-partial=false")
+    for option in _KERNEL_OPTIONS:
+        llvm.set_option("robosmc", option)
     try:
         yield
     finally:
-        llvm.set_option("robosmc", "-unroll-runtime=true")
-        llvm.set_option("robosmc", "-unroll-allow-partial=true")
+        for option in _LLVM_DEFAULTS:
+            llvm.set_option("robosmc", option)
+
+
+_KERNEL_OPTIONS = (
+    "-unroll-runtime=false",
+    "-unroll-allow-partial=false",
+    "-unroll-threshold=5000",
+    "-runtime-memory-check-threshold=1000",
+    "-memory-check-merge-threshold=1000",
+    "-vectorize-memory-check-threshold=1000",
+)
+_LLVM_DEFAULTS = (
+    "-unroll-runtime=true",
+    "-unroll-allow-partial=true",
+    "-unroll-threshold=300",
+    "-runtime-memory-check-threshold=8",
+    "-memory-check-merge-threshold=100",
+    "-vectorize-memory-check-threshold=128",
+)
 
 
 # --------------------------------------------------------------------------- literal calls
