@@ -10,80 +10,9 @@ import numpy as np
 import pytest
 
 import robosmc
+from _batch_scenarios import mixed as _mixed
 from robosmc.errors import ConfigError
 from robosmc.sim.lanes import LANES, from_lanes, to_lanes
-from robosmc.sim.simulate import expand
-
-
-def _mixed(controller: str, b: int = 6, t_final: float = 1.2) -> list[robosmc.Scenario]:
-    """Scenarios that differ in every way a batch allows."""
-    rng = np.random.default_rng(42)
-    base = robosmc.paper_scenario(controller).replace(**{"sim.t_final": t_final})
-    gain = {"ctc": "controller.kp", "smc": "controller.k1", "ntsmc": "controller.k2"}.get(
-        controller, "controller.k1"
-    )
-    g0 = base.to_dict()["controller"][gain.split(".")[1]]
-    return expand(
-        base,
-        {
-            "robot.m1": rng.uniform(0.4, 0.6, b),
-            "robot.m2": rng.uniform(1.2, 1.8, b),
-            "robot.m2_nominal": rng.uniform(1.0, 1.4, b),
-            gain: g0 * rng.uniform(0.8, 1.2, b),
-            "disturbance.amplitude_scale": rng.uniform(0.5, 1.5, b),
-            "disturbance.frequency_scale": np.where(np.arange(b) % 2 == 0, 1.0, 1.1),
-            "initial.q0": rng.uniform([0.8, 1.3], [1.2, 1.7], (b, 2)),
-            "noise.q_std": np.where(np.arange(b) % 3 == 0, 0.0, 1e-4),
-            "noise.seed": np.arange(b),
-            # Torque limits that bind on some, and a filter (some of them all but off): every
-            # feature of the loop is compiled in, the same kernels for every test here.
-            "sim.tau_max": np.where((np.arange(b) % 3 == 1)[:, None], [120.0, 8.0], [1e6, 1e6]),
-            "sim.tau_filter_tc": np.where(np.arange(b) % 2 == 1, 1e-3, 1e-9),
-            # The hardware stages (docs/model.md §7), different in every scenario, some off.
-            "sensing.encoder_counts": np.where(np.arange(b) % 3 == 0, 0, 1 << 16),
-            "sensing.delay": np.arange(b) % 3,
-            "sensing.dq_estimator": [("exact", "levant", "filtered")[i % 3] for i in range(b)],
-            "sensing.dq_cutoff": np.full(b, 300.0),
-            "sensing.levant_lipschitz": np.full(b, 2000.0),
-            "actuation.delay": np.arange(b) % 2,
-            "actuation.rate_limit": np.where(np.arange(b) % 2 == 0, 1e5, 5e3),
-            "friction.coulomb": np.where(np.arange(b) % 3 == 2, 0.0, 0.5),
-            "friction.viscous": rng.uniform(0.0, 0.3, b),
-        },
-    )
-
-
-@pytest.mark.parametrize("controller", robosmc.control.LAW_NAMES)
-def test_batch_equals_single_runs(controller):
-    scenarios = _mixed(controller)
-    res = robosmc.simulate_batch(scenarios)
-    assert not res.diverged.any()
-    for b, sc in enumerate(scenarios):
-        single = robosmc.simulate(sc).loop_metrics
-        assert set(single) == set(res.metrics)
-        for name, value in single.items():
-            np.testing.assert_allclose(res.metrics[name][b], value, rtol=1e-12, atol=0)
-
-
-def test_torque_limits_and_filter_in_a_batch_equal_single_runs():
-    # Limits on some scenarios only, a filter on all: the batch compiles those branches in
-    # (the features of robosmc.sim.batch) and must still agree with every single run.
-    scenarios = _mixed("stismc", 4, 0.3)
-    scenarios = [
-        sc.replace(
-            **{
-                "sim.tau_max": (120.0, 8.0) if b % 2 == 0 else None,
-                "sim.tau_filter_tc": 1e-3 * (1 + b),
-            }
-        )
-        for b, sc in enumerate(scenarios)
-    ]
-    res = robosmc.simulate_batch(scenarios)
-    assert res.metrics["tau_max"][0, 0] <= 120.0 < res.metrics["tau_max"][1, 0]
-    for b, sc in enumerate(scenarios):
-        single = robosmc.simulate(sc).loop_metrics
-        for name, value in single.items():
-            np.testing.assert_allclose(res.metrics[name][b], value, rtol=1e-12, atol=0)
 
 
 @pytest.mark.parametrize("controller", robosmc.control.LAW_NAMES)
