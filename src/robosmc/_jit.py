@@ -311,31 +311,24 @@ def kernel_codegen() -> Iterator[None]:
     and when they vectorize). numba's cache does not key on them: a kernel cached before
     is used as it was.
     """
-    for option in _KERNEL_OPTIONS:
-        llvm.set_option("robosmc", option)
+    for option, (kernel, _) in _KERNEL_OPTIONS.items():
+        llvm.set_option("robosmc", f"-{option}={kernel}")
     try:
         yield
     finally:
-        for option in _LLVM_DEFAULTS:
-            llvm.set_option("robosmc", option)
+        for option, (_, default) in _KERNEL_OPTIONS.items():
+            llvm.set_option("robosmc", f"-{option}={default}")
 
 
-_KERNEL_OPTIONS = (
-    "-unroll-runtime=false",
-    "-unroll-allow-partial=false",
-    "-unroll-threshold=5000",
-    "-runtime-memory-check-threshold=1000",
-    "-memory-check-merge-threshold=1000",
-    "-vectorize-memory-check-threshold=1000",
-)
-_LLVM_DEFAULTS = (
-    "-unroll-runtime=true",
-    "-unroll-allow-partial=true",
-    "-unroll-threshold=300",
-    "-runtime-memory-check-threshold=8",
-    "-memory-check-merge-threshold=100",
-    "-vectorize-memory-check-threshold=128",
-)
+# LLVM option: (its value for the kernels, LLVM's default on x86 at -O3).
+_KERNEL_OPTIONS = {
+    "unroll-runtime": ("false", "true"),
+    "unroll-allow-partial": ("false", "true"),
+    "unroll-threshold": ("5000", "300"),
+    "runtime-memory-check-threshold": ("1000", "8"),
+    "memory-check-merge-threshold": ("1000", "100"),
+    "vectorize-memory-check-threshold": ("1000", "128"),
+}
 
 
 # --------------------------------------------------------------------------- literal calls
