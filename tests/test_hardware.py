@@ -30,6 +30,7 @@ from robosmc.sim.stages import (
     lowpass_gain,
     lowpass_step,
     measure,
+    tanh,
 )
 
 # Every stage on, each with a value that matters over a short run.
@@ -162,6 +163,16 @@ def test_cbrt_is_the_cube_root():
     x = np.concatenate([[0.0, 1.0, 8.0, 27.0], np.logspace(-300, 300, 601)])
     got = np.array([cbrt(v) for v in x])
     np.testing.assert_allclose(got, np.cbrt(x), rtol=5e-16, atol=0)
+
+
+def test_tanh_is_the_hyperbolic_tangent():
+    """One division (the Padé division of exp folded into 1 - 2 / (exp 2x + 1)), same values."""
+    x = np.concatenate([-np.logspace(-12, 3, 400), [0.0], np.logspace(-12, 3, 400)])
+    got = np.array([tanh(v) for v in x])
+    np.testing.assert_allclose(got, np.tanh(x), rtol=0, atol=4e-16)  # as 1 - 2 / (e^2x + 1)
+    assert np.all(np.abs(got) <= 1.0)
+    assert np.all(got[np.abs(x) > 19.1] == np.sign(x[np.abs(x) > 19.1]))  # exactly ±1
+    assert tanh(np.inf) == 1.0 and tanh(-np.inf) == -1.0 and np.isnan(tanh(np.nan))
 
 
 def test_friction_torque_has_its_documented_value_and_sign():

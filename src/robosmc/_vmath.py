@@ -226,6 +226,24 @@ def _sqrt_jit(x):
 
 
 @jitable
+def exp_pade(x: float) -> tuple[float, float, float]:
+    """The parts ``(p, q, n)`` of :func:`exp`: ``exp x = 2^n (q + p) / (q - p)``.
+
+    ``x``, first clamped to [-708, 709] (NaN stays NaN), is ``n ln2 + r`` with ``|r| <=
+    ln2 / 2``; ``p = r P(r^2)`` and ``q = Q(r^2)`` are Cephes' Padé form of ``exp r``. A
+    caller that divides by a function of exp x anyway (:func:`robosmc.sim.stages.tanh`)
+    folds the Padé division into its own: one division instead of two.
+    """
+    xc = min(max(x, _EXP_LOW), _EXP_HIGH)
+    n = np.floor(_LOG2E * xc + 0.5)
+    r = (xc - n * _LN2_1) - n * _LN2_2
+    rr = r * r
+    p = r * ((_P0 * rr + _P1) * rr + _P2)
+    q = ((_Q0 * rr + _Q1) * rr + _Q2) * rr + _Q3
+    return p, q, n
+
+
+@jitable
 def exp(x: float) -> float:
     """``exp x`` in branch-free arithmetic (within 2 ulp of libm for -708 <= x <= 709).
 
@@ -237,12 +255,7 @@ def exp(x: float) -> float:
     >>> round(float(exp(1.0)), 12)
     2.718281828459
     """
-    xc = min(max(x, _EXP_LOW), _EXP_HIGH)  # NaN stays NaN here, and is returned below
-    n = np.floor(_LOG2E * xc + 0.5)
-    r = (xc - n * _LN2_1) - n * _LN2_2
-    rr = r * r
-    p = r * ((_P0 * rr + _P1) * rr + _P2)
-    q = ((_Q0 * rr + _Q1) * rr + _Q2) * rr + _Q3
+    p, q, n = exp_pade(x)
     y = (1.0 + 2.0 * (p / (q - p))) * pow2(n)
     y = 0.0 if x < _EXP_LOW else y
     y = np.inf if x > _EXP_HIGH else y

@@ -53,12 +53,15 @@ def rng_state(seed: int) -> np.ndarray:
 def mod_exact(p: float, m: float) -> float:
     """``p mod m`` in [0, m) for integer-valued floats with ``|p| < 2^53``, exactly.
 
-    ``floor(p / m)`` is the true quotient or one more (the division rounds to nearest, and
-    never below an integer the true quotient reaches), so ``p - floor(p / m) m`` lies in
-    [-m, m) and one select brings it into [0, m); every product is exact below 2^53.
+    ``p (1 / m)`` is within 2^-31 of the true quotient ``p / m`` (``|p / m| < 2^21``, two
+    roundings), so its floor is the true quotient's or one off either way, and
+    ``p - floor(p (1 / m)) m`` lies in [-m, 2m): two selects bring it into [0, m). Every
+    product is exact below 2^53; with ``m`` a constant, ``1 / m`` is one too, and the step
+    has no division (the slowest arithmetic of a SIMD lane).
     """
-    r = p - np.floor(p / m) * m
-    return r + m if r < 0.0 else r
+    r = p - np.floor(p * (1.0 / m)) * m
+    r = r + m if r < 0.0 else r
+    return r - m if r >= m else r
 
 
 @jitable

@@ -63,7 +63,7 @@ class Plant(NamedTuple):
     q0: Array  # (n,) [rad]
     dq0: Array  # (n,) [rad/s]
     bound: float  # |q| or |dq| beyond this stop the run
-    friction: Array = NO_FRICTION  # (5, n): b, f_c, f_s, v_s, v_eps (robosmc.sim.stages)
+    friction: Array = NO_FRICTION  # (5, n): b, f_c, f_s, 1/v_s, 1/v_eps (robosmc.sim.stages)
     has_friction: bool = False  # False: friction is not evaluated (the table may be empty)
 
 
@@ -252,8 +252,8 @@ def _friction(scenario: Scenario, n: int) -> dict[str, Any]:
             per_joint(f.viscous, n) * f.scale,
             coulomb,
             breakaway,
-            per_joint(f.stribeck_velocity, n),
-            per_joint(f.smoothing_velocity, n),
+            1.0 / per_joint(f.stribeck_velocity, n),
+            1.0 / per_joint(f.smoothing_velocity, n),
         ]
     )
     return {"friction": table, "has_friction": bool(np.any(table[:3] != 0.0))}

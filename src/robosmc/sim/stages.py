@@ -28,7 +28,7 @@ import math
 import numpy as np
 
 from robosmc._jit import jitable
-from robosmc._vmath import exp, float_bits, float_from_bits, pow2
+from robosmc._vmath import exp, exp_pade, float_bits, float_from_bits, pow2
 from robosmc.config import DQ_ESTIMATORS, MAX_DELAY
 from robosmc.rng import gauss_pair
 
@@ -53,8 +53,9 @@ S_LEVANT = S_PREV + 6
 SENSOR_ROWS = S_PREV + 7
 # Rows of the actuator's state: the delay line of the commanded torque.
 ACTUATOR_ROWS = SLOTS
-# Rows of a friction table (5, n): b, f_c, f_s, v_s, v_eps.
-F_VISCOUS, F_COULOMB, F_BREAKAWAY, F_STRIBECK, F_SMOOTHING = range(5)
+# Rows of a friction table (5, n): b, f_c, f_s, 1 / v_s, 1 / v_eps (the velocities' inverses:
+# a product where the formula divides, the division being a SIMD lane's slowest operation).
+F_VISCOUS, F_COULOMB, F_BREAKAWAY, F_INV_STRIBECK, F_INV_SMOOTHING = range(5)
 FRICTION_ROWS = 5
 _MANTISSA = (1 << 52) - 1
 _ONE_BITS = 1023 << 52
@@ -92,8 +93,17 @@ def cbrt(x: float) -> float:
 
 @jitable
 def tanh(x: float) -> float:
-    """``tanh x = 1 - 2 / (exp(2x) + 1)`` on the branch-free :func:`robosmc._vmath.exp`."""
-    return 1.0 - 2.0 / (exp(2.0 * x) + 1.0)
+    """``tanh x = 1 - 2 / (exp(2x) + 1)`` on the branch-free exp of :mod:`robosmc._vmath`.
+
+    With ``exp(2x) = 2^n (q + p) / (q - p)`` (:func:`robosmc._vmath.exp_pade`) this is
+    ``1 - 2 (q - p) / (2^n (q + p) + (q - p))``: one division, not two. Within 4e-16 of
+    libm's tanh (absolute: the form loses relative accuracy near 0, as 1 - 2 / (exp(2x) + 1)
+    does); exactly ±1 where ``|x| > 19.1``; NaN gives NaN.
+    """
+    p, q, n = exp_pade(2.0 * x)
+    d = q - p
+    y = 1.0 - 2.0 * d / ((q + p) * pow2(n) + d)
+    return x if x != x else y
 
 
 # --------------------------------------------------------------------------- the plant
@@ -104,12 +114,12 @@ def friction_torque(fr, i, v):
     """The friction torque of joint ``i`` at velocity ``v`` (docs/model.md §7).
 
     ``tau_f = b v + (f_c + (f_s - f_c) exp(-(v / v_s)^2)) tanh(v / v_eps)`` with the rows of
-    the friction table ``fr`` (5, n): b, f_c, f_s, v_s, v_eps (:data:`F_VISCOUS` …).
+    the friction table ``fr`` (5, n): b, f_c, f_s, 1 / v_s, 1 / v_eps (:data:`F_VISCOUS` …).
     """
     fc = fr[F_COULOMB, i]
-    u = v / fr[F_STRIBECK, i]
+    u = v * fr[F_INV_STRIBECK, i]
     level = fc + (fr[F_BREAKAWAY, i] - fc) * exp(-(u * u))
-    return fr[F_VISCOUS, i] * v + level * tanh(v / fr[F_SMOOTHING, i])
+    return fr[F_VISCOUS, i] * v + level * tanh(v * fr[F_INV_SMOOTHING, i])
 
 
 @jitable
