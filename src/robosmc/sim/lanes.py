@@ -20,6 +20,10 @@ What makes the loop over lanes vectorizable:
   tables filled per sample (per lane when the scenarios' disturbances differ), so their
   sizes are constants; ``advance`` leaves its sample loop by a single exit and
   :func:`~robosmc.sim.loop.check_state` has no early return;
+* the loop runs over all :data:`LANES` lanes, through a trip count LLVM knows to be a
+  multiple of the vector width, so that no load of the loop is masked (the last group's
+  padding lanes repeat the batch's last scenario, :func:`to_lanes`; their results are
+  dropped);
 * the features a batch does not use (noise, torque limits, filter, the hardware stages)
   enter as constants, as in the scalar kernel; the hardware stages
   (:mod:`robosmc.sim.stages`) are branch-free in a scenario's parameters, so one compiled
@@ -48,6 +52,7 @@ from robosmc.sim.loop import N_RECORDED, W_DQ, W_Q, WORK_ROWS, advance
 from robosmc.sim.stages import FRICTION_ROWS, N_ESTIMATORS
 
 LANES = 8  # scenarios per group: two AVX2 vectors of doubles, one AVX-512 vector
+_LANE_BITS = 3  # LANES = 2 ** _LANE_BITS
 MAX_GAINS = 8  # columns of a law's packed gains (n, P) that a lane holds
 N_TWO_LINK = 2  # joints: the batched engine runs the analytic two-link arm
 # Features of the loop that a batch compiles in only when one of its scenarios uses them;
@@ -58,11 +63,16 @@ F_NOISE, F_LIMITS, F_FILTER, F_HARDWARE = 1, 2, 4, 8
 
 
 def to_lanes(a: Array, lanes: int = LANES) -> Array:
-    """``(B, ...)`` to the lane layout ``(G, ..., lanes)``, G = ceil(B / lanes), zero-padded."""
+    """``(B, ...)`` to the lane layout ``(G, ..., lanes)``, G = ceil(B / lanes).
+
+    The last group's padding lanes repeat the batch's last scenario: they run a real
+    scenario's arithmetic (finite, as cheap as any lane's), and their results are dropped.
+    """
     a = np.asarray(a)
     groups = -(-a.shape[0] // lanes)
-    padded = np.zeros((groups * lanes, *a.shape[1:]), dtype=a.dtype)
+    padded = np.empty((groups * lanes, *a.shape[1:]), dtype=a.dtype)
     padded[: a.shape[0]] = a
+    padded[a.shape[0] :] = a[-1]
     grouped = padded.reshape(groups, lanes, *a.shape[1:])
     return np.ascontiguousarray(np.moveaxis(grouped, 1, -1))
 
@@ -94,7 +104,7 @@ def advance_lanes(
     rng, acc, work, aux, z = state
     ref_tab, dist_tab = signals.ref_tab, signals.dist_tab
     dt = grid.dt
-    n_lanes = min(LANES, status.shape[0] - g * LANES)  # a runtime count: LLVM vectorizes
+    n_lanes = min(LANES, status.shape[0] - g * LANES)  # the group's scenarios
     b0 = g * LANES
     live = 0
     for lane in range(n_lanes):
@@ -168,30 +178,36 @@ def advance_lanes(
         copy2(levant_s, sensing.levant[g], levant_s)
         copy1(a_delay_s, actuation.delay[g], a_delay_s)
         copy2(rate_s, actuation.rate_step[g], rate_s)
-    for lane in range(n_lanes):
-        status_s[lane] = status[b0 + lane]
-        k_next_s[lane] = k_next[b0 + lane]
+    for lane in range(LANES):  # a padding lane repeats the group's last scenario
+        status_s[lane] = status[b0 + min(lane, n_lanes - 1)]
+        k_next_s[lane] = k_next[b0 + min(lane, n_lanes - 1)]
 
     shared_dist = dist_tab.shape[2] > 0
+    # The vectorized loop runs over every lane, padding lanes too: its trip count, LANES,
+    # is a run-time value to LLVM (a constant 8 would be unrolled before the vectorizer
+    # sees the loop) whose three low bits it knows to be zero, so the vector loop needs
+    # neither a remainder nor masked loads (a masked load cannot take a value forwarded
+    # from the store before it, and the loop's rows go through memory at every stage).
+    n_vec = ((n_lanes + LANES - 1) >> _LANE_BITS) << _LANE_BITS
     for k in range(k0, k1):
         j = k - k0
         for a in range(3):
             for i in range(N_TWO_LINK):
                 ref_row[a, i, 0] = ref_tab[a, i, j]
-        for lane in range(n_lanes):
+        for lane in range(LANES):
             if shared_dist:
                 for i in range(N_TWO_LINK):
                     dist_rows[0, i, lane, 0] = dist_tab[0, i, j]
                     dist_rows[1, i, lane, 0] = dist_tab[1, i, j]
             else:
-                terms = dist_terms[b0 + lane]
+                terms = dist_terms[b0 + min(lane, n_lanes - 1)]
                 sinusoid_sum_into(terms, (k + 0.5) * dt, dist_rows[0, :, lane, 0])
                 sinusoid_sum_into(terms, (k + 1) * dt, dist_rows[1, :, lane, 0])
         # Two call sites of advance, on purpose: the set-up sample's loop over the torque's
         # terms must not appear in the vectorized loop, and a shared helper taking the
         # terms as an argument keeps it there (measured: the loop is then not vectorized).
         if k == 0:  # the set-up sample, on its own: its loop over the torque's terms
-            for lane in range(n_lanes):
+            for lane in range(LANES):
                 noise_l = noise_s[:, lane] if features & F_NOISE else no_noise[:, 0]
                 limits_l = limits_s[:, lane] if features & F_LIMITS else no_limits[:, 0]
                 alpha_l = alpha_s[lane] if features & F_FILTER else 0.0
@@ -204,7 +220,7 @@ def advance_lanes(
                     ),
                     Signals(
                         signals.ref_kind, signals.ref_offset, signals.ref_terms,
-                        dist_terms[b0 + lane], ref_row, dist_rows[:, :, lane],
+                        dist_terms[b0 + min(lane, n_lanes - 1)], ref_row, dist_rows[:, :, lane],
                     ),
                     grid,
                     Sensing(
@@ -222,7 +238,7 @@ def advance_lanes(
                 )  # fmt: skip
                 _stop_lane(st, kn, lane, status_s, k_next_s, q_stop_s, w_s)
             continue
-        for lane in range(n_lanes):  # the vectorized loop
+        for lane in range(n_vec):  # the vectorized loop
             noise_l = noise_s[:, lane] if features & F_NOISE else no_noise[:, 0]
             limits_l = limits_s[:, lane] if features & F_LIMITS else no_limits[:, 0]
             alpha_l = alpha_s[lane] if features & F_FILTER else 0.0
