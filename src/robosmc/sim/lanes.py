@@ -186,8 +186,7 @@ def advance_lanes(
     # The vectorized loop runs over every lane, padding lanes too: its trip count, LANES,
     # is a run-time value to LLVM (a constant 8 would be unrolled before the vectorizer
     # sees the loop) whose three low bits it knows to be zero, so the vector loop needs
-    # neither a remainder nor masked loads (a masked load cannot take a value forwarded
-    # from the store before it, and the loop's rows go through memory at every stage).
+    # no remainder and loads its rows unmasked (over n_lanes, every load was masked).
     n_vec = ((n_lanes + LANES - 1) >> _LANE_BITS) << _LANE_BITS
     for k in range(k0, k1):
         j = k - k0
