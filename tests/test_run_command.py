@@ -100,13 +100,18 @@ def test_diverging_run_exits_2_and_writes_nothing(tmp_path, capsys, replacement)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["scenario.toml"]
 
 
-def test_diverging_run_leaves_an_existing_out_dir_untouched(tmp_path):
-    scenario = _copy_with(tmp_path, {"k2": "k2 = 1e9"})
+def test_diverging_run_leaves_an_existing_out_dir_untouched(tmp_path, capsys):
+    """A run that diverges into a folder of an earlier run leaves that run's files as they were."""
+    scenario = _copy_with(tmp_path, {"t_final": "t_final = 0.2"})
     out = tmp_path / "out"
-    out.mkdir()
-    (out / "keep.txt").write_text("old")
+    assert main(["run", str(scenario), "--out", str(out), "--quiet"]) == 0
+    before = {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    capsys.readouterr()
+    _copy_with(tmp_path, {"t_final": "t_final = 0.5", "k2": "k2 = 1e9"})  # the same file, edited
     assert main(["run", str(scenario), "--out", str(out), "--quiet"]) == 2
-    assert [p.name for p in out.iterdir()] == ["keep.txt"]
+    assert "simulation diverged at t = " in capsys.readouterr().err  # the run did diverge
+    after = {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    assert after == before
 
 
 def test_bad_scenario_exits_2_before_writing(tmp_path, capsys):
