@@ -65,6 +65,7 @@ from robosmc.sim.kernel_io import (
 )
 from robosmc.sim.lanes import (
     F_FILTER,
+    F_FRICTION,
     F_HARDWARE,
     F_LIMITS,
     F_NOISE,
@@ -127,9 +128,10 @@ def _advance_scenario(
     for the block and back after it: the loop then has constant sizes and private memory,
     which LLVM keeps in registers. Features the batch does not use enter as constants (zero
     noise, infinite torque limits, no filter, no hardware stages), so their branches compile
-    away. With ``F_HARDWARE`` every hardware stage runs (docs/model.md §7), on neutral
-    parameters (no rounding, no delay, the exact dq, no friction) where a scenario does not
-    use it: those give the stage-free numbers.
+    away. With ``F_HARDWARE`` every sensing and actuation stage runs (docs/model.md §7), on
+    neutral parameters (no rounding, no delay, the exact dq) where a scenario does not use
+    it, and with ``F_FRICTION`` the joint friction (a zero table where a scenario has none):
+    those give the stage-free numbers.
     """
     w_s = stack_array(state.work, (WORK_ROWS, N_TWO_LINK))
     aux_s = stack_array(state.aux, (N_TWO_LINK, 2))
@@ -158,8 +160,10 @@ def _advance_scenario(
             limits_s[i] = np.inf
     alpha = actuation.filter_alpha[b] if features & F_FILTER else 0.0
     hardware = (features & F_HARDWARE) != 0
-    if features & F_HARDWARE:
+    friction = (features & F_FRICTION) != 0
+    if features & F_FRICTION:
         copy2(friction_s, plant.friction[b], friction_s)
+    if features & F_HARDWARE:
         copy1(resolution_s, sensing.resolution[b], resolution_s)
         copy1(levant_s, sensing.levant[b], levant_s)
         copy1(weights_s, sensing.dq_weights[b], weights_s)
@@ -172,7 +176,7 @@ def _advance_scenario(
         P[b],
         Plant(
             plant.robot_true[b], plant.robot_nom[b], plant.q0[b], plant.dq0[b], plant.bound[b],
-            friction_s, hardware,
+            friction_s, friction,
         ),
         Signals(
             signals.ref_kind, signals.ref_offset, signals.ref_terms, dist_terms[b],
@@ -298,8 +302,10 @@ def _single_block(
         copy1(rng_s, state.rng[0], rng_s)
         copy1(noise_s, sensing.noise_std[0], noise_s)
     hardware = (features & F_HARDWARE) != 0
-    if features & F_HARDWARE:
+    friction = (features & F_FRICTION) != 0
+    if features & F_FRICTION:
         copy2(friction_s, plant.friction[0], friction_s)
+    if features & F_HARDWARE:
         copy1(resolution_s, sensing.resolution[0], resolution_s)
         copy1(levant_s, sensing.levant[0], levant_s)
         copy1(weights_s, sensing.dq_weights[0], weights_s)
@@ -320,7 +326,7 @@ def _single_block(
             gains_s,
             Plant(
                 true_s, nom_s, plant.q0[0], plant.dq0[0], plant.bound[0], friction_s,
-                hardware,
+                friction,
             ),
             Signals(
                 signals.ref_kind, signals.ref_offset, signals.ref_terms, dist_terms[0],
@@ -351,7 +357,7 @@ def _single_block(
 
 
 _single_block_jit = compile_kernel(_single_block)
-SINGLE_FEATURES = F_NOISE | F_HARDWARE  # the features a single run's kernel is compiled for
+SINGLE_FEATURES = F_NOISE | F_HARDWARE | F_FRICTION  # what a single run's kernel compiles in
 _SINGLE_ENTRIES: dict[tuple, Any] = {}
 
 
@@ -391,15 +397,26 @@ def _single_entry(features: int, args: tuple) -> Any:
 
 
 def features_of(sensing: Sensing, actuation: Actuation, plant: Plant) -> int:
-    """The loop features (``F_NOISE | F_LIMITS | F_FILTER | F_HARDWARE``) that some scenario
-    of a stack (:class:`~robosmc.sim.kernel_io.StackedInputs`) uses."""
-    hardware = np.any(sensing.on) or np.any(actuation.on) or np.any(plant.has_friction)
+    """The loop features (``F_NOISE | F_LIMITS | F_FILTER | F_HARDWARE | F_FRICTION``) that
+    some scenario of a stack (:class:`~robosmc.sim.kernel_io.StackedInputs`) uses."""
+    hardware = np.any(sensing.on) or np.any(actuation.on)
     return (
         (F_NOISE if np.any(sensing.noise_std != 0.0) else 0)
         | (F_LIMITS if np.any(np.isfinite(actuation.tau_max)) else 0)
         | (F_FILTER if np.any(actuation.filter_alpha > 0.0) else 0)
         | (F_HARDWARE if hardware else 0)
+        | (F_FRICTION if np.any(plant.has_friction) else 0)
     )
+
+
+def fold_hardware(features: int) -> int:
+    """``features`` with every hardware stage on where any is: one kernel for all of them.
+
+    The stages are branch-free in their parameters, so the folded kernel gives the numbers
+    of the specialised one, bit for bit; it is compiled once for any mix of stages, where
+    the specialised kernels are three (sensing and actuation, friction, both).
+    """
+    return features | F_HARDWARE | F_FRICTION if features & (F_HARDWARE | F_FRICTION) else features
 
 
 def run_single(inp: RunInputs, record_every: int = 1) -> tuple[int, int, State, Record]:
@@ -418,7 +435,8 @@ def run_single(inp: RunInputs, record_every: int = 1) -> tuple[int, int, State, 
     state = new_state(n, batch=(1,))
     state.rng[:] = stacked.rng()
     record = new_record(n, grid.n_steps, record_every, batch=(1,))
-    features = features_of(stacked.sensing, stacked.actuation, stacked.plant) & SINGLE_FEATURES
+    features = fold_hardware(features_of(stacked.sensing, stacked.actuation, stacked.plant))
+    features &= SINGLE_FEATURES
     args = (
         stacked.law, stacked.P, stacked.plant, signals.dist_terms, stacked.sensing,
         stacked.actuation, state, record, signals, grid,
@@ -503,6 +521,7 @@ def run_two_link_batch(
     block: int = DEFAULT_BLOCK,
     progress: bool = False,
     lanes: bool | None = None,
+    specialize: bool = True,
 ) -> BatchResult:
     """The batched engine for the analytic arm (see :func:`robosmc.simulate_batch`)."""
     if lanes is None:
@@ -518,6 +537,8 @@ def run_two_link_batch(
     plant, sensing, actuation = stacked.plant, stacked.sensing, stacked.actuation
     dist_terms, shared_dist = stacked.signals.dist_terms, stacked.shared_dist
     features = features_of(sensing, actuation, plant)
+    if not specialize:
+        features = fold_hardware(features)
     state = new_state(n, batch=(B,))
     state.rng[:] = stacked.rng()
     record = new_record(n, n_steps, record_every, batch=(B,))

@@ -24,10 +24,10 @@ What makes the loop over lanes vectorizable:
   multiple of the vector width, so that no load of the loop is masked (the last group's
   padding lanes repeat the batch's last scenario, :func:`to_lanes`; their results are
   dropped);
-* the features a batch does not use (noise, torque limits, filter, the hardware stages)
-  enter as constants, as in the scalar kernel; the hardware stages
-  (:mod:`robosmc.sim.stages`) are branch-free in a scenario's parameters, so one compiled
-  loop serves every combination of them.
+* the features a batch does not use (noise, torque limits, filter, the sensing and
+  actuation stages, friction) enter as constants, as in the scalar kernel; the hardware
+  stages (:mod:`robosmc.sim.stages`) are branch-free in a scenario's parameters, so one
+  compiled loop serves every combination of them.
 
 Each lane computes exactly what a single run computes, in the same order (no fast-math, no
 fused multiply-add), so a batch gives the same numbers bit for bit with or without lanes.
@@ -57,9 +57,10 @@ MAX_GAINS = 8  # columns of a law's packed gains (n, P) that a lane holds
 N_TWO_LINK = 2  # joints: the batched engine runs the analytic two-link arm
 # Features of the loop that a batch compiles in only when one of its scenarios uses them;
 # without them the loop's branches on the noise, the torque limits and the filter fold away.
-# F_HARDWARE: any hardware stage (encoder, delays, dq estimator, rate limit, friction;
-# docs/model.md §7), each selected at run time by its parameters (one compiled loop for all).
-F_NOISE, F_LIMITS, F_FILTER, F_HARDWARE = 1, 2, 4, 8
+# F_HARDWARE: the sensing and actuation stages (encoder, delays, dq estimator, rate limit;
+# docs/model.md §7), each selected at run time by its parameters (one compiled loop for all);
+# F_FRICTION: the plant's joint friction, at every RK4 stage.
+F_NOISE, F_LIMITS, F_FILTER, F_HARDWARE, F_FRICTION = 1, 2, 4, 8, 16
 
 
 def to_lanes(a: Array, lanes: int = LANES) -> Array:
@@ -135,6 +136,7 @@ def advance_lanes(
     a_delay_s = stack_array(actuation.delay, (LANES,))
     rate_s = stack_array(actuation.rate_step, (N_TWO_LINK, LANES))
     hardware = (features & F_HARDWARE) != 0
+    friction = (features & F_FRICTION) != 0
     status_s = stack_array(status, (LANES,))
     k_next_s = stack_array(k_next, (LANES,))
     q_stop_s = stack_array(q_stop, (2, N_TWO_LINK, LANES))
@@ -169,8 +171,9 @@ def advance_lanes(
         copy2(noise_s, noise_std[g], noise_s)
     if features & F_FILTER:
         copy1(alpha_s, filter_alpha[g], alpha_s)
-    if features & F_HARDWARE:
+    if features & F_FRICTION:
         copy3(friction_s, plant.friction[g], friction_s)
+    if features & F_HARDWARE:
         copy2(resolution_s, sensing.resolution[g], resolution_s)
         copy1(s_delay_s, sensing.delay[g], s_delay_s)
         copy2(weights_s, sensing.dq_weights[g], weights_s)
@@ -215,7 +218,7 @@ def advance_lanes(
                     P_s[:, :, lane],
                     Plant(
                         rt_s[:, lane], rn_s[:, lane], q0_s[:, lane], dq0_s[:, lane],
-                        bound_s[lane], friction_s[:, :, lane], hardware,
+                        bound_s[lane], friction_s[:, :, lane], friction,
                     ),
                     Signals(
                         signals.ref_kind, signals.ref_offset, signals.ref_terms,
@@ -246,7 +249,7 @@ def advance_lanes(
                 P_s[:, :, lane],
                 Plant(
                     rt_s[:, lane], rn_s[:, lane], q0_s[:, lane], dq0_s[:, lane], bound_s[lane],
-                    friction_s[:, :, lane], hardware,
+                    friction_s[:, :, lane], friction,
                 ),
                 Signals(
                     signals.ref_kind, signals.ref_offset, signals.ref_terms, no_terms, ref_row,

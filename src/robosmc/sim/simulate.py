@@ -134,6 +134,7 @@ def simulate_batch(
     progress: bool = False,
     lanes: bool | None = None,
     on_divergence: OnDivergence = "return",
+    specialize: bool = True,
 ) -> BatchResult:
     """Run B closed-loop scenarios of one controller in parallel, for any robot kind.
 
@@ -166,6 +167,12 @@ def simulate_batch(
     on_divergence : {"return", "raise"}
         A scenario that stops early is marked with its time and reason and the rest
         complete; or the first is raised after the batch.
+    specialize : bool
+        Analytic arm: compile the loop with only the hardware stages the batch uses (the
+        sensing and actuation stages, the joint friction: docs/hardware.md, "Speed"); or
+        (False) with all of them wherever one is used, one kernel for any mix, which saves
+        compilations where many small batches mix the stages (a study's chunks). Results
+        are the same bit for bit either way.
 
     Returns
     -------
@@ -216,6 +223,7 @@ def simulate_batch(
             block=block,
             progress=progress,
             lanes=lanes,
+            specialize=specialize,
         )
     else:
         if lanes:

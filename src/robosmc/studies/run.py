@@ -139,7 +139,9 @@ def run_chunk(task: ChunkTask) -> dict[str, Any]:
     scenarios = [with_overrides(base, over) for over in task.overrides]
     threads = task.threads if task.threads is not None else _worker_threads()
     with _BATCH_LOCK:  # several tasks of one multi-threaded worker take turns
-        res = simulate_batch(scenarios, threads=threads)
+        # One kernel per law for every mix of hardware stages: a study's small chunks
+        # would otherwise compile up to three (specialize, simulate_batch).
+        res = simulate_batch(scenarios, threads=threads, specialize=False)
     return {
         "start": task.start,
         "stop": task.stop,
