@@ -11,6 +11,7 @@ dynamics. Stepping a :class:`~robosmc.controller.Controller` in it reproduces
 from __future__ import annotations
 
 import math
+import os
 import tracemalloc
 
 import numpy as np
@@ -295,20 +296,32 @@ def test_a_step_allocates_nothing():
     ctrl.reset(0.0, q, dq)
     dt = ctrl.control_period
     times = [k * dt for k in range(1, 2001)]
+    more = [k * dt for k in range(2001, 2101)]
     out = ctrl.step(0.0, q, dq)
+    # What the calls allocate from robosmc, numba and numpy, or here: not what another
+    # thread of the process (a test runner's, a cluster's left by an earlier test) does.
+    ours = [
+        tracemalloc.Filter(True, f"*{os.sep}{package}{os.sep}*")
+        for package in ("robosmc", "numba", "numpy")
+    ] + [tracemalloc.Filter(True, __file__)]
     tracemalloc.start()
     try:
-        start, _ = tracemalloc.get_traced_memory()
-        tracemalloc.reset_peak()
+        before = tracemalloc.take_snapshot().filter_traces(ours)
         for t in times:
             ctrl.step(t, q, dq)
-        end, peak = tracemalloc.get_traced_memory()
+        after = tracemalloc.take_snapshot().filter_traces(ours)
+        tracemalloc.reset_peak()
+        start, _ = tracemalloc.get_traced_memory()
+        for t in more:
+            ctrl.step(t, q, dq)
+        _, peak = tracemalloc.get_traced_memory()
     finally:
         tracemalloc.stop()
     # Nothing kept, and at any time no more than the call's own argument tuple.
-    assert abs(end - start) < 256
+    kept = sum(stat.size_diff for stat in after.compare_to(before, "filename"))
+    assert abs(kept) < 256
     assert peak - start < 1024
-    assert ctrl.step(times[-1] + dt, q, dq) is out
+    assert ctrl.step(more[-1] + dt, q, dq) is out
 
 
 class _DuckArm:
