@@ -6,6 +6,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import robosmc
@@ -193,3 +194,12 @@ def test_bad_command_line_exits_2(capsys):
     with pytest.raises(SystemExit) as info:
         main(["paper", "--t-final", "soon"])
     assert info.value.code == 2
+
+
+def test_a_non_finite_entry_of_an_array_is_named_on_one_line():
+    """Not the array's multi-line repr (found by test_fuzz_config: reference.terms)."""
+    from robosmc.config import _check_finite
+
+    with pytest.raises(ConfigError) as exc:
+        _check_finite("reference.terms", np.array([[[1.0, -1.0], [np.nan, 0.0]]] * 2))
+    assert str(exc.value) == "reference.terms: must be finite, got nan at [0, 1, 0]"

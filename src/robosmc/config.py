@@ -393,7 +393,10 @@ def json_schema(typ: Any, optional_tags: Iterable[tuple[str, str]] = ()) -> dict
 def _check_finite(path: str, value: Any) -> None:
     arr = np.asarray(value, dtype=float)
     if not np.all(np.isfinite(arr)):
-        raise ConfigError(path, f"must be finite, got {value!r}")
+        if arr.ndim == 0:
+            raise ConfigError(path, f"must be finite, got {float(arr)}")
+        index = [int(i) for i in np.argwhere(~np.isfinite(arr))[0]]  # one line, not the array
+        raise ConfigError(path, f"must be finite, got {float(arr[tuple(index)])} at {index}")
 
 
 def _positive(path: str, value: float, strict: bool = True) -> None:
