@@ -28,7 +28,8 @@ def test_specialised_hardware_kernels_equal_the_folded_one():
     """A batch of friction alone, and one of the sensing and actuation stages alone, each
     compile a loop without the other stages (``features_of``); the folded loop, every stage
     on wherever one is (as in single runs and studies: ``specialize=False``), gives their
-    numbers bit for bit. Noise, torque limits and the motor lag stay on in both."""
+    numbers bit for bit. Noise, torque limits and the motor lag stay on in both. (The folded
+    loop agrees with single runs: ``test_batch_agreement``.)"""
     for fields, stages in ((NO_SENSING, F_FRICTION), (NO_FRICTION, F_HARDWARE)):
         scenarios = [sc.replace(**fields) for sc in _mixed("stismc", 6, 0.3)]
         stacked = stack_inputs([pack(s) for s in scenarios])
@@ -39,7 +40,3 @@ def test_specialised_hardware_kernels_equal_the_folded_one():
         assert not specialised.diverged.any()
         for name, value in specialised.metrics.items():
             np.testing.assert_array_equal(folded.metrics[name], value, err_msg=name)
-        for b in (1, 4):  # and single runs (folded too), as for every batch
-            single = robosmc.simulate(scenarios[b]).loop_metrics
-            for name, value in single.items():
-                np.testing.assert_allclose(specialised.metrics[name][b], value, rtol=1e-12, atol=0)
