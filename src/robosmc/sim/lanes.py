@@ -52,7 +52,8 @@ from robosmc.sim.loop import N_RECORDED, W_DQ, W_Q, WORK_ROWS, advance
 from robosmc.sim.stages import FRICTION_ROWS, N_ESTIMATORS
 
 LANES = 8  # scenarios per group: two AVX2 vectors of doubles, one AVX-512 vector
-_LANE_BITS = 3  # LANES = 2 ** _LANE_BITS
+_LANE_BITS = LANES.bit_length() - 1  # LANES = 2 ** _LANE_BITS: a power of two
+assert LANES == 1 << _LANE_BITS
 MAX_GAINS = 8  # columns of a law's packed gains (n, P) that a lane holds
 N_TWO_LINK = 2  # joints: the batched engine runs the analytic two-link arm
 # Features of the loop that a batch compiles in only when one of its scenarios uses them;
