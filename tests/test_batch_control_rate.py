@@ -3,7 +3,8 @@
 With ``sim.control_every = c`` the law runs at every c-th sample and its torque is held
 over c plant steps. The batched engine, with and without SIMD lanes, must compute exactly
 what single runs compute, for every law, with measurement noise on (the generator then
-advances once per control sample, not per plant step), and on a horizon that is no
+advances once per control sample, not per plant step) and the hardware stages of
+docs/model.md §7 (which run at the control samples), and on a horizon that is no
 multiple of the control period. Public API only: ``robosmc.simulate``,
 ``robosmc.simulate_batch`` and the attributes of its result.
 """
@@ -42,6 +43,21 @@ def batch_inputs(
     }
     if limits:
         overrides["sim.tau_filter_tc"] = rng.uniform(1e-3, 1e-2, B)
+        # The hardware stages of docs/model.md §7, different in every scenario, some off.
+        i = np.arange(B)
+        overrides.update(
+            {
+                "sensing.encoder_counts": np.where(i % 3 == 0, 0, 1 << 16),
+                "sensing.delay": i % 3,
+                "sensing.dq_estimator": [("exact", "levant", "filtered")[j % 3] for j in i],
+                "sensing.dq_cutoff": np.full(B, 300.0),
+                "sensing.levant_lipschitz": np.full(B, 2000.0),
+                "actuation.delay": i % 2,
+                "actuation.rate_limit": np.where(i % 2 == 0, 1e5, 5e3),
+                "friction.coulomb": np.where(i % 3 == 2, 0.0, 0.5),
+                "friction.viscous": rng.uniform(0.0, 0.3, B),
+            }
+        )
     return base, overrides
 
 
@@ -51,8 +67,9 @@ def assert_metrics_equal_single(batch_metrics: dict, b: int, single: robosmc.Sim
         np.testing.assert_allclose(batch_metrics[name][b], value, rtol=1e-12, atol=0)
 
 
-# Noise, torque limits and the filter all on: the kernels that tests/test_batch.py compiles
-# for its mixed batches (one per law), so this file adds no compile time of its own.
+# Noise, torque limits, the motor lag, the sensing and actuation stages and friction all
+# on: the loop features of the mixed batches of tests/test_batch.py (one kernel per law), so
+# that this file compiles no kernel of its own.
 @pytest.mark.parametrize("control_every", [3, 10])
 @pytest.mark.parametrize("controller", robosmc.control.LAW_NAMES)
 def test_batch_and_lanes_equal_single_runs(controller, control_every):

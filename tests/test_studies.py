@@ -359,6 +359,7 @@ def test_tune_improves_on_training_and_reports_held_out(cluster, tmp_path):
         seed = 3
         [base]
         sim.t_final = 0.1
+        noise.q_std = 1e-5              # the loop features of STUDY's runs: no new kernel
         [random]
         samples = 4
         mass_scale = { low = 0.8, high = 1.25 }
