@@ -153,6 +153,8 @@ def test_stack_inputs_refuses_what_a_batch_must_share():
         (lambda: robosmc.simulate_batch([short("ctc")], threads=True), TypeError, "threads"),
         (lambda: robosmc.simulate_batch([short("ctc")], threads=0), ValueError, "threads"),
         (lambda: robosmc.simulate_batch([short("ctc")], record_every=1.5), TypeError, "record"),
+        (lambda: robosmc.simulate_batch([short("ctc")], lanes=1), TypeError, "^lanes must"),
+        (lambda: robosmc.simulate_batch([short("ctc")], specialize="no"), TypeError, "^special"),
         (lambda: robosmc.simulate_batch("paper.toml"), TypeError, "scenarios"),
         (lambda: robosmc.simulate_batch([short("ctc"), None]), TypeError, r"scenarios\[1\]"),
     ],

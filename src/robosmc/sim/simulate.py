@@ -56,6 +56,16 @@ def check_int(name: str, value: Any, low: int, high: int | None = None) -> int:
     return value
 
 
+def check_flag(name: str, value: Any, optional: bool = False) -> bool | None:
+    """``value`` as a bool (numpy's too; None where ``optional``); anything else a TypeError."""
+    if optional and value is None:
+        return None
+    if not isinstance(value, bool | np.bool_):
+        allowed = "True, False or None" if optional else "True or False"
+        raise TypeError(f"{name} must be {allowed}, got {type(value).__name__} {value!r}")
+    return bool(value)
+
+
 def simulate(
     scenario: Scenario,
     *,
@@ -206,6 +216,8 @@ def simulate_batch(
     record_every = check_int("record_every", record_every, 0)
     block = check_int("block", block, 1)
     check_choice("on_divergence", on_divergence, ON_DIVERGENCE)
+    lanes = check_flag("lanes", lanes, optional=True)
+    specialize = check_flag("specialize", specialize)
     kinds = {_ENGINES.get(s.robot.kind, "urdf") for s in scenarios}
     if len(kinds) > 1:
         raise ConfigError(
