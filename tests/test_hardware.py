@@ -24,13 +24,14 @@ from robosmc.sim.stages import (
     DQ_DIFFERENCE,
     DQ_LEVANT,
     SENSOR_ROWS,
+    SHORT_DELAY,
+    SHORT_ROWS,
     actuate,
     cbrt,
     friction_torque,
     lowpass_gain,
     lowpass_step,
     measure,
-    tanh,
 )
 
 # Every stage on, each with a value that matters over a short run.
@@ -99,6 +100,11 @@ def test_a_measurement_delay_shifts_by_whole_control_samples(delay):
     np.testing.assert_array_equal(qm[delay:], q[: 30 - delay])
     np.testing.assert_array_equal(dqm[delay:], dq[: 30 - delay])
     np.testing.assert_array_equal(qm[:delay], np.broadcast_to(q[0], (delay, 2)))
+    # The delay lines a batch shifts and reads when every delay is short: the same samples.
+    if delay <= SHORT_DELAY:
+        short = _drive(sensing._replace(rows=SHORT_ROWS), t_control, q, dq)
+        np.testing.assert_array_equal(short[0], qm)
+        np.testing.assert_array_equal(short[1], dqm)
 
 
 @pytest.mark.parametrize("delay", [0, 2, MAX_DELAY])
@@ -160,19 +166,10 @@ def test_levant_differentiator_converges_on_a_cubic():
 
 
 def test_cbrt_is_the_cube_root():
-    x = np.concatenate([[0.0, 1.0, 8.0, 27.0], np.logspace(-300, 300, 601)])
+    x = np.concatenate([[0.0, 1.0, 8.0, 27.0], np.logspace(-300, 300, 6001)])
     got = np.array([cbrt(v) for v in x])
-    np.testing.assert_allclose(got, np.cbrt(x), rtol=5e-16, atol=0)
-
-
-def test_tanh_is_the_hyperbolic_tangent():
-    """One division (the Padé division of exp folded into 1 - 2 / (exp 2x + 1)), same values."""
-    x = np.concatenate([-np.logspace(-12, 3, 400), [0.0], np.logspace(-12, 3, 400)])
-    got = np.array([tanh(v) for v in x])
-    np.testing.assert_allclose(got, np.tanh(x), rtol=0, atol=4e-16)  # as 1 - 2 / (e^2x + 1)
-    assert np.all(np.abs(got) <= 1.0)
-    assert np.all(got[np.abs(x) > 19.1] == np.sign(x[np.abs(x) > 19.1]))  # exactly ±1
-    assert tanh(np.inf) == 1.0 and tanh(-np.inf) == -1.0 and np.isnan(tanh(np.nan))
+    np.testing.assert_allclose(got, np.cbrt(x), rtol=2.3e-16, atol=0)  # within 1 ulp
+    assert cbrt(np.inf) == np.inf
 
 
 def test_friction_torque_has_its_documented_value_and_sign():
@@ -279,8 +276,8 @@ def test_batches_and_lanes_give_the_single_runs_with_every_stage_on():
         base.replace(**{"sensing.dq_estimator": "filtered", "sensing.delay": 0}),
         base.replace(**{"sensing.dq_estimator": "difference", "actuation.rate_limit": None}),
         ideal.replace(**{"friction.coulomb": 0.5, "sim.tau_filter_tc": 1e-3}),
-        base.replace(**{"sensing.encoder_counts": 0, "actuation.delay": MAX_DELAY}),
-        ideal.replace(**{"sensing.dq_estimator": "exact", "sensing.delay": 3}),
+        base.replace(**{"sensing.encoder_counts": 0, "actuation.delay": SHORT_DELAY}),
+        ideal.replace(**{"sensing.dq_estimator": "exact", "sensing.delay": SHORT_DELAY}),
         base.replace(**{"noise.seed": 4}),
         ideal,
     ]

@@ -231,8 +231,8 @@ def exp_pade(x: float) -> tuple[float, float, float]:
 
     ``x``, first clamped to [-708, 709] (NaN stays NaN), is ``n ln2 + r`` with ``|r| <=
     ln2 / 2``; ``p = r P(r^2)`` and ``q = Q(r^2)`` are Cephes' Padé form of ``exp r``. A
-    caller that divides by a function of exp x anyway (:func:`robosmc.sim.stages.tanh`)
-    folds the Padé division into its own: one division instead of two.
+    caller that divides by a function of exp x anyway folds the Padé division into its own
+    (:func:`robosmc.sim.stages.friction_torque`: one division for two exponentials).
     """
     xc = min(max(x, _EXP_LOW), _EXP_HIGH)
     n = np.floor(_LOG2E * xc + 0.5)

@@ -161,6 +161,7 @@ HARDWARE: dict[str, Any] = {
     "actuation.delay": 1,  # [control samples]
     "friction.viscous": 0.05,  # [N m s/rad]
     "friction.coulomb": 0.2,  # [N m]
+    "friction.breakaway": 0.3,  # [N m] a Stribeck peak of 1.5 f_c
 }
 
 

@@ -60,7 +60,7 @@ from robosmc.sim.kernel_io import (
     pack,
 )
 from robosmc.sim.loop import STATUS_OK, check_state
-from robosmc.sim.stages import ACTUATOR_ROWS, SENSOR_ROWS, actuate, measure
+from robosmc.sim.stages import ACTUATOR_ROWS, SENSOR_ROWS, SLOTS, actuate, measure
 
 # What one call of the kernel does.
 MODE_STEP, MODE_LAW = 0, 1
@@ -157,8 +157,9 @@ def constant_views(consts, n, n_gains, n_terms):
         consts[K_DQ_WEIGHTS:N_HEAD],
         consts[K_LOWPASS],
         consts[K_LEVANT : K_LEVANT + 3],
+        SLOTS,
     )
-    actuation = Actuation(tau_max, 0.0, False, 0, zeros[0:0])
+    actuation = Actuation(tau_max, 0.0, False, 0, zeros[0:0], SLOTS)
     return sensing, actuation, ref_offset, ref_terms, P, consts[o:]
 
 

@@ -68,16 +68,18 @@ from robosmc.sim.lanes import (
     F_FRICTION,
     F_HARDWARE,
     F_LIMITS,
+    F_LONG_DELAY,
     F_NOISE,
     LANES,
     MAX_GAINS,
     N_TWO_LINK,
     advance_lanes,
+    delay_rows,
     from_lanes,
     to_lanes,
 )
 from robosmc.sim.loop import RECORDED, STATUS_OK, W_DQ, W_Q, WORK_ROWS, advance, stop_reason
-from robosmc.sim.stages import FRICTION_ROWS, N_ESTIMATORS
+from robosmc.sim.stages import FRICTION_ROWS, N_ESTIMATORS, SHORT_DELAY, SLOTS
 
 DEFAULT_BLOCK = 4096  # samples per block: the shared tables stay small, whatever T is
 SINGLE_BLOCK = 512  # samples per block of a single run: its tables live on the stack
@@ -183,8 +185,11 @@ def _advance_scenario(
             signals.ref_tab, signals.dist_tab,
         ),
         grid,
-        Sensing(noise_s, hardware, resolution_s, s_delay, weights_s, lowpass, levant_s),
-        Actuation(limits_s, alpha, hardware, a_delay, rate_s),
+        Sensing(
+            noise_s, hardware, resolution_s, s_delay, weights_s, lowpass, levant_s,
+            delay_rows(features),
+        ),
+        Actuation(limits_s, alpha, hardware, a_delay, rate_s, delay_rows(features)),
         State(rng_s, acc_s, w_s, aux_s, z_s),
         Record(record.every, record.rec[b]),
         k0,
@@ -333,8 +338,10 @@ def _single_block(
                 ref_tab, dist_tab,
             ),
             grid,
-            Sensing(noise_s, hardware, resolution_s, s_delay, weights_s, lowpass, levant_s),
-            Actuation(limits_s, actuation.filter_alpha[0], hardware, a_delay, rate_s),
+            Sensing(
+                noise_s, hardware, resolution_s, s_delay, weights_s, lowpass, levant_s, SLOTS
+            ),
+            Actuation(limits_s, actuation.filter_alpha[0], hardware, a_delay, rate_s, SLOTS),
             State(rng_s, acc_s, w_s, aux_s, z_s),
             Record(record.every, record.rec[0]),
             k0,
@@ -357,7 +364,8 @@ def _single_block(
 
 
 _single_block_jit = compile_kernel(_single_block)
-SINGLE_FEATURES = F_NOISE | F_HARDWARE | F_FRICTION  # what a single run's kernel compiles in
+# What a single run's kernel compiles in; its delay lines use all their rows (Sensing.rows).
+SINGLE_FEATURES = F_NOISE | F_HARDWARE | F_FRICTION
 _SINGLE_ENTRIES: dict[tuple, Any] = {}
 
 
@@ -397,15 +405,19 @@ def _single_entry(features: int, args: tuple) -> Any:
 
 
 def features_of(sensing: Sensing, actuation: Actuation, plant: Plant) -> int:
-    """The loop features (``F_NOISE | F_LIMITS | F_FILTER | F_HARDWARE | F_FRICTION``) that
-    some scenario of a stack (:class:`~robosmc.sim.kernel_io.StackedInputs`) uses."""
+    """The loop features (``F_NOISE | F_LIMITS | F_FILTER | F_HARDWARE | F_FRICTION``, and
+    ``F_LONG_DELAY`` where a hardware stage's delay exceeds
+    :data:`~robosmc.sim.stages.SHORT_DELAY`) that some scenario of a stack
+    (:class:`~robosmc.sim.kernel_io.StackedInputs`) uses."""
     hardware = np.any(sensing.on) or np.any(actuation.on)
+    longest = max(int(np.max(sensing.delay)), int(np.max(actuation.delay)))
     return (
         (F_NOISE if np.any(sensing.noise_std != 0.0) else 0)
         | (F_LIMITS if np.any(np.isfinite(actuation.tau_max)) else 0)
         | (F_FILTER if np.any(actuation.filter_alpha > 0.0) else 0)
         | (F_HARDWARE if hardware else 0)
         | (F_FRICTION if np.any(plant.has_friction) else 0)
+        | (F_LONG_DELAY if hardware and longest > SHORT_DELAY else 0)
     )
 
 

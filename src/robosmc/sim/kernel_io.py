@@ -42,7 +42,7 @@ from robosmc.robots.base import Array
 from robosmc.robots.build import build_robots
 from robosmc.robots.two_link import TwoLinkArm
 from robosmc.sim.loop import N_RECORDED, WORK_ROWS
-from robosmc.sim.stages import FRICTION_ROWS, levant_gains, lowpass_gain
+from robosmc.sim.stages import FRICTION_ROWS, SLOTS, levant_gains, lowpass_gain
 
 NO_JOINTS = np.zeros(0)  # a per-joint field of a stage that is off
 NO_FRICTION = np.zeros((FRICTION_ROWS, 0))
@@ -107,6 +107,7 @@ class Sensing(NamedTuple):
     dq_weights: Array = DQ_EXACT_WEIGHTS  # (4,) one-hot: the dq estimator (DQ_ESTIMATORS)
     lowpass: float = 0.0  # the "filtered" estimator's low-pass gain a
     levant: Array = NO_LEVANT  # (3,) Levant's gains (robosmc.sim.stages.levant_gains)
+    rows: int = SLOTS  # the delay lines' rows in use, > delay (robosmc.sim.stages)
 
 
 class Actuation(NamedTuple):
@@ -118,6 +119,7 @@ class Actuation(NamedTuple):
     on: bool = False  # False: no delay and no rate limit (the fields below unused)
     delay: int = 0  # [control samples]
     rate_step: Array = NO_JOINTS  # (n,) [N m] largest change per control sample, rho T_c
+    rows: int = SLOTS  # the delay line's rows in use, > delay (robosmc.sim.stages)
 
 
 class State(NamedTuple):

@@ -49,7 +49,7 @@ from robosmc.robots.base import Array
 from robosmc.robots.two_link import N_PARAMS
 from robosmc.sim.kernel_io import Actuation, Plant, Record, Sensing, Signals, State
 from robosmc.sim.loop import N_RECORDED, W_DQ, W_Q, WORK_ROWS, advance
-from robosmc.sim.stages import FRICTION_ROWS, N_ESTIMATORS
+from robosmc.sim.stages import FRICTION_ROWS, N_ESTIMATORS, SHORT_ROWS, SLOTS
 
 LANES = 8  # scenarios per group: two AVX2 vectors of doubles, one AVX-512 vector
 _LANE_BITS = LANES.bit_length() - 1  # LANES = 2 ** _LANE_BITS: a power of two
@@ -60,8 +60,16 @@ N_TWO_LINK = 2  # joints: the batched engine runs the analytic two-link arm
 # without them the loop's branches on the noise, the torque limits and the filter fold away.
 # F_HARDWARE: the sensing and actuation stages (encoder, delays, dq estimator, rate limit;
 # docs/model.md §7), each selected at run time by its parameters (one compiled loop for all);
-# F_FRICTION: the plant's joint friction, at every RK4 stage.
-F_NOISE, F_LIMITS, F_FILTER, F_HARDWARE, F_FRICTION = 1, 2, 4, 8, 16
+# F_FRICTION: the plant's joint friction, at every RK4 stage. F_LONG_DELAY: with F_HARDWARE,
+# some delay exceeds stages.SHORT_DELAY, and the delay lines shift and read all their rows
+# (otherwise stages.SHORT_ROWS of them: delay_rows).
+F_NOISE, F_LIMITS, F_FILTER, F_HARDWARE, F_FRICTION, F_LONG_DELAY = 1, 2, 4, 8, 16, 32
+
+
+@jitable_literal
+def delay_rows(features):
+    """The rows of a delay line that a batch compiled for ``features`` shifts and reads."""
+    return SLOTS if features & F_LONG_DELAY else SHORT_ROWS
 
 
 def to_lanes(a: Array, lanes: int = LANES) -> Array:
@@ -138,6 +146,7 @@ def advance_lanes(
     rate_s = stack_array(actuation.rate_step, (N_TWO_LINK, LANES))
     hardware = (features & F_HARDWARE) != 0
     friction = (features & F_FRICTION) != 0
+    rows = delay_rows(features)
     status_s = stack_array(status, (LANES,))
     k_next_s = stack_array(k_next, (LANES,))
     q_stop_s = stack_array(q_stop, (2, N_TWO_LINK, LANES))
@@ -228,9 +237,11 @@ def advance_lanes(
                     grid,
                     Sensing(
                         noise_l, hardware, resolution_s[:, lane], s_delay_s[lane],
-                        weights_s[:, lane], lowpass_s[lane], levant_s[:, lane],
+                        weights_s[:, lane], lowpass_s[lane], levant_s[:, lane], rows,
                     ),
-                    Actuation(limits_l, alpha_l, hardware, a_delay_s[lane], rate_s[:, lane]),
+                    Actuation(
+                        limits_l, alpha_l, hardware, a_delay_s[lane], rate_s[:, lane], rows
+                    ),
                     State(
                         rng_s[:, lane], acc_s[:, :, lane], w_s[:, :, lane], aux_s[:, :, lane],
                         z_s[:, :, :, lane],
@@ -259,9 +270,9 @@ def advance_lanes(
                 grid,
                 Sensing(
                     noise_l, hardware, resolution_s[:, lane], s_delay_s[lane], weights_s[:, lane],
-                    lowpass_s[lane], levant_s[:, lane],
+                    lowpass_s[lane], levant_s[:, lane], rows,
                 ),
-                Actuation(limits_l, alpha_l, hardware, a_delay_s[lane], rate_s[:, lane]),
+                Actuation(limits_l, alpha_l, hardware, a_delay_s[lane], rate_s[:, lane], rows),
                 State(
                     rng_s[:, lane], acc_s[:, :, lane], w_s[:, :, lane], aux_s[:, :, lane],
                     z_s[:, :, :, lane],

@@ -15,6 +15,10 @@ on a scenario's parameters: every estimator is computed and the chosen one picke
 weights, the delay lines are shift registers of :data:`SLOTS` rows (every row at a constant
 index) read by weights, so that one compiled loop serves every combination of stages,
 delays and estimators, in the batched engine's SIMD lanes (:mod:`robosmc.sim.lanes`) too.
+Of those rows a run shifts and reads the first ``rows`` (``sensing.rows``,
+``actuation.rows``): all of them in single runs; in a batch whose delays are all at most
+:data:`SHORT_DELAY`, :data:`SHORT_ROWS`, a compile-time constant. Row ``s`` holds the
+same value whatever the count, so the numbers do not depend on it.
 
 A stage's state lives in the rows of an array the caller owns (``sens`` (SENSOR_ROWS, n),
 ``act`` (ACTUATOR_ROWS, n)): the loop keeps them in its work rows, and a user's own loop
@@ -28,12 +32,16 @@ import math
 import numpy as np
 
 from robosmc._jit import jitable
-from robosmc._vmath import exp, exp_pade, float_bits, float_from_bits, pow2
+from robosmc._vmath import exp_pade, float_bits, float_from_bits, pow2
 from robosmc.config import DQ_ESTIMATORS, MAX_DELAY
 from robosmc.rng import gauss_pair
 
 N_ESTIMATORS = len(DQ_ESTIMATORS)
 SLOTS = MAX_DELAY + 1  # rows of a delay line: a delay of d <= MAX_DELAY control samples
+# The rows a batch shifts and reads where none of its delays exceeds SHORT_DELAY: a delay line
+# costs each of its rows at every control sample, and delays of 0-2 samples are the usual.
+SHORT_DELAY = 2
+SHORT_ROWS = SHORT_DELAY + 1
 DQ_EXACT, DQ_DIFFERENCE, DQ_FILTERED, DQ_LEVANT = (
     DQ_ESTIMATORS.index(name) for name in ("exact", "difference", "filtered", "levant")
 )
@@ -66,44 +74,36 @@ _ONE_BITS = 1023 << 52
 
 @jitable
 def cbrt(x: float) -> float:
-    """The real cube root of ``x >= 0`` in branch-free arithmetic (within 2 ulp).
+    """The real cube root of ``x >= 0`` in branch-free arithmetic, without a division
+    (within 1 ulp).
 
     ``x = m 2^e`` with m in [1, 2) is split by its bits into ``(m 2^r) 2^(3 q)``, r in
-    {0, 1, 2}; the cube root of ``m 2^r`` in [1, 8) starts from a quadratic fit and takes
-    three Halley steps (cubic convergence), then is scaled by ``2^q``. 0 gives 0, inf inf;
-    subnormal arguments (below 2.2e-308) are not supported.
+    {0, 1, 2}; ``(m 2^r)^(-1/3)`` starts from a quadratic fit in m (within 0.4 %) times
+    ``2^(-r/3)`` and takes three Newton steps ``y <- y (4 - m 2^r y^3) / 3`` (quadratic
+    convergence, products only); then ``x^(1/3) = m 2^r y^2``, corrected by one Newton step,
+    is scaled by ``2^q``. 0 gives 0, inf inf; subnormal arguments (below 2.2e-308) are not
+    supported.
     """
     b = float_bits(x)
     e = float((b >> 52) - 1023)
-    m = float_from_bits((b & _MANTISSA) | _ONE_BITS)
-    q = np.floor(e / 3.0)
+    mant = float_from_bits((b & _MANTISSA) | _ONE_BITS)
+    m = mant
+    q = np.floor((e + 0.5) * (1.0 / 3.0))  # e // 3, by a product (a division is slow)
     r = e - 3.0 * q
     m = m * (1.0 + r + 0.5 * r * (r - 1.0))  # 2^r for r in {0, 1, 2}, without a branch
-    y = 0.8015231 + m * (0.24785614 - 0.01273232 * m)  # within 4 %
-    y3 = y * y * y  # three Halley steps, written out: no loop left for the lanes' vectorizer
-    y = y * (y3 + 2.0 * m) / (2.0 * y3 + m)
-    y3 = y * y * y
-    y = y * (y3 + 2.0 * m) / (2.0 * y3 + m)
-    y3 = y * y * y
-    y = y * (y3 + 2.0 * m) / (2.0 * y3 + m)
+    # Written out, with no loop left for the lanes' vectorizer.
+    c = 1.0 if r == 0.0 else (0.7937005259840998 if r == 1.0 else 0.6299605249474366)
+    y = (1.37912303 + mant * (-0.47289623 + mant * 0.09056579)) * c
+    m3 = m * (1.0 / 3.0)
+    y = y * (4.0 / 3.0 - m3 * (y * y * y))
+    y = y * (4.0 / 3.0 - m3 * (y * y * y))
+    y = y * (4.0 / 3.0 - m3 * (y * y * y))
+    yy = y * y
+    x3 = m * yy
+    y = x3 - (x3 * x3 * x3 - m) * (yy * (1.0 / 3.0))
     y = y * pow2(q)
     y = 0.0 if x == 0.0 else y
     return x if x > 1.7976931348623157e308 else y
-
-
-@jitable
-def tanh(x: float) -> float:
-    """``tanh x = 1 - 2 / (exp(2x) + 1)`` on the branch-free exp of :mod:`robosmc._vmath`.
-
-    With ``exp(2x) = 2^n (q + p) / (q - p)`` (:func:`robosmc._vmath.exp_pade`) this is
-    ``1 - 2 (q - p) / (2^n (q + p) + (q - p))``: one division, not two. Within 4e-16 of
-    libm's tanh (absolute: the form loses relative accuracy near 0, as 1 - 2 / (exp(2x) + 1)
-    does); exactly ±1 where ``|x| > 19.1``; NaN gives NaN.
-    """
-    p, q, n = exp_pade(2.0 * x)
-    d = q - p
-    y = 1.0 - 2.0 * d / ((q + p) * pow2(n) + d)
-    return x if x != x else y
 
 
 # --------------------------------------------------------------------------- the plant
@@ -115,11 +115,23 @@ def friction_torque(fr, i, v):
 
     ``tau_f = b v + (f_c + (f_s - f_c) exp(-(v / v_s)^2)) tanh(v / v_eps)`` with the rows of
     the friction table ``fr`` (5, n): b, f_c, f_s, 1 / v_s, 1 / v_eps (:data:`F_VISCOUS` …).
+    Both exponentials come from :func:`robosmc._vmath.exp_pade` as fractions,
+    ``exp(-u^2) = 2^n1 (q1 + p1) / d1`` and ``exp 2x = e / d2`` (``e = 2^n2 (q2 + p2)``), so
+    that ``tanh x = (e - d2) / (e + d2)`` and the level share one division:
+    ``(f_c d1 + (f_s - f_c) 2^n1 (q1 + p1)) (e - d2) / (d1 (e + d2))``. ``x`` is clamped to
+    ±20 (tanh 20 is 1 to double precision), so ``e`` stays finite. Within 2e-16 of the
+    formula evaluated by numpy where |tau_f| is of order 1; NaN gives NaN.
     """
     fc = fr[F_COULOMB, i]
     u = v * fr[F_INV_STRIBECK, i]
-    level = fc + (fr[F_BREAKAWAY, i] - fc) * exp(-(u * u))
-    return fr[F_VISCOUS, i] * v + level * tanh(v * fr[F_INV_SMOOTHING, i])
+    p1, q1, n1 = exp_pade(-(u * u))
+    x = min(max(v * fr[F_INV_SMOOTHING, i], -20.0), 20.0)
+    p2, q2, n2 = exp_pade(2.0 * x)
+    d1 = q1 - p1
+    d2 = q2 - p2
+    e = (q2 + p2) * pow2(n2)
+    level = fc * d1 + (fr[F_BREAKAWAY, i] - fc) * (q1 + p1) * pow2(n1)
+    return fr[F_VISCOUS, i] * v + level * (e - d2) / (d1 * (e + d2))
 
 
 @jitable
@@ -154,30 +166,31 @@ def levant_gains(lipschitz: float) -> np.ndarray:
 
 
 @jitable
-def _ring_push(ring, row0, c, i, x):
-    """Shift delay line ``ring[row0 : row0 + SLOTS, i]`` by one row and write ``x`` at row 0.
+def _ring_push(ring, row0, c, i, x, rows):
+    """Shift delay line ``ring[row0 : row0 + rows, i]`` by one row and write ``x`` at row 0.
 
-    After the push at control sample ``c``, row ``s`` holds the value of sample
-    ``max(c - s, 0)``: at ``c = 0`` every row takes ``x`` (by weights 0 and 1, exact for
-    finite values). Every row's index is a constant, so the SIMD lanes' loop vectorizes (a
+    After the push at control sample ``c``, row ``s < rows`` holds the value of sample
+    ``max(c - s, 0)``: at ``c = 0`` every row takes ``x`` (a select). Every row's index is
+    a constant, so the SIMD lanes' loop vectorizes (a
     store at a row that depends on ``c`` defeats LLVM's proof that the lanes do not overlap).
     """
-    keep = 0.0 if c == 0 else 1.0
-    for s in range(SLOTS - 1, 0, -1):
-        ring[row0 + s, i] = ring[row0 + s - 1, i] * keep + x * (1.0 - keep)
+    first = c == 0  # the same in every SIMD lane: a select, not a branch
+    for s in range(rows - 1, 0, -1):
+        prev = ring[row0 + s - 1, i]
+        ring[row0 + s, i] = x if first else prev
     ring[row0, i] = x
 
 
 @jitable
-def _ring_read(ring, row0, read, i):
-    """``ring[row0 + read, i]``, read as ``sum_s ring[row0 + s, i] * (s == read)``.
+def _ring_read(ring, row0, read, i, rows):
+    """``ring[row0 + read, i]``, read as ``sum_{s < rows} ring[row0 + s, i] * (s == read)``.
 
     ``read`` may differ from one SIMD lane to the next; each row's address does not, so the
     lanes' loop vectorizes (a chain of selects, or an indexed load, becomes a load from a
     per-lane address, which it does not). Exact for finite values: the other rows add zeros.
     """
     x = 0.0
-    for s in range(SLOTS):
+    for s in range(rows):
         x += ring[row0 + s, i] * (1.0 if s == read else 0.0)
     return x
 
@@ -226,17 +239,18 @@ def measure(sensing, c, t_control, q, dq, rng, sens, qm, dqm):
     g1 = sensing.levant[1]
     g2 = sensing.levant[2]
     read = sensing.delay
+    rows = sensing.rows
     # Short loops over the joints, one step each, so that LLVM unrolls every one of them
     # (the lanes' loop vectorizes only without an inner loop left).
     for i in range(n):  # the encoder, into the delay lines
         r = resolution[i]
         x = qm[i]
-        _ring_push(sens, S_RING_Q, c, i, r * np.rint(x / r) if r > 0.0 else x)
-        _ring_push(sens, S_RING_DQ, c, i, dqm[i])
+        _ring_push(sens, S_RING_Q, c, i, r * np.rint(x / r) if r > 0.0 else x, rows)
+        _ring_push(sens, S_RING_DQ, c, i, dqm[i], rows)
     for i in range(n):  # the delayed pair
-        qm[i] = _ring_read(sens, S_RING_Q, read, i)
+        qm[i] = _ring_read(sens, S_RING_Q, read, i, rows)
     for i in range(n):
-        dqm[i] = _ring_read(sens, S_RING_DQ, read, i)
+        dqm[i] = _ring_read(sens, S_RING_DQ, read, i, rows)
     # The estimators' start at c = 0: a difference of 0, Levant's state (q_m,0, 0, 0); by
     # weights 0 and 1, exact for finite values (a branch would stop the lanes' vectorizer).
     keep = 0.0 if c == 0 else 1.0
@@ -293,11 +307,12 @@ def actuate(actuation, c, tau_cmd, act, tau):
     on = actuation.on
     rate_step = actuation.rate_step
     read = actuation.delay
+    rows = actuation.rows
     for i in range(tau.shape[0]):
         u = tau_cmd[i]
         if on:
-            _ring_push(act, 0, c, i, u)
-            u = _ring_read(act, 0, read, i)
+            _ring_push(act, 0, c, i, u, rows)
+            u = _ring_read(act, 0, read, i, rows)
         if filter_alpha > 0.0:
             u = filter_alpha * tau[i] + (1.0 - filter_alpha) * u
         if on:
