@@ -44,7 +44,7 @@ def test_sensing_and_actuation_alone_with_long_delays_equal_single_runs():
     """A batch of the sensing and actuation stages alone, some delay beyond ``SHORT_DELAY``:
     its loop compiles neither friction nor the short delay lines (``F_LONG_DELAY``: every row
     of each line), and gives each scenario's single run (whose lines use every row) bit for
-    bit. Batches of short delays: ``test_batch_agreement``, ``test_batch_control_rate``."""
+    bit. Batches of short delays: ``test_batch_agreement``, ``test_batch`` (control rate)."""
     delays = {"sensing.delay": np.arange(6) % 4, "actuation.delay": [MAX_DELAY, 0, 3, 1, 2, 5]}
     scenarios = [
         sc.replace(**NO_FRICTION, **{k: int(v[b]) for k, v in delays.items()})
