@@ -3,22 +3,32 @@
 The stage functions of :mod:`robosmc.sim.stages` are driven directly (plain Python) for
 their defining properties; whole runs check that every path gives the same numbers with
 every stage on, using the kernels the batch tests compile anyway (the proposed law, noise,
-limits, filter and hardware stages all on).
+limits, filter and hardware stages all on). Then the kernels compiled for some stages only,
+and the lanes' vectorization, read from the assembly of kernels compiled afresh. These are
+here, in a file of many tests, because the test runner hands out its files by their number
+of tests: a file of two long tests ran last, on one worker, while the other had finished.
 """
 
 from __future__ import annotations
 
 import math
+import os
+import platform
+import subprocess
+import sys
 
+import llvmlite.binding as llvm
 import numpy as np
 import pytest
 
 import robosmc
+from _batch_scenarios import mixed as _mixed
 from robosmc.cli import main
 from robosmc.config import MAX_DELAY
 from robosmc.errors import ConfigError
 from robosmc.robots.build import build_robots
-from robosmc.sim.kernel_io import pack
+from robosmc.sim.batch import F_FRICTION, F_HARDWARE, F_LONG_DELAY, features_of
+from robosmc.sim.kernel_io import pack, stack_inputs
 from robosmc.sim.stages import (
     ACTUATOR_ROWS,
     DQ_DIFFERENCE,
@@ -361,3 +371,95 @@ def test_bad_hardware_values_are_refused_naming_the_field(tmp_path, capsys, fiel
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and field in err[0]
     assert not out.exists()
+
+
+# --------------------------------------------------------------------------- specialised kernels
+# The batched engine's loop compiled for some hardware stages only agrees with the loop
+# compiled for all of them (``specialize``, ``robosmc.sim.batch.fold_hardware``), and the loop
+# compiled for long delays with single runs.
+
+NO_SENSING = {
+    "sensing.encoder_counts": 0,
+    "sensing.delay": 0,
+    "sensing.dq_estimator": "exact",
+    "actuation.delay": 0,
+    "actuation.rate_limit": None,
+}
+NO_FRICTION = {"friction.coulomb": 0.0, "friction.viscous": 0.0}
+
+
+def test_specialised_hardware_kernels_equal_the_folded_one():
+    """A batch of friction alone compiles a loop without the sensing and actuation stages
+    (``features_of``); the folded loop, every stage on wherever one is (as in single runs and
+    studies: ``specialize=False``), gives its numbers bit for bit. Noise, torque limits and
+    the motor lag stay on. (The folded loop agrees with single runs: ``test_batch_agreement``.)"""
+    scenarios = [sc.replace(**NO_SENSING) for sc in _mixed("stismc", 6, 0.3)]
+    assert _hardware_features(scenarios) == F_FRICTION
+    specialised = robosmc.simulate_batch(scenarios)
+    folded = robosmc.simulate_batch(scenarios, specialize=False)
+    assert not specialised.diverged.any()
+    for name, value in specialised.metrics.items():
+        np.testing.assert_array_equal(folded.metrics[name], value, err_msg=name)
+
+
+def test_sensing_and_actuation_alone_with_long_delays_equal_single_runs():
+    """A batch of the sensing and actuation stages alone, some delay beyond ``SHORT_DELAY``:
+    its loop compiles neither friction nor the short delay lines (``F_LONG_DELAY``: every row
+    of each line), and gives each scenario's single run (whose lines use every row) bit for
+    bit. Batches of short delays: ``test_batch_agreement``, ``test_batch`` (control rate)."""
+    delays = {"sensing.delay": np.arange(6) % 4, "actuation.delay": [MAX_DELAY, 0, 3, 1, 2, 5]}
+    scenarios = [
+        sc.replace(**NO_FRICTION, **{k: int(v[b]) for k, v in delays.items()})
+        for b, sc in enumerate(_mixed("stismc", 6, 0.3))
+    ]
+    assert _hardware_features(scenarios) == F_HARDWARE | F_LONG_DELAY
+    batch = robosmc.simulate_batch(scenarios)
+    assert not batch.diverged.any()
+    for b, sc in enumerate(scenarios):
+        for name, value in robosmc.simulate(sc).loop_metrics.items():
+            np.testing.assert_array_equal(batch.metrics[name][b], value, err_msg=name)
+
+
+def _hardware_features(scenarios: list) -> int:
+    stacked = stack_inputs([pack(s) for s in scenarios])
+    features = features_of(stacked.sensing, stacked.actuation, stacked.plant)
+    return features & (F_FRICTION | F_HARDWARE | F_LONG_DELAY)
+
+
+# --------------------------------------------------------------------------- vectorized
+# The batched engine's SIMD lanes are vectorized by LLVM (robosmc.sim.lanes), for the ideal
+# plant and with every hardware stage on.
+
+VECTORIZED_PROBE = """
+import re, sys, numpy as np, robosmc
+from robosmc.bench import HARDWARE
+from robosmc.sim import batch
+fields = HARDWARE if sys.argv[1] == "hardware" else {}
+base = robosmc.paper_scenario("stismc").replace(**{"sim.t_final": 0.01, **fields})
+robosmc.simulate_batch(base, {"robot.m2": np.full(9, 1.5)}, lanes=True)
+asm = "".join(batch._batch_lanes_jit.inspect_asm(s) for s in batch._batch_lanes_jit.signatures)
+print(len(re.findall(r"\\bv(?:mul|add|sub|div)pd\\s+%[yz]mm", asm)))
+"""
+
+
+@pytest.mark.skipif(
+    platform.machine() not in ("x86_64", "AMD64")
+    or not llvm.get_host_cpu_features().flatten().count("+avx2"),
+    reason="the count of AVX packed instructions is an x86 check",
+)
+@pytest.mark.parametrize("plant", ["ideal", "hardware"])
+def test_the_lane_loop_is_vectorized(tmp_path, plant):
+    """The lanes are worth having only if LLVM vectorizes their loop: a change to a kernel
+    that leaves an inner loop, a call or a division in it silently falls back to scalar
+    code (same numbers, 2-3x slower). For the ideal plant and for every hardware stage and
+    the noise on at once (:data:`robosmc.bench.HARDWARE`), compiled afresh (an empty numba
+    cache) to read its assembly."""
+    proc = subprocess.run(
+        [sys.executable, "-c", VECTORIZED_PROBE, plant],
+        capture_output=True,
+        text=True,
+        check=True,
+        env={**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)},
+    )
+    packed = int(proc.stdout.strip().splitlines()[-1])
+    assert packed > 500, packed
