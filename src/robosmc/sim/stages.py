@@ -119,12 +119,16 @@ def friction_torque(fr, i, v):
     ``exp(-u^2) = 2^n1 (q1 + p1) / d1`` and ``exp 2x = e / d2`` (``e = 2^n2 (q2 + p2)``), so
     that ``tanh x = (e - d2) / (e + d2)`` and the level share one division:
     ``(f_c d1 + (f_s - f_c) 2^n1 (q1 + p1)) (e - d2) / (d1 (e + d2))``. ``x`` is clamped to
-    ±20 (tanh 20 is 1 to double precision), so ``e`` stays finite. Within 2e-16 of the
-    formula evaluated by numpy where |tau_f| is of order 1; NaN gives NaN.
+    ±20 (tanh 20 is 1 to double precision), so ``e`` stays finite, and ``u^2`` to 600.
+    Within 2e-16 of the formula evaluated by numpy where |tau_f| is of order 1; NaN gives
+    NaN.
     """
     fc = fr[F_COULOMB, i]
     u = v * fr[F_INV_STRIBECK, i]
-    p1, q1, n1 = exp_pade(-(u * u))
+    # exp(-600) = 2.6e-261: beyond, the Stribeck term is nothing beside f_c, and the clamp
+    # keeps 2^n1 (f_s - f_c) out of the subnormal range, which x86 computes some hundred
+    # times slower (an SIMD lane holding one stalls the whole vector).
+    p1, q1, n1 = exp_pade(-min(u * u, 600.0))
     x = min(max(v * fr[F_INV_SMOOTHING, i], -20.0), 20.0)
     p2, q2, n2 = exp_pade(2.0 * x)
     d1 = q1 - p1
