@@ -173,6 +173,7 @@ def _advance_scenario(
     s_delay = sensing.delay[b] if features & F_HARDWARE else 0
     lowpass = sensing.lowpass[b] if features & F_HARDWARE else 0.0
     a_delay = actuation.delay[b] if features & F_HARDWARE else 0
+    rows = delay_rows(features)
     status, k_next = advance(
         law,
         P[b],
@@ -185,11 +186,8 @@ def _advance_scenario(
             signals.ref_tab, signals.dist_tab,
         ),
         grid,
-        Sensing(
-            noise_s, hardware, resolution_s, s_delay, weights_s, lowpass, levant_s,
-            delay_rows(features),
-        ),
-        Actuation(limits_s, alpha, hardware, a_delay, rate_s, delay_rows(features)),
+        Sensing(noise_s, hardware, resolution_s, s_delay, weights_s, lowpass, levant_s, rows),
+        Actuation(limits_s, alpha, hardware, a_delay, rate_s, rows),
         State(rng_s, acc_s, w_s, aux_s, z_s),
         Record(record.every, record.rec[b]),
         k0,

@@ -87,10 +87,9 @@ def cbrt(x: float) -> float:
     b = float_bits(x)
     e = float((b >> 52) - 1023)
     mant = float_from_bits((b & _MANTISSA) | _ONE_BITS)
-    m = mant
     q = np.floor((e + 0.5) * (1.0 / 3.0))  # e // 3, by a product (a division is slow)
     r = e - 3.0 * q
-    m = m * (1.0 + r + 0.5 * r * (r - 1.0))  # 2^r for r in {0, 1, 2}, without a branch
+    m = mant * (1.0 + r + 0.5 * r * (r - 1.0))  # m 2^r for r in {0, 1, 2}, without a branch
     # Written out, with no loop left for the lanes' vectorizer.
     c = 1.0 if r == 0.0 else (0.7937005259840998 if r == 1.0 else 0.6299605249474366)
     y = (1.37912303 + mant * (-0.47289623 + mant * 0.09056579)) * c
