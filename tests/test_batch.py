@@ -12,6 +12,7 @@ import pytest
 import robosmc
 from _batch_scenarios import mixed as _mixed
 from robosmc.errors import ConfigError
+from robosmc.sim import batch
 from robosmc.sim.lanes import LANES, from_lanes, to_lanes
 
 
@@ -92,6 +93,21 @@ def test_a_diverging_scenario_is_marked_and_the_rest_complete():
     assert res.reasons[0] is None
     assert np.all(np.isnan(res.metrics["rms"][1]))
     assert np.all(np.isfinite(res.metrics["rms"][[0, 2]]))
+
+
+def test_a_shorter_last_block_calls_the_kernel_of_the_others():
+    """Blocks of 200 of 501 samples: the last block's tables are passed contiguous, as the
+    others' are, so it runs the same compiled kernel (a non-contiguous slice is typed apart
+    by numba and compiled again) and the run is that of a single block."""
+    base = robosmc.paper_scenario("ctc").replace(**{"sim.t_final": 0.5, "sim.dt": 1e-3})
+    gains = {"controller.kp": np.array([25.0, 30.0])}
+    for lanes, kernel in ((True, batch._batch_lanes_jit), (False, batch._batch_block_jit)):
+        whole = robosmc.simulate_batch(base, gains, lanes=lanes)
+        compiled = set(kernel.signatures)
+        blocks = robosmc.simulate_batch(base, gains, lanes=lanes, block=200)
+        assert set(kernel.signatures) == compiled
+        for name in whole.metrics:
+            np.testing.assert_array_equal(blocks.metrics[name], whole.metrics[name])
 
 
 def test_compact_form_equals_the_list():

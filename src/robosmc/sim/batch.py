@@ -587,12 +587,15 @@ def run_two_link_batch(
     ):
         for k0 in range(0, n_steps + 1, block):
             k1 = min(k0 + block, n_steps + 1)
-            rt = ref_tab[:, :, : k1 - k0]
-            dtab = dist_tab[:, :, : k1 - k0] if shared_dist else dist_tab
             _fill_tables_jit(
                 signals.ref_kind, signals.ref_offset, signals.ref_terms, dist_terms[0], dt,
                 k0, k1, ref_tab, dist_tab,
             )  # fmt: skip
+            # A shorter last block's slice of the tables is not contiguous, and numba types
+            # it apart (layout "A"): it would compile the whole kernel a second time. A copy
+            # (of that block only; a full block's slice is passed as it is) keeps one kernel.
+            rt = np.ascontiguousarray(ref_tab[:, :, : k1 - k0])
+            dtab = np.ascontiguousarray(dist_tab[:, :, : k1 - k0]) if shared_dist else dist_tab
             shared = (signals._replace(ref_tab=rt, dist_tab=dtab), grid, k0, k1)
             kernel, tail = (
                 (_batch_lanes_jit, ()) if lanes else (_batch_block_jit, (status, k_next))
