@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from numba import njit
 
-from robosmc._vmath import exp, log, sin_cos
+from robosmc._vmath import exp, exp_pade, exp_pade_in_range, log, log_normal, sin_cos
 
 
 def _close(got: float, want: float, x: float) -> bool:
@@ -110,6 +110,26 @@ def test_exp_compiled_and_vectorized_give_the_same_bits():
         assert "divpd" in asm and ("ymm" in asm or "zmm" in asm)
 
 
+def _pade_loop(x, out):
+    for i in range(x.shape[0]):
+        p, q, n = exp_pade(x[i])
+        p_in, q_in, n_in = exp_pade_in_range(x[i])
+        out[0, i] = p - p_in
+        out[1, i] = q - q_in
+        out[2, i] = n - n_in
+
+
+def test_exp_pade_in_range_is_exp_pade_where_no_clamp_acts():
+    """Friction's exponentials skip the clamp (their arguments lie in [-600, 40])."""
+    x = np.concatenate(
+        [np.random.default_rng(6).uniform(-708.0, 709.0, 2001), [-708.0, 709.0, 0.0, -0.0]]
+    )
+    for loop in (_pade_loop, njit(error_model="numpy")(_pade_loop)):
+        out = np.ones((3, x.shape[0]))
+        loop(x, out)
+        np.testing.assert_array_equal(out, 0.0)
+
+
 # --------------------------------------------------------------------------- log
 
 
@@ -145,6 +165,28 @@ def test_log_exact_values_and_specials():
 def _log_loop(x, out):
     for i in range(x.shape[0]):
         out[i] = log(x[i])
+
+
+def _log_normal_loop(x, out):
+    for i in range(x.shape[0]):
+        out[i] = log_normal(x[i])
+
+
+def test_log_normal_is_log_on_the_normal_numbers():
+    """The noise generator's log skips the special cases: its uniforms are >= 2^-32."""
+    rng = np.random.default_rng(7)
+    x = np.concatenate(
+        [
+            rng.uniform(0.0, 1.0, 1001),
+            np.exp(rng.uniform(-708.0, 709.0, 1001)),
+            [2.2250738585072014e-308, 1.0, np.nextafter(1.0, 0.0), 2.0**-32, 1.7e308],
+        ]
+    )
+    want = np.array([log(v) for v in x])
+    for loop in (_log_normal_loop, njit(error_model="numpy")(_log_normal_loop)):
+        got = np.empty_like(x)
+        loop(x, got)
+        np.testing.assert_array_equal(got, want)
 
 
 def test_log_compiled_and_vectorized_give_the_same_bits():

@@ -234,9 +234,15 @@ def exp_pade(x: float) -> tuple[float, float, float]:
     caller that divides by a function of exp x anyway folds the Padé division into its own
     (:func:`robosmc.sim.stages.friction_torque`: one division for two exponentials).
     """
-    xc = min(max(x, _EXP_LOW), _EXP_HIGH)
-    n = np.floor(_LOG2E * xc + 0.5)
-    r = (xc - n * _LN2_1) - n * _LN2_2
+    return exp_pade_in_range(min(max(x, _EXP_LOW), _EXP_HIGH))
+
+
+@jitable
+def exp_pade_in_range(x: float) -> tuple[float, float, float]:
+    """:func:`exp_pade` for an ``x`` the caller keeps in [-708, 709]: the same parts, without
+    the clamp (four operations fewer, for a caller that bounds its argument anyway)."""
+    n = np.floor(_LOG2E * x + 0.5)
+    r = (x - n * _LN2_1) - n * _LN2_2
     rr = r * r
     p = r * ((_P0 * rr + _P1) * rr + _P2)
     q = ((_Q0 * rr + _Q1) * rr + _Q2) * rr + _Q3
@@ -293,11 +299,27 @@ def log(x: float) -> float:
     True
     """
     tiny = x < _SMALLEST_NORMAL
-    xs = x * _TWO_54 if tiny else x
+    y = _log_normal(x * _TWO_54 if tiny else x, 54.0 if tiny else 0.0)
+    y = -np.inf if x == 0.0 else y
+    y = np.inf if x == np.inf else y
+    y = np.nan if x < 0.0 else y
+    return x if x != x else y
+
+
+@jitable
+def log_normal(x: float) -> float:
+    """:func:`log` of a positive, finite and normal ``x`` (2.2e-308 <= x < inf): the same
+    value, without the special cases (the noise generator's uniform variates are such)."""
+    return _log_normal(x, 0.0)
+
+
+@jitable
+def _log_normal(x, shift):
+    """``log(x) - shift ln 2`` for a positive, finite, normal ``x`` (fdlibm ``e_log.c``)."""
     # Shift the bits so that mantissas from sqrt(1/2) up carry into the exponent: the
     # exponent field is then k + 1023 with x = 2^k (1 + f), 1 + f in [sqrt(1/2), sqrt(2)).
-    ix = float_bits(xs) + ((1023 << 52) - _SQRT_HALF_BITS)
-    k = np.float64((ix >> 52) - 1023) - (54.0 if tiny else 0.0)
+    ix = float_bits(x) + ((1023 << 52) - _SQRT_HALF_BITS)
+    k = np.float64((ix >> 52) - 1023) - shift
     f = float_from_bits((ix & _MANTISSA_MASK) + _SQRT_HALF_BITS) - 1.0
     hfsq = 0.5 * f * f
     s = f / (2.0 + f)
@@ -306,8 +328,4 @@ def log(x: float) -> float:
     t1 = w * (_LG2 + w * (_LG4 + w * _LG6))
     t2 = z * (_LG1 + w * (_LG3 + w * (_LG5 + w * _LG7)))
     r = t2 + t1
-    y = k * _LN2_HI - ((hfsq - (s * (hfsq + r) + k * _LN2_LO)) - f)
-    y = -np.inf if x == 0.0 else y
-    y = np.inf if x == np.inf else y
-    y = np.nan if x < 0.0 else y
-    return x if x != x else y
+    return k * _LN2_HI - ((hfsq - (s * (hfsq + r) + k * _LN2_LO)) - f)

@@ -24,7 +24,7 @@ import math
 import numpy as np
 
 from robosmc._jit import jitable
-from robosmc._vmath import log, sin_cos, sqrt
+from robosmc._vmath import log_normal, sin_cos, sqrt
 
 M1 = 4294967087
 M2 = 4294944443
@@ -98,6 +98,6 @@ def gauss_pair(state):
     """
     u1 = uniform_next(state)
     u2 = uniform_next(state)
-    r = sqrt(-2.0 * log(u1))
+    r = sqrt(-2.0 * log_normal(u1))  # u1 >= 1 / (m1 + 1): positive and normal
     s, c = sin_cos(TWO_PI * u2)
     return r * c, r * s

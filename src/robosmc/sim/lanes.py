@@ -132,7 +132,10 @@ def advance_lanes(
     aux_s = stack_array(aux, (N_TWO_LINK, 2, LANES))
     z_s = stack_array(z, (2, N_TWO_LINK, STATE_WIDTH, LANES))
     acc_s = stack_array(acc, (N_TWO_LINK, ACC_WIDTH, LANES))
-    rng_s = stack_array(rng, (RNG_STATE_SIZE, LANES))
+    # The generator's words as floats (the same integers, below 2^32): its step computes in
+    # floats (robosmc.rng.uniform_next), so the lanes convert them once per block, not at
+    # every draw.
+    rng_s = stack_array(noise_std, (RNG_STATE_SIZE, LANES))
     noise_s = stack_array(noise_std, (2, LANES))
     limits_s = stack_array(tau_max, (N_TWO_LINK, LANES))
     alpha_s = stack_array(filter_alpha, (LANES,))

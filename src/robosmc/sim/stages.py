@@ -32,7 +32,7 @@ import math
 import numpy as np
 
 from robosmc._jit import jitable
-from robosmc._vmath import exp_pade, float_bits, float_from_bits, pow2
+from robosmc._vmath import exp_pade_in_range, float_bits, float_from_bits, pow2
 from robosmc.config import DQ_ESTIMATORS, MAX_DELAY
 from robosmc.rng import gauss_pair
 
@@ -114,7 +114,7 @@ def friction_torque(fr, i, v):
 
     ``tau_f = b v + (f_c + (f_s - f_c) exp(-(v / v_s)^2)) tanh(v / v_eps)`` with the rows of
     the friction table ``fr`` (5, n): b, f_c, f_s, 1 / v_s, 1 / v_eps (:data:`F_VISCOUS` …).
-    Both exponentials come from :func:`robosmc._vmath.exp_pade` as fractions,
+    Both exponentials come from :func:`robosmc._vmath.exp_pade_in_range` as fractions,
     ``exp(-u^2) = 2^n1 (q1 + p1) / d1`` and ``exp 2x = e / d2`` (``e = 2^n2 (q2 + p2)``), so
     that ``tanh x = (e - d2) / (e + d2)`` and the level share one division:
     ``(f_c d1 + (f_s - f_c) 2^n1 (q1 + p1)) (e - d2) / (d1 (e + d2))``. ``x`` is clamped to
@@ -127,9 +127,9 @@ def friction_torque(fr, i, v):
     # exp(-600) = 2.6e-261: beyond, the Stribeck term is nothing beside f_c, and the clamp
     # keeps 2^n1 (f_s - f_c) out of the subnormal range, which x86 computes some hundred
     # times slower (an SIMD lane holding one stalls the whole vector).
-    p1, q1, n1 = exp_pade(-min(u * u, 600.0))
+    p1, q1, n1 = exp_pade_in_range(-min(u * u, 600.0))
     x = min(max(v * fr[F_INV_SMOOTHING, i], -20.0), 20.0)
-    p2, q2, n2 = exp_pade(2.0 * x)
+    p2, q2, n2 = exp_pade_in_range(2.0 * x)
     d1 = q1 - p1
     d2 = q2 - p2
     e = (q2 + p2) * pow2(n2)
@@ -255,14 +255,15 @@ def measure(sensing, c, t_control, q, dq, rng, sens, qm, dqm):
     for i in range(n):
         dqm[i] = _ring_read(sens, S_RING_DQ, read, i, rows)
     # The estimators' start at c = 0: a difference of 0, Levant's state (q_m,0, 0, 0); by
-    # weights 0 and 1, exact for finite values (a branch would stop the lanes' vectorizer).
-    keep = 0.0 if c == 0 else 1.0
+    # selects on a condition that is the same in every SIMD lane (a branch would stop the
+    # lanes' vectorizer).
+    first = c == 0
     for i in range(n):
-        sens[S_PREV, i] = sens[S_PREV, i] * keep + qm[i] * (1.0 - keep)
-        sens[S_LOWPASS, i] = sens[S_LOWPASS, i] * keep
-        sens[S_Z0, i] = sens[S_Z0, i] * keep + qm[i] * (1.0 - keep)
-        sens[S_Z1, i] = sens[S_Z1, i] * keep
-        sens[S_Z2, i] = sens[S_Z2, i] * keep
+        sens[S_PREV, i] = qm[i] if first else sens[S_PREV, i]
+        sens[S_LOWPASS, i] = 0.0 if first else sens[S_LOWPASS, i]
+        sens[S_Z0, i] = qm[i] if first else sens[S_Z0, i]
+        sens[S_Z1, i] = 0.0 if first else sens[S_Z1, i]
+        sens[S_Z2, i] = 0.0 if first else sens[S_Z2, i]
     for i in range(n):  # the difference and the low-pass
         diff = (qm[i] - sens[S_PREV, i]) / t_control
         sens[S_PREV, i] = qm[i]
