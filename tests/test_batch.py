@@ -56,8 +56,13 @@ def test_identical_with_one_and_two_threads_and_any_block():
     assert two.info["threads"] == 2
 
 
+# A batch's forms and tables work the same whatever the law: the shared-table, divergence,
+# last-block and compact-form tests all run the computed-torque law's ideal kernels (one
+# compilation for the four).
+
+
 def test_shared_disturbance_table_gives_the_same_numbers():
-    base = robosmc.paper_scenario("smc").replace(**{"sim.t_final": 0.3})
+    base = robosmc.paper_scenario("ctc").replace(**{"sim.t_final": 0.3})
     shared = robosmc.simulate_batch(base, {"robot.m2": np.array([1.3, 1.7])})
     assert shared.info["shared_disturbance"]
     for b, sc in enumerate(shared.scenarios):
@@ -111,7 +116,7 @@ def test_a_shorter_last_block_calls_the_kernel_of_the_others():
 
 
 def test_compact_form_equals_the_list():
-    base = robosmc.paper_scenario("ntsmc").replace(**{"sim.t_final": 0.2})
+    base = robosmc.paper_scenario("ctc").replace(**{"sim.t_final": 0.2})
     masses = np.array([1.4, 1.6])
     compact = robosmc.simulate_batch(base, {"robot.m2": masses})
     listed = robosmc.simulate_batch([base.replace(**{"robot.m2": m}) for m in masses])
@@ -134,7 +139,7 @@ MEMORY_PROBE = """
 import json, sys, numpy as np, robosmc
 from robosmc.bench import peak_rss_mb
 t_final = float(sys.argv[1])
-base = robosmc.paper_scenario("stismc").replace(**{"sim.t_final": t_final})
+base = robosmc.paper_scenario("ctc").replace(**{"sim.t_final": t_final})
 rng = np.random.default_rng(0)
 res = robosmc.simulate_batch(base, {"robot.m2": rng.uniform(1.2, 1.8, 10_000)})
 print(json.dumps({"peak_mb": peak_rss_mb(), "ok": int((~res.diverged).sum())}))
@@ -146,7 +151,8 @@ def test_memory_of_ten_thousand_scenarios_does_not_grow_with_the_horizon():
 
     A first probe compiles the kernel into numba's cache, if it is not there yet (compiling
     takes memory of its own, once): it too stays below 1 GiB. The two probes compared for
-    the horizon then run the cached kernel.
+    the horizon then run the cached kernel. The computed-torque law's ideal kernel, which
+    the tests above compile.
     """
     peaks = []
     for t_final in (0.001, 0.01, 0.04):
