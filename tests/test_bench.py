@@ -36,11 +36,50 @@ def test_bench_batch_json_fields():
 def test_bench_hardware_times_both_batches_and_their_ratio():
     from robosmc.bench import HARDWARE, bench_hardware
 
-    # Limits and a filter that change nothing: the kernels of tests/test_batch.py's batches
-    # (every feature on), so that this test compiles nothing new.
-    fields = {**HARDWARE, "sim.tau_max": [1e6, 1e6], "sim.tau_filter_tc": 1e-9}
+    # Limits and a motor lag that change nothing (a pole of exp(-T_c / T_m) = 4e-44, which
+    # still compiles the lag in): the kernels of the batch tests' scenarios (every feature
+    # on), so that this test compiles nothing new.
+    fields = {**HARDWARE, "sim.tau_max": [1e6, 1e6], "sim.tau_filter_tc": 1e-6}
     res = bench_hardware(8, t_final=0.05, threads=1, repeat=1, hardware=fields)
     ideal, hardware = res["ideal_scenario_steps_per_s"], res["hardware_scenario_steps_per_s"]
     assert ideal > 0 and hardware > 0 and res["ratio"] == hardware / ideal
     assert res["diverged"] == {"ideal": 0, "hardware": 0}
     assert res["hardware"] == fields and res["threads"] == 1
+
+
+def test_the_parts_of_the_hardware_stages_make_up_every_field():
+    from robosmc.bench import HARDWARE, HARDWARE_PARTS
+
+    alone = ("sensing and actuation", "friction", "noise")  # disjoint, and all of HARDWARE
+    picked = [k for name in alone for k in HARDWARE if k.startswith(HARDWARE_PARTS[name])]
+    assert sorted(picked) == sorted(HARDWARE)
+    rest = [k for k in HARDWARE if k.startswith(HARDWARE_PARTS["all but friction"])]
+    assert sorted(rest) == sorted(k for k in HARDWARE if not k.startswith("friction."))
+
+
+def test_bench_hardware_times_each_part_against_the_same_ideal_batch():
+    from robosmc.bench import HARDWARE_PARTS, bench_hardware, format_hardware
+
+    # The noise alone (the sweep tests' kernels): the parts without it run the ideal batch's.
+    fields = {"noise.q_std": 1e-4, "noise.dq_std": 1e-3}
+    res = bench_hardware(8, t_final=0.05, threads=1, repeat=1, hardware=fields, parts=True)
+    assert list(res["parts"]) == list(HARDWARE_PARTS)
+    assert res["parts"]["noise"]["fields"] == res["parts"]["all but friction"]["fields"] == fields
+    assert (
+        res["parts"]["friction"]["fields"] == res["parts"]["sensing and actuation"]["fields"] == {}
+    )
+    for part in res["parts"].values():
+        assert part["ratio"] == part["scenario_steps_per_s"] / res["ideal_scenario_steps_per_s"]
+    assert res["diverged"] == dict.fromkeys(["ideal", "hardware", *HARDWARE_PARTS], 0)
+    table = format_hardware(res)
+    assert all(name in table for name in HARDWARE_PARTS)
+
+
+def test_bench_parts_without_hardware_is_one_line_and_exit_2(capsys):
+    from robosmc.cli import main
+
+    assert main(["bench", "--parts"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [
+        "robosmc: error: --parts: times the hardware stages by part: give --hardware too"
+    ]

@@ -24,6 +24,7 @@ import time
 from typing import Any
 
 from robosmc.control.laws import LAW_NAMES, PROPOSED_LAW
+from robosmc.errors import ConfigError
 from robosmc.experiments.paper import paper_scenario
 from robosmc.sim.simulate import simulate
 
@@ -165,6 +166,16 @@ HARDWARE: dict[str, Any] = {
 }
 
 
+# The parts of the hardware stages that `robosmc bench --hardware --parts` times on their own,
+# by the prefixes of their fields in :data:`HARDWARE` (docs/hardware.md, Speed).
+HARDWARE_PARTS: dict[str, tuple[str, ...]] = {
+    "all but friction": ("noise.", "sensing.", "actuation."),
+    "sensing and actuation": ("sensing.", "actuation."),
+    "friction": ("friction.",),
+    "noise": ("noise.",),
+}
+
+
 def bench_hardware(
     b: int = 1024,
     *,
@@ -173,19 +184,23 @@ def bench_hardware(
     repeat: int = 2,
     progress: bool = False,
     hardware: dict[str, Any] | None = None,
+    parts: bool = False,
 ) -> dict[str, Any]:
     """Scenario-steps per second of the batched engine, ideal runs vs :data:`HARDWARE` on.
 
     The B runs of ``robosmc bench --batch`` (the proposed law, masses ±20 %), once as they
-    are and once with every hardware stage on; the two batches are timed alternately,
-    ``repeat`` times each, and the best of each kept, so that both see the same machine.
-    ``hardware`` replaces :data:`HARDWARE` (scenario fields by dotted path).
+    are and once with every hardware stage on; the batches are timed alternately,
+    ``repeat`` times each, and the best of each kept, so that all see the same machine.
+    ``hardware`` replaces :data:`HARDWARE` (scenario fields by dotted path). With ``parts``,
+    each part of :data:`HARDWARE_PARTS` (those of the fields it names) is timed too.
 
     Returns
     -------
     dict
         ``ideal_scenario_steps_per_s``, ``hardware_scenario_steps_per_s``, their ``ratio``
-        (hardware / ideal), ``diverged`` per batch, ``threads``, ``hardware`` (the fields).
+        (hardware / ideal), ``diverged`` per batch, ``threads``, ``hardware`` (the fields);
+        with ``parts``, ``parts``: per part, its ``fields``, ``scenario_steps_per_s`` and
+        ``ratio`` to the ideal batch.
     """
     import numba
 
@@ -194,6 +209,12 @@ def bench_hardware(
     fields = HARDWARE if hardware is None else hardware
     ideal = _mc_scenarios(b, t_final)
     batches = {"ideal": ideal, "hardware": [s.replace(**fields) for s in ideal]}
+    part_fields = {
+        name: {k: v for k, v in fields.items() if k.startswith(prefixes)}
+        for name, prefixes in (HARDWARE_PARTS.items() if parts else ())
+    }
+    for name, sub in part_fields.items():
+        batches[name] = [s.replace(**sub) for s in ideal]
     n_steps = ideal[0].sim.n_steps
     for scenarios in batches.values():
         simulate_batch(scenarios[:2], threads=threads)  # compile or load the cache
@@ -206,7 +227,7 @@ def bench_hardware(
             best[name] = min(best[name], time.perf_counter() - t0)
             diverged[name] = int(res.diverged.sum())
     rates = {name: b * n_steps / wall for name, wall in best.items()}
-    return {
+    res = {
         "batch": b,
         "t_final": t_final,
         "threads": threads if threads is not None else numba.get_num_threads(),
@@ -217,6 +238,16 @@ def bench_hardware(
         "hardware": dict(fields),
         "peak_rss_mb": peak_rss_mb(),
     }
+    if parts:
+        res["parts"] = {
+            name: {
+                "fields": sub,
+                "scenario_steps_per_s": rates[name],
+                "ratio": rates[name] / rates["ideal"],
+            }
+            for name, sub in part_fields.items()
+        }
+    return res
 
 
 def format_hardware(res: dict[str, Any]) -> str:
@@ -232,6 +263,14 @@ def format_hardware(res: dict[str, Any]) -> str:
         f"hardware / ideal: {res['ratio']:.2f}",
         f"hardware: {fields}",
     ]
+    if "parts" in res:
+        lines.append("the stages by part, each against the ideal batch above:")
+        lines.append(f"{'part':<22} {'scenario-steps/s':>17} {'/ ideal':>8} {'diverged':>9}")
+        for name, part in res["parts"].items():
+            lines.append(
+                f"{name:<22} {part['scenario_steps_per_s']:>17.3e} {part['ratio']:>8.2f} "
+                f"{res['diverged'][name]:>9}"
+            )
     return "\n".join(lines)
 
 
@@ -358,12 +397,15 @@ def format_batch(res: dict[str, Any]) -> str:
 
 def main(args: argparse.Namespace) -> int:
     """CLI entry of ``robosmc bench``."""
+    if getattr(args, "parts", False) and not getattr(args, "hardware", False):
+        raise ConfigError("--parts", "times the hardware stages by part: give --hardware too")
     if getattr(args, "hardware", False):
         res = bench_hardware(
             1024 if args.batch is None else args.batch,
             t_final=args.t_final,
             threads=args.threads,
             progress=not args.json,
+            parts=args.parts,
         )
         print(json.dumps(res, indent=2) if args.json else format_hardware(res))
         return 0

@@ -193,6 +193,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="batched engine: ideal runs beside runs with every hardware stage on, and the "
         "ratio (B from --batch, default 1024)",
     )
+    p.add_argument(
+        "--parts",
+        action="store_true",
+        help="with --hardware: each part of the stages (noise, sensing and actuation, "
+        "friction) timed on its own too, against the same ideal batch",
+    )
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.set_defaults(func=_cmd_bench)
 
