@@ -11,7 +11,8 @@
 * ``--batch B --hardware``: the same B runs ideal and with the hardware non-idealities of
   docs/model.md §7 all on (:data:`HARDWARE`: noise, encoder, Levant's differentiator,
   measurement and actuation delay, friction), timed alternately in one process, their
-  throughputs and the ratio.
+  throughputs and the ratio; with ``--parts``, each part of the stages
+  (:data:`HARDWARE_PARTS`) beside them.
 """
 
 from __future__ import annotations
