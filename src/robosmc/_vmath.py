@@ -30,8 +30,9 @@ functions, so that the tables they fill for a block of samples vectorize too.
 exponent and the mantissa in [sqrt(1/2), sqrt(2)) taken from the bits, ``s = f / (2 + f)``
 with ``f`` the mantissa less one, a degree-14 polynomial in ``s``, and ``k ln 2`` in two
 parts; within 2 ulp of libm. The noise generator's Box–Muller transform
-(:func:`robosmc.rng.gauss_pair`) uses it and :func:`sin_cos`, so that noise vectorizes in
-the batched engine's lanes.
+(:func:`robosmc.rng.gauss_pair`) uses it (as :func:`log_normal`, without the special cases
+its uniforms never reach) and :func:`sin_cos`, so that noise vectorizes in the batched
+engine's lanes.
 """
 
 from __future__ import annotations
