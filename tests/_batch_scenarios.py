@@ -32,15 +32,23 @@ def mixed(controller: str, b: int = 6, t_final: float = 1.2) -> list[robosmc.Sce
             # feature of the loop is compiled in, the same kernels for every test here.
             "sim.tau_max": np.where((np.arange(b) % 3 == 1)[:, None], [120.0, 8.0], [1e6, 1e6]),
             "sim.tau_filter_tc": np.where(np.arange(b) % 2 == 1, 1e-3, 1e-9),
-            # The hardware stages (docs/model.md §7), different in every scenario, some off.
-            "sensing.encoder_counts": np.where(np.arange(b) % 3 == 0, 0, 1 << 16),
-            "sensing.delay": np.arange(b) % 3,
-            "sensing.dq_estimator": [("exact", "levant", "filtered")[i % 3] for i in range(b)],
-            "sensing.dq_cutoff": np.full(b, 300.0),
-            "sensing.levant_lipschitz": np.full(b, 2000.0),
-            "actuation.delay": np.arange(b) % 2,
-            "actuation.rate_limit": np.where(np.arange(b) % 2 == 0, 1e5, 5e3),
-            "friction.coulomb": np.where(np.arange(b) % 3 == 2, 0.0, 0.5),
-            "friction.viscous": rng.uniform(0.0, 0.3, b),
+            **hardware_overrides(b, rng),
         },
     )
+
+
+def hardware_overrides(b: int, rng: np.random.Generator) -> dict[str, object]:
+    """The hardware stages (docs/model.md §7) for ``b`` scenarios, different in every
+    scenario, some off; the viscous friction drawn from ``rng``."""
+    i = np.arange(b)
+    return {
+        "sensing.encoder_counts": np.where(i % 3 == 0, 0, 1 << 16),
+        "sensing.delay": i % 3,
+        "sensing.dq_estimator": [("exact", "levant", "filtered")[j % 3] for j in i],
+        "sensing.dq_cutoff": np.full(b, 300.0),
+        "sensing.levant_lipschitz": np.full(b, 2000.0),
+        "actuation.delay": i % 2,
+        "actuation.rate_limit": np.where(i % 2 == 0, 1e5, 5e3),
+        "friction.coulomb": np.where(i % 3 == 2, 0.0, 0.5),
+        "friction.viscous": rng.uniform(0.0, 0.3, b),
+    }

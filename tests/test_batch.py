@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 import robosmc
+from _batch_scenarios import hardware_overrides
 from _batch_scenarios import mixed as _mixed
 from robosmc.errors import ConfigError
 from robosmc.sim import batch
@@ -207,21 +208,7 @@ def batch_inputs(
     }
     if limits:
         overrides["sim.tau_filter_tc"] = rng.uniform(1e-3, 1e-2, B)
-        # The hardware stages of docs/model.md §7, different in every scenario, some off.
-        i = np.arange(B)
-        overrides.update(
-            {
-                "sensing.encoder_counts": np.where(i % 3 == 0, 0, 1 << 16),
-                "sensing.delay": i % 3,
-                "sensing.dq_estimator": [("exact", "levant", "filtered")[j % 3] for j in i],
-                "sensing.dq_cutoff": np.full(B, 300.0),
-                "sensing.levant_lipschitz": np.full(B, 2000.0),
-                "actuation.delay": i % 2,
-                "actuation.rate_limit": np.where(i % 2 == 0, 1e5, 5e3),
-                "friction.coulomb": np.where(i % 3 == 2, 0.0, 0.5),
-                "friction.viscous": rng.uniform(0.0, 0.3, B),
-            }
-        )
+        overrides.update(hardware_overrides(B, rng))  # every stage of docs/model.md §7
     return base, overrides
 
 

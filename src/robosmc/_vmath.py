@@ -233,7 +233,8 @@ def exp_pade(x: float) -> tuple[float, float, float]:
     ``x``, first clamped to [-708, 709] (NaN stays NaN), is ``n ln2 + r`` with ``|r| <=
     ln2 / 2``; ``p = r P(r^2)`` and ``q = Q(r^2)`` are Cephes' Padé form of ``exp r``. A
     caller that divides by a function of exp x anyway folds the Padé division into its own
-    (:func:`robosmc.sim.stages.friction_torque`: one division for two exponentials).
+    (:func:`robosmc.sim.stages.friction_torque`, through :func:`exp_pade_in_range`: one
+    division for two exponentials).
     """
     return exp_pade_in_range(min(max(x, _EXP_LOW), _EXP_HIGH))
 
