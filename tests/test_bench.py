@@ -73,6 +73,22 @@ def test_bench_hardware_times_each_part_against_the_same_ideal_batch():
     assert res["diverged"] == dict.fromkeys(["ideal", "hardware", *HARDWARE_PARTS], 0)
     table = format_hardware(res)
     assert all(name in table for name in HARDWARE_PARTS)
+    assert "warning" not in table
+    res["diverged"]["hardware"] = 3
+    assert "warning: runs diverged (3 of the hardware batch)" in format_hardware(res)
+
+
+def test_the_benchs_hardware_runs_last_its_whole_horizon():
+    """A run that diverges is held at rest for the rest of the batch, which would time
+    something else than the stages: the bench's hardware run (the proposed law with every
+    stage of HARDWARE, the bench's default T = 20 s) does not, at the extreme masses of its
+    batch either."""
+    from robosmc.bench import HARDWARE
+
+    base = robosmc.paper_scenario().replace(**{"sim.t_final": 20.0, **HARDWARE})
+    for m in (0.8, 1.2):
+        scenario = base.replace(**{"robot.m1": base.robot.m1 * m, "robot.m2": base.robot.m2 * m})
+        assert not robosmc.simulate(scenario).diverged
 
 
 def test_bench_parts_without_hardware_is_one_line_and_exit_2(capsys):

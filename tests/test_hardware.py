@@ -175,6 +175,20 @@ def test_levant_differentiator_converges_on_a_cubic():
     assert err.max() < 1e-3, err.max()
 
 
+def test_levant_default_bounds_the_jerk_of_the_papers_run():
+    """The default L bounds |d³q/dt³| of the proposed law's ideal run (ddq = d + ddq_ref + w,
+    differenced at dt), and with it Levant's estimate keeps that loop: past the 2.2 s where
+    an L of 100 lost it, the run tracks as with the exact dq."""
+    lipschitz = robosmc.Scenario().sensing.levant_lipschitz
+    base = robosmc.paper_scenario().replace(**{"sim.t_final": 3.0, "initial.q0": [0.2, 2.0]})
+    ideal = robosmc.simulate(base)
+    jerk = np.abs(np.diff(ideal.d + ideal.ddq_ref + ideal.w, axis=0)) / base.sim.dt
+    assert 1e3 < jerk.max() < lipschitz / 5, jerk.max()
+    levant = robosmc.simulate(base.replace(**{"sensing.dq_estimator": "levant"}))
+    assert not levant.diverged
+    assert np.all(levant.loop_metrics["rms"] < 3 * ideal.loop_metrics["rms"])
+
+
 def test_cbrt_is_the_cube_root():
     x = np.concatenate([[0.0, 1.0, 8.0, 27.0], np.logspace(-300, 300, 6001)])
     got = np.array([cbrt(v) for v in x])

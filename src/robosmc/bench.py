@@ -264,6 +264,13 @@ def format_hardware(res: dict[str, Any]) -> str:
         f"hardware / ideal: {res['ratio']:.2f}",
         f"hardware: {fields}",
     ]
+    stopped = {name: n for name, n in res["diverged"].items() if n}
+    if stopped:
+        runs = ", ".join(f"{n} of the {name} batch" for name, n in stopped.items())
+        lines.append(
+            f"warning: runs diverged ({runs}); a stopped run is held at rest, so its "
+            "batch's figure does not measure the stages: shorten --t-final or change them"
+        )
     if "parts" in res:
         lines.append("the stages by part, each against the ideal batch above:")
         lines.append(f"{'part':<22} {'scenario-steps/s':>17} {'/ ideal':>8} {'diverged':>9}")

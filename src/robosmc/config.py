@@ -254,7 +254,10 @@ class SensingConfig(_Table, frozen=True):
     delay: int = 0  # [control samples] the controller at t_k sees the measurement of t_{k-d}
     dq_estimator: Literal[DQ_ESTIMATORS] = "exact"  # "exact", "difference", "filtered", "levant"
     dq_cutoff: float = 50.0  # [Hz] cutoff of the "filtered" estimator's low-pass
-    levant_lipschitz: float = 100.0  # [rad/s³] "levant": bound L on |d³q/dt³|
+    # [rad/s³] "levant": a bound L on |d³q/dt³|. The paper's run reaches 1.5e3 under the
+    # proposed law; with an L below that the differentiator loses q and the loop with it,
+    # and a larger one amplifies quantization (docs/hardware.md, "Choosing a dq estimator").
+    levant_lipschitz: float = 1e4
 
 
 class ActuationConfig(_Table, frozen=True):
