@@ -37,7 +37,6 @@ from robosmc.sim.stages import (
     SHORT_DELAY,
     SHORT_ROWS,
     actuate,
-    cbrt,
     friction_torque,
     lowpass_gain,
     lowpass_step,
@@ -187,13 +186,6 @@ def test_levant_default_bounds_the_jerk_of_the_papers_run():
     levant = robosmc.simulate(base.replace(**{"sensing.dq_estimator": "levant"}))
     assert not levant.diverged
     assert np.all(levant.loop_metrics["rms"] < 3 * ideal.loop_metrics["rms"])
-
-
-def test_cbrt_is_the_cube_root():
-    x = np.concatenate([[0.0, 1.0, 8.0, 27.0], np.logspace(-300, 300, 6001)])
-    got = np.array([cbrt(v) for v in x])
-    np.testing.assert_allclose(got, np.cbrt(x), rtol=2.3e-16, atol=0)  # within 1 ulp
-    assert cbrt(np.inf) == np.inf
 
 
 def test_friction_torque_has_its_documented_value_and_sign():

@@ -1,5 +1,5 @@
-"""sin_cos, exp and log against the platform's libm; the same numbers compiled, vectorized or
-not."""
+"""sin_cos, exp and log against the platform's libm, the cube roots against the exact value;
+the same numbers compiled, vectorized or not."""
 
 from __future__ import annotations
 
@@ -7,11 +7,21 @@ import math
 import platform
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from numba import njit
 
-from robosmc._vmath import exp, exp_pade, exp_pade_in_range, log, log_normal, sin_cos
+from robosmc._vmath import (
+    cbrt,
+    exp,
+    exp_pade,
+    exp_pade_in_range,
+    inv_cbrt,
+    log,
+    log_normal,
+    sin_cos,
+)
 
 
 def _close(got: float, want: float, x: float) -> bool:
@@ -208,3 +218,52 @@ def test_log_compiled_and_vectorized_give_the_same_bits():
     if platform.machine() in ("x86_64", "AMD64"):  # packed (SIMD) divides: vectorized
         asm = compiled.inspect_asm(compiled.signatures[0])
         assert "divpd" in asm and ("ymm" in asm or "zmm" in asm)
+
+
+def _ulp_from_exact(got, exact):
+    """|got - exact| in units of the last place of ``exact`` (a long double)."""
+    ulp = np.spacing(exact.astype(np.float64)).astype(np.longdouble)
+    return np.abs(got.astype(np.longdouble) - exact) / ulp
+
+
+def _cube_root_args():
+    rng = np.random.default_rng(11)
+    return np.concatenate(
+        [np.logspace(-323, 307, 6001), rng.uniform(0.5, 10.0, 2000), [1.0, 8.0, 0.125, 27.0]]
+    )
+
+
+def _cube_root_loop(x, root, inv):
+    for i in range(x.shape[0]):
+        root[i] = cbrt(x[i])
+        inv[i] = inv_cbrt(x[i])
+
+
+def test_cube_roots_within_an_ulp_and_a_bit_of_the_exact_value():
+    """Against x^(1/3) in long double (64-bit significand): cbrt within 1 ulp, inv_cbrt
+    within 1.2 (subnormal x included); exact on exact cubes; cbrt(0) = 0, cbrt(inf) = inf."""
+    if np.finfo(np.longdouble).nmant < 60:  # pragma: no cover - no extended precision here
+        pytest.skip("needs an extended-precision long double for the exact value")
+    x = _cube_root_args()
+    root, inv = np.empty_like(x), np.empty_like(x)
+    _cube_root_loop(x, root, inv)
+    exact = np.cbrt(x.astype(np.longdouble))
+    assert _ulp_from_exact(root, exact).max() <= 1.0
+    assert _ulp_from_exact(inv, 1 / exact).max() <= 1.2
+    assert [cbrt(v) for v in (1.0, 8.0, 27.0, 0.0, math.inf)] == [1.0, 2.0, 3.0, 0.0, math.inf]
+    assert [inv_cbrt(v) for v in (1.0, 8.0, 0.125)] == [1.0, 0.5, 2.0]
+
+
+def test_cube_roots_compiled_and_vectorized_give_the_same_bits():
+    """Levant's differentiator and the proposed law take them in the SIMD lanes."""
+    x = _cube_root_args()
+    want_root, want_inv = np.empty_like(x), np.empty_like(x)
+    _cube_root_loop(x, want_root, want_inv)
+    root, inv = np.empty_like(x), np.empty_like(x)
+    compiled = njit(error_model="numpy")(_cube_root_loop)
+    compiled(x, root, inv)
+    np.testing.assert_array_equal(root, want_root)
+    np.testing.assert_array_equal(inv, want_inv)
+    if platform.machine() in ("x86_64", "AMD64"):
+        asm = compiled.inspect_asm(compiled.signatures[0])
+        assert "mulpd" in asm and ("ymm" in asm or "zmm" in asm)

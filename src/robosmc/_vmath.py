@@ -331,3 +331,79 @@ def _log_normal(x, shift):
     t2 = z * (_LG1 + w * (_LG3 + w * (_LG5 + w * _LG7)))
     r = t2 + t1
     return k * _LN2_HI - ((hfsq - (s * (hfsq + r) + k * _LN2_LO)) - f)
+
+
+# Cube roots: x = m 2^(3 q), m in [1, 8); x^(-1/3) = m^(-1/3) 2^(-q).
+_ONE_BITS = 1023 << 52
+_TWO_54_CBRT = 262144.0  # 2^18 = (2^54)^(1/3): undoes the scaling of a subnormal x
+
+
+@jitable
+def _inv_cbrt_parts(x):
+    """``(m, y, q)`` with ``x = m 2^(3 q)``, m in [1, 8), and ``y = m^(-1/3)`` (1 ulp) for a
+    positive, finite, normal ``x``.
+
+    ``x = f 2^e`` with f in [1, 2) is split by its bits into ``(f 2^r) 2^(3 q)``, r in
+    {0, 1, 2}; ``m^(-1/3)`` starts from a quadratic fit in f (within 0.4 %) times
+    ``2^(-r/3)`` and takes three Newton steps ``y <- y (4 - m y^3) / 3`` (quadratic
+    convergence, products only).
+    """
+    b = float_bits(x)
+    e = np.float64((b >> 52) - 1023)
+    f = float_from_bits((b & _MANTISSA_MASK) | _ONE_BITS)
+    q = np.floor((e + 0.5) * (1.0 / 3.0))  # e // 3, by a product (a division is slow)
+    r = e - 3.0 * q
+    m = f * (1.0 + r + 0.5 * r * (r - 1.0))  # f 2^r for r in {0, 1, 2}, without a branch
+    # Written out, with no loop left for the lanes' vectorizer.
+    c = 1.0 if r == 0.0 else (0.7937005259840998 if r == 1.0 else 0.6299605249474366)
+    y = (1.37912303 + f * (-0.47289623 + f * 0.09056579)) * c
+    m3 = m * (1.0 / 3.0)
+    y = y * (4.0 / 3.0 - m3 * (y * y * y))
+    y = y * (4.0 / 3.0 - m3 * (y * y * y))
+    y = y * (4.0 / 3.0 - m3 * (y * y * y))
+    return m, y, q
+
+
+@jitable
+def cbrt(x: float) -> float:
+    """The real cube root of ``x >= 0`` in branch-free arithmetic, without a division
+    (within 1 ulp of the exact cube root; libm's ``cbrt`` is within 3).
+
+    From :func:`_inv_cbrt_parts`: ``x^(1/3) = m y^2 2^q``, corrected by one Newton step.
+    0 gives 0, inf inf; a subnormal x is scaled by 2^54 first.
+
+    Examples
+    --------
+    >>> float(cbrt(27.0))
+    3.0
+    """
+    tiny = x < _SMALLEST_NORMAL
+    m, y, q = _inv_cbrt_parts(x * _TWO_54 if tiny else x)
+    yy = y * y
+    x3 = m * yy
+    y = x3 - (x3 * x3 * x3 - m) * (yy * (1.0 / 3.0))
+    y = y * pow2(q) * ((1.0 / _TWO_54_CBRT) if tiny else 1.0)
+    y = 0.0 if x == 0.0 else y
+    return x if x > 1.7976931348623157e308 else y
+
+
+@jitable
+def inv_cbrt(x: float) -> float:
+    """``x^(-1/3)`` for a positive, finite ``x``, in branch-free arithmetic and without a
+    division: ``m^(-1/3) 2^(-q)`` of :func:`_inv_cbrt_parts` after a last Newton step in
+    the form of a residual, a subnormal x scaled by 2^54 first. Within 1.2 ulp of the exact
+    value (``1 / np.cbrt(x)`` is within 5).
+
+    The proposed law's ``e / |e|^(2/3)`` (docs/model.md §3) takes it, once per control
+    sample: libm's ``cbrt`` is a call, which the batched engine's lanes make one lane at a
+    time.
+
+    Examples
+    --------
+    >>> float(inv_cbrt(0.125))
+    2.0
+    """
+    tiny = x < _SMALLEST_NORMAL
+    m, y, q = _inv_cbrt_parts(x * _TWO_54 if tiny else x)
+    y = y + y * ((1.0 - m * (y * y * y)) * (1.0 / 3.0))  # a last Newton step, by its residual
+    return y * pow2(-q) * (_TWO_54_CBRT if tiny else 1.0)

@@ -203,12 +203,13 @@ def first_scored_index(dt: float, settle: float = ESTIMATE_SETTLE_TIME) -> int:
 
 
 @jitable
-def metrics_update(acc, k, e, tau, est_err, scored, rate):
+def metrics_update(acc, k, e, tau, est_err, scored, first, rate):
     """Add sample ``k`` (error e, torque tau, estimate error est_err) to the running sums.
 
     ``acc`` is (n, ACC_WIDTH), zero before the first sample; ``scored`` says whether the
-    estimate error counts at this sample (t_k >= ESTIMATE_SETTLE_TIME); ``rate`` has the
-    fields of :class:`MetricRate` (the loop passes its time grid): sample k is a control
+    estimate error counts at this sample (t_k >= ESTIMATE_SETTLE_TIME), ``first`` whether
+    it is the first, k = 0 (a constant False where the loop knows it is not); ``rate`` has
+    the fields of :class:`MetricRate` (the loop passes its time grid): sample k is a control
     sample when ``k % rate.control_every == 0``.
 
     The high-pass of ``chatter_hf`` runs here, one step per sample:
@@ -217,9 +218,11 @@ def metrics_update(acc, k, e, tau, est_err, scored, rate):
     torque is held between them (docs/model.md §4), so this is the total variation of the
     sequence of commands. Written without a select between two loaded values (LLVM turns
     one into a load from a selected address, which stops the batched engine's lane loop
-    from vectorizing): the control samples enter as a factor 0 or 1.
+    from vectorizing): the control samples enter as a factor 0 or 1. Nor is any store
+    conditional: a conditional store becomes a masked store in the lanes' loop, some ten
+    times slower than a plain one; each sum takes its old value or the sample's by a select,
+    the same numbers.
     """
-    first = k == 0
     at_control = 1.0 if k % max(rate.control_every, 1) == 0 else 0.0  # >= 1: see advance
     pole = rate.chatter_pole
     gain = 0.5 * (1.0 + pole)
@@ -228,8 +231,7 @@ def metrics_update(acc, k, e, tau, est_err, scored, rate):
         acc[i, A_SUM_E2] += e[i] * e[i]
         acc[i, A_SUM_ABS_E] += ae
         acc[i, A_SUM_K_ABS_E] += k * ae
-        if first:
-            acc[i, A_ABS_E_FIRST] = ae
+        acc[i, A_ABS_E_FIRST] = ae if first else acc[i, A_ABS_E_FIRST]
         du = 0.0 if first else tau[i] - acc[i, A_TAU_LAST]
         acc[i, A_TV_TAU] += abs(du)
         y = pole * acc[i, A_HP_LAST] + gain * du
@@ -238,12 +240,12 @@ def metrics_update(acc, k, e, tau, est_err, scored, rate):
         acc[i, A_TV_CONTROL] += abs(du) * at_control
         acc[i, A_ABS_E_LAST] = ae
         acc[i, A_SUM_TAU2] += tau[i] * tau[i]
-        if abs(tau[i]) > acc[i, A_MAX_ABS_TAU]:
-            acc[i, A_MAX_ABS_TAU] = abs(tau[i])
+        top = acc[i, A_MAX_ABS_TAU]
+        acc[i, A_MAX_ABS_TAU] = abs(tau[i]) if abs(tau[i]) > top else top
         acc[i, A_TAU_LAST] = tau[i]
-        if scored:
-            acc[i, A_SUM_EST2] += est_err[i] * est_err[i]
-            acc[i, A_N_EST] += 1.0
+        # + 0.0 leaves the sums as they are: they start at +0 and never hold -0.
+        acc[i, A_SUM_EST2] += est_err[i] * est_err[i] if scored else 0.0
+        acc[i, A_N_EST] += 1.0 if scored else 0.0
         acc[i, A_N] += 1.0
 
 
@@ -288,7 +290,7 @@ def metrics_finalize(acc, dt, out):
 
 def _accumulate_arrays(e, tau, est_err, first_scored, dt, rate, acc, out):
     for k in range(e.shape[0]):
-        metrics_update(acc, k, e[k], tau[k], est_err[k], k >= first_scored, rate)
+        metrics_update(acc, k, e[k], tau[k], est_err[k], k >= first_scored, k == 0, rate)
     metrics_finalize(acc, dt, out)
 
 

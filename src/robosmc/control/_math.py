@@ -5,10 +5,8 @@
 
 from __future__ import annotations
 
-import numpy as np
-
 from robosmc._jit import jitable
-from robosmc._vmath import sqrt
+from robosmc._vmath import inv_cbrt, sqrt
 
 
 @jitable
@@ -57,7 +55,8 @@ def inv_norm_pow(x, p):
     """``1 / ‖x‖^p``, taken as 0 at x = 0 so that ``x / ‖x‖^p`` is 0 there.
 
     Computed from the squared norm, with exact fast paths for p = 1, 1/2 and 2/3 (the
-    exponents of the proposed law): one square root or cube root instead of a power.
+    exponents of the proposed law): one square root or inverse cube root
+    (:func:`robosmc._vmath.inv_cbrt`, without a library call) instead of a power.
     """
     sq = 0.0
     for i in range(x.shape[0]):
@@ -69,5 +68,5 @@ def inv_norm_pow(x, p):
     if p == 0.5:
         return 1.0 / sqrt(sqrt(sq))
     if p == 2.0 / 3.0:
-        return 1.0 / np.cbrt(sq)
+        return inv_cbrt(sq)
     return sq ** (-0.5 * p)

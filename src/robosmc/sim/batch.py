@@ -78,7 +78,16 @@ from robosmc.sim.lanes import (
     from_lanes,
     to_lanes,
 )
-from robosmc.sim.loop import RECORDED, STATUS_OK, W_DQ, W_Q, WORK_ROWS, advance, stop_reason
+from robosmc.sim.loop import (
+    HINT_NONE,
+    RECORDED,
+    STATUS_OK,
+    W_DQ,
+    W_Q,
+    WORK_ROWS,
+    advance,
+    stop_reason,
+)
 from robosmc.sim.stages import FRICTION_ROWS, N_ESTIMATORS, SHORT_DELAY, SLOTS
 
 DEFAULT_BLOCK = 4096  # samples per block: the shared tables stay small, whatever T is
@@ -192,6 +201,7 @@ def _advance_scenario(
         Record(record.every, record.rec[b]),
         k0,
         k1,
+        HINT_NONE,
     )  # fmt: skip
     copy2(state.work[b], w_s, w_s)
     copy2(state.aux[b], aux_s, aux_s)
@@ -344,6 +354,7 @@ def _single_block(
             Record(record.every, record.rec[0]),
             k0,
             k1,
+            HINT_NONE,
         )  # fmt: skip
         if status != STATUS_OK:
             break

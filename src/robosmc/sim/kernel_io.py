@@ -41,7 +41,7 @@ from robosmc.rng import RNG_STATE_SIZE, rng_state
 from robosmc.robots.base import Array
 from robosmc.robots.build import build_robots
 from robosmc.robots.two_link import TwoLinkArm
-from robosmc.sim.loop import N_RECORDED, WORK_ROWS
+from robosmc.sim.loop import HINT_NONE, N_RECORDED, WORK_ROWS
 from robosmc.sim.stages import FRICTION_ROWS, SLOTS, levant_gains, lowpass_gain
 
 NO_JOINTS = np.zeros(0)  # a per-joint field of a stage that is off
@@ -333,6 +333,7 @@ def loop_args(inp: RunInputs, state: State, record: Record, k_start: int, k_stop
         record,
         k_start,
         k_stop,
+        HINT_NONE,
     )
 
 

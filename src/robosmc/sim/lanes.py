@@ -48,7 +48,17 @@ from robosmc.rng import RNG_STATE_SIZE
 from robosmc.robots.base import Array
 from robosmc.robots.two_link import N_PARAMS
 from robosmc.sim.kernel_io import Actuation, Plant, Record, Sensing, Signals, State
-from robosmc.sim.loop import N_RECORDED, W_DQ, W_Q, WORK_ROWS, advance
+from robosmc.sim.loop import (
+    HINT_CONTROL,
+    HINT_HELD,
+    HINT_INNER,
+    HINT_NONE,
+    N_RECORDED,
+    W_DQ,
+    W_Q,
+    WORK_ROWS,
+    advance,
+)
 from robosmc.sim.stages import FRICTION_ROWS, N_ESTIMATORS, SHORT_ROWS, SLOTS
 
 LANES = 8  # scenarios per group: two AVX2 vectors of doubles, one AVX-512 vector
@@ -204,6 +214,8 @@ def advance_lanes(
     # sees the loop) whose three low bits it knows to be zero, so the vector loop needs
     # no remainder and loads its rows unmasked (over n_lanes, every load was masked).
     n_vec = ((n_lanes + LANES - 1) >> _LANE_BITS) << _LANE_BITS
+    control_every = max(grid.control_every, 1)
+    n_steps = grid.n_steps
     for k in range(k0, k1):
         j = k - k0
         for a in range(3):
@@ -218,10 +230,11 @@ def advance_lanes(
                 terms = dist_terms[b0 + min(lane, n_lanes - 1)]
                 sinusoid_sum_into(terms, (k + 0.5) * dt, dist_rows[0, :, lane, 0])
                 sinusoid_sum_into(terms, (k + 1) * dt, dist_rows[1, :, lane, 0])
-        # Two call sites of advance, on purpose: the set-up sample's loop over the torque's
-        # terms must not appear in the vectorized loop, and a shared helper taking the
-        # terms as an argument keeps it there (measured: the loop is then not vectorized).
-        if k == 0:  # the set-up sample, on its own: its loop over the torque's terms
+        # The first sample (the set-up) and the last (where the plant stops) on their own,
+        # by a call site of advance apart, on purpose: the set-up's loop over the torque's
+        # terms must not appear in the vectorized loop, and a shared helper taking the terms
+        # as an argument keeps it there (measured: the loop is then not vectorized).
+        if k == 0 or k == n_steps:
             for lane in range(LANES):
                 noise_l = noise_s[:, lane] if features & F_NOISE else no_noise[:, 0]
                 limits_l = limits_s[:, lane] if features & F_LIMITS else no_limits[:, 0]
@@ -252,39 +265,28 @@ def advance_lanes(
                     Record(1, no_record),
                     k,
                     k + 1,
+                    HINT_NONE,
                 )  # fmt: skip
                 _stop_lane(st, kn, lane, status_s, k_next_s, q_stop_s, w_s)
             continue
-        for lane in range(n_vec):  # the vectorized loop
-            noise_l = noise_s[:, lane] if features & F_NOISE else no_noise[:, 0]
-            limits_l = limits_s[:, lane] if features & F_LIMITS else no_limits[:, 0]
-            alpha_l = alpha_s[lane] if features & F_FILTER else 0.0
-            st, kn = advance(
-                law,
-                P_s[:, :, lane],
-                Plant(
-                    rt_s[:, lane], rn_s[:, lane], q0_s[:, lane], dq0_s[:, lane], bound_s[lane],
-                    friction_s[:, :, lane], friction,
-                ),
-                Signals(
-                    signals.ref_kind, signals.ref_offset, signals.ref_terms, no_terms, ref_row,
-                    dist_rows[:, :, lane],
-                ),
-                grid,
-                Sensing(
-                    noise_l, hardware, resolution_s[:, lane], s_delay_s[lane], weights_s[:, lane],
-                    lowpass_s[lane], levant_s[:, lane], rows,
-                ),
-                Actuation(limits_l, alpha_l, hardware, a_delay_s[lane], rate_s[:, lane], rows),
-                State(
-                    rng_s[:, lane], acc_s[:, :, lane], w_s[:, :, lane], aux_s[:, :, lane],
-                    z_s[:, :, :, lane],
-                ),
-                Record(1, no_record),
-                k,
-                k + 1,
+        # The sample's kind is the same in every lane: told to advance as a constant, so
+        # that its branches on it fold away (loop.HINT_*; masked stores otherwise).
+        lanes_in = (
+            P_s, rt_s, rn_s, q0_s, dq0_s, bound_s, friction_s, noise_s, no_noise, limits_s,
+            no_limits, alpha_s, resolution_s, s_delay_s, weights_s, lowpass_s, levant_s,
+            a_delay_s, rate_s,
+        )  # fmt: skip
+        lanes_state = (rng_s, acc_s, w_s, aux_s, z_s, status_s, k_next_s, q_stop_s)
+        if k % control_every == 0:
+            _sample_lanes(
+                law, features, HINT_CONTROL | HINT_INNER, n_vec, k, grid, signals, ref_row,
+                dist_rows, no_terms, no_record, lanes_in, lanes_state,
             )  # fmt: skip
-            _stop_lane(st, kn, lane, status_s, k_next_s, q_stop_s, w_s)
+        else:
+            _sample_lanes(
+                law, features, HINT_HELD | HINT_INNER, n_vec, k, grid, signals, ref_row,
+                dist_rows, no_terms, no_record, lanes_in, lanes_state,
+            )  # fmt: skip
 
     copy3(work[g], w_s, w_s)
     copy3(aux[g], aux_s, aux_s)
@@ -300,6 +302,59 @@ def advance_lanes(
             for i in range(N_TWO_LINK):
                 q_stop[b0 + lane, 0, i] = q_stop_s[0, i, lane]
                 q_stop[b0 + lane, 1, i] = q_stop_s[1, i, lane]
+
+
+@jitable_literal
+def _sample_lanes(
+    law, features, hint, n_vec, k, grid, signals, ref_row, dist_rows, no_terms, no_record,
+    lanes_in, lanes_state,
+):  # fmt: skip
+    """Advance lanes ``0 <= lane < n_vec`` of a group by sample ``k``: the vectorized loop.
+
+    ``hint`` (a constant: :data:`robosmc.sim.loop.HINT_CONTROL` or ``HINT_HELD``, with
+    ``HINT_INNER``) says what sample ``k`` is in every lane. ``lanes_in`` and
+    ``lanes_state`` are the group's stack arrays (:func:`advance_lanes`).
+    """
+    (
+        P_s, rt_s, rn_s, q0_s, dq0_s, bound_s, friction_s, noise_s, no_noise, limits_s,
+        no_limits, alpha_s, resolution_s, s_delay_s, weights_s, lowpass_s, levant_s,
+        a_delay_s, rate_s,
+    ) = lanes_in  # fmt: skip
+    rng_s, acc_s, w_s, aux_s, z_s, status_s, k_next_s, q_stop_s = lanes_state
+    hardware = (features & F_HARDWARE) != 0
+    friction = (features & F_FRICTION) != 0
+    rows = delay_rows(features)
+    for lane in range(n_vec):
+        noise_l = noise_s[:, lane] if features & F_NOISE else no_noise[:, 0]
+        limits_l = limits_s[:, lane] if features & F_LIMITS else no_limits[:, 0]
+        alpha_l = alpha_s[lane] if features & F_FILTER else 0.0
+        st, kn = advance(
+            law,
+            P_s[:, :, lane],
+            Plant(
+                rt_s[:, lane], rn_s[:, lane], q0_s[:, lane], dq0_s[:, lane], bound_s[lane],
+                friction_s[:, :, lane], friction,
+            ),
+            Signals(
+                signals.ref_kind, signals.ref_offset, signals.ref_terms, no_terms, ref_row,
+                dist_rows[:, :, lane],
+            ),
+            grid,
+            Sensing(
+                noise_l, hardware, resolution_s[:, lane], s_delay_s[lane], weights_s[:, lane],
+                lowpass_s[lane], levant_s[:, lane], rows,
+            ),
+            Actuation(limits_l, alpha_l, hardware, a_delay_s[lane], rate_s[:, lane], rows),
+            State(
+                rng_s[:, lane], acc_s[:, :, lane], w_s[:, :, lane], aux_s[:, :, lane],
+                z_s[:, :, :, lane],
+            ),
+            Record(1, no_record),
+            k,
+            k + 1,
+            hint,
+        )  # fmt: skip
+        _stop_lane(st, kn, lane, status_s, k_next_s, q_stop_s, w_s)
 
 
 @jitable_literal

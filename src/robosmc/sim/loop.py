@@ -88,6 +88,17 @@ R_Q, R_DQ, R_Q_REF, R_DQ_REF, R_DDQ_REF, R_TAU, R_W, R_S, R_D_HAT, R_D = range(1
 N_RECORDED = 10
 
 
+# What a caller knows of every sample of one call of advance (``hint``, a sum of these), as a
+# constant: the batched engine's lanes (robosmc.sim.lanes) advance one sample per call, and
+# know for all lanes at once whether it is a control sample, or the first or the last of the
+# run. Branches on it fold away, so that the lanes' loop stores nothing under a mask (a
+# masked store costs some ten times a plain one on x86). The numbers do not depend on it.
+HINT_NONE = 0  # decide at each sample
+HINT_CONTROL = 1  # every sample of the call is a control sample
+HINT_HELD = 2  # none is: the torque is held
+HINT_INNER = 4  # none is the first (k = 0) or the last (k = n_steps)
+
+
 def stop_reason(status: int, bound: float) -> str:
     """Why the loop stopped, in words (status from :mod:`robosmc.sim.loop`)."""
     reason = STATUS_REASONS[int(status)]
@@ -118,7 +129,9 @@ def check_state(q, dq, bound):
 
 
 @jitable_literal
-def advance(law, P, plant, signals, grid, sensing, actuation, state, record, k_start, k_stop):
+def advance(
+    law, P, plant, signals, grid, sensing, actuation, state, record, k_start, k_stop, hint
+):  # fmt: skip
     """Process samples ``k_start <= k < k_stop`` of one closed-loop run (docs/model.md §4).
 
     Parameters (records of :mod:`robosmc.sim.kernel_io`; n joints, N = ``grid.n_steps``)
@@ -141,6 +154,10 @@ def advance(law, P, plant, signals, grid, sensing, actuation, state, record, k_s
         [s, d_hat] and its state; carried from one call to the next.
     record : Record — every ``record.every``-th sample into ``record.rec`` (R, N_RECORDED, n);
         R = 0 keeps none.
+    hint : int
+        What the caller knows of every sample ``k_start <= k < k_stop`` (:data:`HINT_NONE`,
+        or a sum of :data:`HINT_CONTROL` or :data:`HINT_HELD` and :data:`HINT_INNER`); the
+        numbers do not depend on it, where it is true.
 
     Returns
     -------
@@ -229,6 +246,8 @@ def advance(law, P, plant, signals, grid, sensing, actuation, state, record, k_s
     # division under the branch below cannot be hoisted out of the SIMD lanes' loop (it
     # might trap), and its overflow check stops that loop from vectorizing.
     k_control = k_start // control_every
+    known = (hint & (HINT_CONTROL | HINT_HELD)) != 0
+    inner = (hint & HINT_INNER) != 0
     for k in range(k_start, k_stop):
         t = k * dt
         j = k - k_start
@@ -240,12 +259,13 @@ def advance(law, P, plant, signals, grid, sensing, actuation, state, record, k_s
         else:
             reference_into(ref_kind, ref_offset, ref_terms, t, q_ref, dq_ref, ddq_ref)
 
-        if phase == 0:  # k_control == k // control_every
+        # A control sample: k_control == k // control_every.
+        if (hint & HINT_CONTROL) != 0 or (not known and phase == 0):
             measure(sensing, k_control, t_control, q, dq, rng, sens, qm, dqm)
             for i in range(n):
                 e[i] = qm[i] - q_ref[i]
                 de[i] = dqm[i] - dq_ref[i]
-            if k == 0:
+            if not inner and k == 0:
                 law_init(law, P, e, de, z_now)
             law_step(law, P, z_now, e, de, t_control, w, z_next, aux)
             for i in range(n):
@@ -268,7 +288,7 @@ def advance(law, P, plant, signals, grid, sensing, actuation, state, record, k_s
         for i in range(n):
             e_true[i] = q[i] - q_ref[i]
             est_err[i] = aux[i, 1] - (a1[i] - ddq_ref[i] - w[i])
-        metrics_update(acc, k, e_true, tau, est_err, k >= first_scored, grid)
+        metrics_update(acc, k, e_true, tau, est_err, k >= first_scored, not inner and k == 0, grid)
         if keep and k % record_every == 0:
             r = k // record_every
             for i in range(n):
@@ -282,7 +302,7 @@ def advance(law, P, plant, signals, grid, sensing, actuation, state, record, k_s
                 rec[r, R_S, i] = aux[i, 0]
                 rec[r, R_D_HAT, i] = aux[i, 1]
                 rec[r, R_D, i] = a1[i] - ddq_ref[i] - w[i]
-        if k == n_steps:
+        if not inner and k == n_steps:
             break
 
         # RK4 stages 2-4 under the held torque.

@@ -202,7 +202,7 @@ def mujoco_sample(
     for i in range(n):
         e[i] = qpos[i] - q_ref[i]
         est[i] = d_hat[i] - (qacc[i] - ddq_ref[i] - w[i])
-    metrics_update(acc, k, e, tau, est, scored, grid)
+    metrics_update(acc, k, e, tau, est, scored, k == 0, grid)
     if rec.shape[0] > 0 and k % every == 0:
         r = k // every
         for i in range(n):

@@ -32,7 +32,7 @@ import math
 import numpy as np
 
 from robosmc._jit import jitable
-from robosmc._vmath import exp_pade_in_range, float_bits, float_from_bits, pow2
+from robosmc._vmath import cbrt, exp_pade_in_range, pow2
 from robosmc.config import DQ_ESTIMATORS, MAX_DELAY
 from robosmc.rng import gauss_pair
 
@@ -65,44 +65,6 @@ ACTUATOR_ROWS = SLOTS
 # a product where the formula divides, the division being a SIMD lane's slowest operation).
 F_VISCOUS, F_COULOMB, F_BREAKAWAY, F_INV_STRIBECK, F_INV_SMOOTHING = range(5)
 FRICTION_ROWS = 5
-_MANTISSA = (1 << 52) - 1
-_ONE_BITS = 1023 << 52
-
-
-# --------------------------------------------------------------------------- arithmetic
-
-
-@jitable
-def cbrt(x: float) -> float:
-    """The real cube root of ``x >= 0`` in branch-free arithmetic, without a division
-    (within 1 ulp).
-
-    ``x = m 2^e`` with m in [1, 2) is split by its bits into ``(m 2^r) 2^(3 q)``, r in
-    {0, 1, 2}; ``(m 2^r)^(-1/3)`` starts from a quadratic fit in m (within 0.4 %) times
-    ``2^(-r/3)`` and takes three Newton steps ``y <- y (4 - m 2^r y^3) / 3`` (quadratic
-    convergence, products only); then ``x^(1/3) = m 2^r y^2``, corrected by one Newton step,
-    is scaled by ``2^q``. 0 gives 0, inf inf; subnormal arguments (below 2.2e-308) are not
-    supported.
-    """
-    b = float_bits(x)
-    e = float((b >> 52) - 1023)
-    mant = float_from_bits((b & _MANTISSA) | _ONE_BITS)
-    q = np.floor((e + 0.5) * (1.0 / 3.0))  # e // 3, by a product (a division is slow)
-    r = e - 3.0 * q
-    m = mant * (1.0 + r + 0.5 * r * (r - 1.0))  # m 2^r for r in {0, 1, 2}, without a branch
-    # Written out, with no loop left for the lanes' vectorizer.
-    c = 1.0 if r == 0.0 else (0.7937005259840998 if r == 1.0 else 0.6299605249474366)
-    y = (1.37912303 + mant * (-0.47289623 + mant * 0.09056579)) * c
-    m3 = m * (1.0 / 3.0)
-    y = y * (4.0 / 3.0 - m3 * (y * y * y))
-    y = y * (4.0 / 3.0 - m3 * (y * y * y))
-    y = y * (4.0 / 3.0 - m3 * (y * y * y))
-    yy = y * y
-    x3 = m * yy
-    y = x3 - (x3 * x3 * x3 - m) * (yy * (1.0 / 3.0))
-    y = y * pow2(q)
-    y = 0.0 if x == 0.0 else y
-    return x if x > 1.7976931348623157e308 else y
 
 
 # --------------------------------------------------------------------------- the plant
