@@ -66,11 +66,11 @@ def closed_loop(scenario: Scenario, ctrl: Controller) -> dict[str, np.ndarray]:
         t = k * dt
         if k % every == 0:
             c = k // every
-            measure(sensor, c, t_control, q, dq, rng, sens, qm, dqm)
+            measure(sensor, c == 0, t_control, q, dq, rng, sens, qm, dqm)
             if k == 0:
                 ctrl.reset(t, qm, dqm)
             command = ctrl.step(t, qm, dqm)
-            actuate(actuator, c, command, act, tau)
+            actuate(actuator, c == 0, command, act, tau)
         out["q"].append(q.copy())
         out["tau"].append(tau.copy())
         out["s"].append(None if ctrl.s is None else ctrl.s.copy())

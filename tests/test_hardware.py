@@ -78,7 +78,7 @@ def _drive(sensing, t_control, q_seq, dq_seq=None):
     sens, rng = np.zeros((SENSOR_ROWS, n)), np.zeros(6, dtype=np.int64)
     qm, dqm = np.zeros_like(q_seq), np.zeros_like(q_seq)
     for c in range(q_seq.shape[0]):
-        measure(sensing, c, t_control, q_seq[c], dq_seq[c], rng, sens, qm[c], dqm[c])
+        measure(sensing, c == 0, t_control, q_seq[c], dq_seq[c], rng, sens, qm[c], dqm[c])
     return qm, dqm
 
 
@@ -122,7 +122,7 @@ def test_an_actuation_delay_shifts_the_command(delay):
     cmd = np.random.default_rng(1).normal(size=(25, 2))
     act, tau, out = np.zeros((ACTUATOR_ROWS, 2)), np.zeros(2), np.zeros((25, 2))
     for c in range(25):
-        actuate(inp.actuation, c, cmd[c], act, tau)
+        actuate(inp.actuation, c == 0, cmd[c], act, tau)
         out[c] = tau
     np.testing.assert_array_equal(out[delay:], cmd[: 25 - delay])
     np.testing.assert_array_equal(out[:delay], np.broadcast_to(cmd[0], (delay, 2)))
@@ -245,12 +245,12 @@ def test_motor_lag_and_rate_limit_are_exact():
     alpha = math.exp(-t_control / t_m)
     act, tau, u = np.zeros((ACTUATOR_ROWS, 2)), np.zeros(2), np.array([10.0, -4.0])
     for c in range(40):
-        actuate(inp.actuation, c, u, act, tau)
+        actuate(inp.actuation, c == 0, u, act, tau)
         np.testing.assert_allclose(tau, (1 - alpha ** (c + 1)) * u, rtol=1e-13)
     inp = pack(robosmc.paper_scenario().replace(**{"actuation.rate_limit": rho}))
     act, tau = np.zeros((ACTUATOR_ROWS, 2)), np.zeros(2)
     for c in range(60):
-        actuate(inp.actuation, c, u, act, tau)
+        actuate(inp.actuation, c == 0, u, act, tau)
         want = np.sign(u) * np.minimum(rho * t_control * (c + 1), np.abs(u))
         np.testing.assert_allclose(tau, want, rtol=1e-12)
 
@@ -444,6 +444,8 @@ fields = HARDWARE if sys.argv[1] == "hardware" else {}
 base = robosmc.paper_scenario("stismc").replace(**{"sim.t_final": 0.01, **fields})
 robosmc.simulate_batch(base, {"robot.m2": np.full(9, 1.5)}, lanes=True)
 asm = "".join(batch._batch_lanes_jit.inspect_asm(s) for s in batch._batch_lanes_jit.signatures)
+masked = r"\\bv(?:p?maskmov(?:pd|q)\\s+%ymm\\d+, %ymm\\d+, |mov\\w+\\s+%zmm\\d+, [^\\n]*\\{%k)"
+print(len(re.findall(masked, asm)))
 print(len(re.findall(r"\\bv(?:mul|add|sub|div)pd\\s+%[yz]mm", asm)))
 """
 
@@ -459,7 +461,11 @@ def test_the_lane_loop_is_vectorized(tmp_path, plant):
     that leaves an inner loop, a call or a division in it silently falls back to scalar
     code (same numbers, 2-3x slower). For the ideal plant and for every hardware stage and
     the noise on at once (:data:`robosmc.bench.HARDWARE`), compiled afresh (an empty numba
-    cache) to read its assembly."""
+    cache) to read its assembly. Nor does it store anything under a mask (AVX's
+    ``vmaskmovpd``, AVX-512's ``{%k}``): a store under a condition, where the condition is
+    the same in every lane (a control sample, the noise on) or rarely true (a run that
+    stops), costs some ten times a plain store at every sample (:data:`robosmc.sim.loop.
+    HINT_CONTROL`, :func:`robosmc._vmath.select`, :func:`robosmc._vmath.max_num`)."""
     proc = subprocess.run(
         [sys.executable, "-c", VECTORIZED_PROBE, plant],
         capture_output=True,
@@ -467,5 +473,6 @@ def test_the_lane_loop_is_vectorized(tmp_path, plant):
         check=True,
         env={**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)},
     )
-    packed = int(proc.stdout.strip().splitlines()[-1])
+    masked, packed = (int(line) for line in proc.stdout.strip().splitlines()[-2:])
     assert packed > 500, packed
+    assert masked == 0, masked

@@ -226,6 +226,117 @@ def _sqrt_jit(x):
     return impl
 
 
+def count_divmod(a: int, b: int) -> tuple[int, int]:
+    """``(a // b, a % b)`` for a count ``a >= 0`` and ``b >= 1``; compiled, one unsigned
+    division and nothing else.
+
+    numba compiles ``//`` and ``%`` with a branch around the division (for a zero divisor)
+    and a fix-up for negative operands (Python rounds toward minus infinity). In the SIMD
+    lanes' loop, a division under a branch is made one lane at a time, and what follows
+    from its result (the control sample's index, the same in every lane) is then taken
+    for a per-lane value: the stages' selects on it became stores under masks. Counts need
+    neither the branch nor the fix-up.
+    """
+    return a // b, a % b
+
+
+@intrinsic
+def _udiv_count(typingctx, a, b):
+    if not (isinstance(a, types.Integer) and isinstance(b, types.Integer)):
+        return None
+
+    def codegen(context, builder, signature, args):
+        return builder.udiv(args[0], args[1])
+
+    return types.int64(types.int64, types.int64), codegen
+
+
+@overload(count_divmod, jit_options={"forceinline": True})
+def _count_divmod_jit(a, b):
+    def impl(a, b):
+        q = _udiv_count(np.int64(a), np.int64(b))
+        return q, np.int64(a) - q * np.int64(b)
+
+    return impl
+
+
+def select(c: bool, a: float, b: float) -> float:
+    """``a if c else b`` for two floats or two integers; compiled, one LLVM ``select``
+    instruction.
+
+    numba compiles a conditional expression into two branches that join, which LLVM
+    usually folds into a select, but not always: in a long loop body it may thread jumps
+    through the branches instead and duplicate the stores that follow along both paths,
+    which the SIMD lanes' vectorizer then makes masked stores (some ten times slower
+    than plain ones). Where a value is stored, the stages and the metrics choose it by this.
+    """
+    return a if c else b
+
+
+@intrinsic
+def _llvm_select(typingctx, c, a, b):
+    if not (isinstance(c, types.Boolean) and a == b and a in (types.float64, types.int64)):
+        return None
+
+    def codegen(context, builder, signature, args):
+        return builder.select(args[0], args[1], args[2])
+
+    return a(c, a, b), codegen
+
+
+@overload(select, jit_options={"forceinline": True})
+def _select_jit(c, a, b):
+    if isinstance(a, types.Integer) and isinstance(b, types.Integer):
+
+        def impl_int(c, a, b):
+            return _llvm_select(c, np.int64(a), np.int64(b))
+
+        return impl_int
+
+    def impl(c, a, b):
+        return _llvm_select(c, np.float64(a), np.float64(b))
+
+    return impl
+
+
+def max_num(a: float, b: float) -> float:
+    """The larger of ``a`` and ``b``, and of a NaN and a number the number (IEEE 754
+    maxNum); compiled, LLVM's ``llvm.maxnum``. Of -0 and +0 either may come (the running
+    peak of the metrics takes it of values >= +0 only).
+
+    A running maximum written ``m = x if x > m else m`` is a store of a select between a
+    new value and the stored one, which LLVM makes a masked store in the SIMD lanes' loop
+    (some ten times slower than a plain one); a maximum is stored plainly.
+    """
+    if a != a:
+        return b
+    if b != b:
+        return a
+    return a if a > b else b
+
+
+@intrinsic
+def _llvm_maxnum(typingctx, a, b):
+    if not (a == b == types.float64):
+        return None
+
+    def codegen(context, builder, signature, args):
+        f64 = llvmir.DoubleType()
+        fnty = llvmir.FunctionType(f64, [f64, f64])
+        fn = builder.module.declare_intrinsic("llvm.maxnum", [f64], fnty)
+        return builder.call(fn, [args[0], args[1]])
+
+    return types.float64(types.float64, types.float64), codegen
+
+
+@overload(max_num, jit_options={"forceinline": True})
+def _max_num_jit(a, b):
+    def impl(a, b):
+        return _llvm_maxnum(np.float64(a), np.float64(b))
+
+    return impl
+
+
 @jitable
 def exp_pade(x: float) -> tuple[float, float, float]:
     """The parts ``(p, q, n)`` of :func:`exp`: ``exp x = 2^n (q + p) / (q - p)``.

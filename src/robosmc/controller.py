@@ -158,6 +158,7 @@ def constant_views(consts, n, n_gains, n_terms):
         consts[K_LOWPASS],
         consts[K_LEVANT : K_LEVANT + 3],
         SLOTS,
+        False,
     )
     actuation = Actuation(tau_max, 0.0, False, 0, zeros[0:0], SLOTS)
     return sensing, actuation, ref_offset, ref_terms, P, consts[o:]
@@ -296,7 +297,7 @@ def controller_sample(
         return CALL_T_NOT_AFTER
     scalars[S_T] = t
     scalars[S_COUNT] = c + 1
-    measure(sensing, c, t_control, q, dq, rng, sens, qm, dqm)
+    measure(sensing, c == 0, t_control, q, dq, rng, sens, qm, dqm)
     reference_into(ref_kind, ref_offset, ref_terms, t, q_ref, dq_ref, ddq_ref)
     law_sample(
         law, P, c == 0, t_control, qm, dqm, q_ref, dq_ref, ddq_ref, e, de, w, z_now, z_next, aux,
@@ -305,7 +306,7 @@ def controller_sample(
     if mode == MODE_LAW:
         return CALL_OK
     robot_inverse_dynamics(robot_nom, qm, dqm, ddq_cmd, tau_cmd)
-    actuate(actuation, c, tau_cmd, act, tau)
+    actuate(actuation, c == 0, tau_cmd, act, tau)
     return CALL_OK
 
 
@@ -319,7 +320,7 @@ def controller_torque(tau_nom, consts, state, n_gains, n_terms):
     tau_cmd = rows[C_TAU_CMD]
     for i in range(n):
         tau_cmd[i] = tau_nom[i]
-    actuate(actuation, int(scalars[S_COUNT]) - 1, tau_cmd, act, rows[C_TAU])
+    actuate(actuation, scalars[S_COUNT] == 1.0, tau_cmd, act, rows[C_TAU])
 
 
 controller_sample_jit = compile_kernel(controller_sample)

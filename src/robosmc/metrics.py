@@ -27,6 +27,7 @@ from typing import NamedTuple
 import numpy as np
 
 from robosmc._jit import compile_kernel, jitable
+from robosmc._vmath import count_divmod, max_num, select
 from robosmc.robots.base import Array
 
 
@@ -203,14 +204,15 @@ def first_scored_index(dt: float, settle: float = ESTIMATE_SETTLE_TIME) -> int:
 
 
 @jitable
-def metrics_update(acc, k, e, tau, est_err, scored, first, rate):
+def metrics_update(acc, k, e, tau, est_err, scored, first, at_control, rate):
     """Add sample ``k`` (error e, torque tau, estimate error est_err) to the running sums.
 
     ``acc`` is (n, ACC_WIDTH), zero before the first sample; ``scored`` says whether the
     estimate error counts at this sample (t_k >= ESTIMATE_SETTLE_TIME), ``first`` whether
-    it is the first, k = 0 (a constant False where the loop knows it is not); ``rate`` has
-    the fields of :class:`MetricRate` (the loop passes its time grid): sample k is a control
-    sample when ``k % rate.control_every == 0``.
+    it is the first, k = 0 (a constant False where the loop knows it is not), and
+    ``at_control`` whether it is a control sample (``k % control_every == 0``: the loop
+    knows, without a division); ``rate`` has the field ``chatter_pole`` of
+    :class:`MetricRate` (the loop passes its time grid).
 
     The high-pass of ``chatter_hf`` runs here, one step per sample:
     ``y_k = a y_k-1 + (1 + a)/2 (tau_k - tau_k-1)``, at rest at the first sample
@@ -223,7 +225,6 @@ def metrics_update(acc, k, e, tau, est_err, scored, first, rate):
     times slower than a plain one; each sum takes its old value or the sample's by a select,
     the same numbers.
     """
-    at_control = 1.0 if k % max(rate.control_every, 1) == 0 else 0.0  # >= 1: see advance
     pole = rate.chatter_pole
     gain = 0.5 * (1.0 + pole)
     for i in range(e.shape[0]):
@@ -231,21 +232,21 @@ def metrics_update(acc, k, e, tau, est_err, scored, first, rate):
         acc[i, A_SUM_E2] += e[i] * e[i]
         acc[i, A_SUM_ABS_E] += ae
         acc[i, A_SUM_K_ABS_E] += k * ae
-        acc[i, A_ABS_E_FIRST] = ae if first else acc[i, A_ABS_E_FIRST]
-        du = 0.0 if first else tau[i] - acc[i, A_TAU_LAST]
+        acc[i, A_ABS_E_FIRST] = select(first, ae, acc[i, A_ABS_E_FIRST])
+        du = select(first, 0.0, tau[i] - acc[i, A_TAU_LAST])
         acc[i, A_TV_TAU] += abs(du)
         y = pole * acc[i, A_HP_LAST] + gain * du
         acc[i, A_HP_LAST] = y
         acc[i, A_SUM_HP2] += y * y
-        acc[i, A_TV_CONTROL] += abs(du) * at_control
+        acc[i, A_TV_CONTROL] += abs(du) * select(at_control, 1.0, 0.0)
         acc[i, A_ABS_E_LAST] = ae
         acc[i, A_SUM_TAU2] += tau[i] * tau[i]
-        top = acc[i, A_MAX_ABS_TAU]
-        acc[i, A_MAX_ABS_TAU] = abs(tau[i]) if abs(tau[i]) > top else top
+        # The peak by maxNum (a NaN |tau| leaves it as it is), not by a select: see max_num.
+        acc[i, A_MAX_ABS_TAU] = max_num(acc[i, A_MAX_ABS_TAU], abs(tau[i]))
         acc[i, A_TAU_LAST] = tau[i]
         # + 0.0 leaves the sums as they are: they start at +0 and never hold -0.
-        acc[i, A_SUM_EST2] += est_err[i] * est_err[i] if scored else 0.0
-        acc[i, A_N_EST] += 1.0 if scored else 0.0
+        acc[i, A_SUM_EST2] += select(scored, est_err[i] * est_err[i], 0.0)
+        acc[i, A_N_EST] += select(scored, 1.0, 0.0)
         acc[i, A_N] += 1.0
 
 
@@ -290,7 +291,10 @@ def metrics_finalize(acc, dt, out):
 
 def _accumulate_arrays(e, tau, est_err, first_scored, dt, rate, acc, out):
     for k in range(e.shape[0]):
-        metrics_update(acc, k, e[k], tau[k], est_err[k], k >= first_scored, k == 0, rate)
+        at_control = count_divmod(k, max(rate.control_every, 1))[1] == 0
+        metrics_update(
+            acc, k, e[k], tau[k], est_err[k], k >= first_scored, k == 0, at_control, rate
+        )
     metrics_finalize(acc, dt, out)
 
 

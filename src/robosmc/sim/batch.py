@@ -195,7 +195,9 @@ def _advance_scenario(
             signals.ref_tab, signals.dist_tab,
         ),
         grid,
-        Sensing(noise_s, hardware, resolution_s, s_delay, weights_s, lowpass, levant_s, rows),
+        Sensing(
+            noise_s, hardware, resolution_s, s_delay, weights_s, lowpass, levant_s, rows, False
+        ),
         Actuation(limits_s, alpha, hardware, a_delay, rate_s, rows),
         State(rng_s, acc_s, w_s, aux_s, z_s),
         Record(record.every, record.rec[b]),
@@ -347,7 +349,8 @@ def _single_block(
             ),
             grid,
             Sensing(
-                noise_s, hardware, resolution_s, s_delay, weights_s, lowpass, levant_s, SLOTS
+                noise_s, hardware, resolution_s, s_delay, weights_s, lowpass, levant_s, SLOTS,
+                False,
             ),
             Actuation(limits_s, actuation.filter_alpha[0], hardware, a_delay, rate_s, SLOTS),
             State(rng_s, acc_s, w_s, aux_s, z_s),

@@ -108,6 +108,9 @@ class Sensing(NamedTuple):
     lowpass: float = 0.0  # the "filtered" estimator's low-pass gain a
     levant: Array = NO_LEVANT  # (3,) Levant's gains (robosmc.sim.stages.levant_gains)
     rows: int = SLOTS  # the delay lines' rows in use, > delay (robosmc.sim.stages)
+    # True: draw the noise even where its std is 0 (and add nothing): the batched engine's
+    # lanes, whose draws are then the same in every lane, not stores under a mask.
+    draw_always: bool = False
 
 
 class Actuation(NamedTuple):

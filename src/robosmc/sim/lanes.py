@@ -159,9 +159,12 @@ def advance_lanes(
     rate_s = stack_array(actuation.rate_step, (N_TWO_LINK, LANES))
     hardware = (features & F_HARDWARE) != 0
     friction = (features & F_FRICTION) != 0
+    noisy = (features & F_NOISE) != 0  # every lane draws its noise (Sensing.draw_always)
     rows = delay_rows(features)
     status_s = stack_array(status, (LANES,))
     k_next_s = stack_array(k_next, (LANES,))
+    st_s = stack_array(status, (LANES,))  # each lane's status and next sample, per sample
+    kn_s = stack_array(k_next, (LANES,))
     q_stop_s = stack_array(q_stop, (2, N_TWO_LINK, LANES))
     ref_row = stack_array(ref_tab, (3, N_TWO_LINK, 1))
     dist_rows = stack_array(ref_tab, (2, N_TWO_LINK, LANES, 1))
@@ -253,7 +256,7 @@ def advance_lanes(
                     grid,
                     Sensing(
                         noise_l, hardware, resolution_s[:, lane], s_delay_s[lane],
-                        weights_s[:, lane], lowpass_s[lane], levant_s[:, lane], rows,
+                        weights_s[:, lane], lowpass_s[lane], levant_s[:, lane], rows, noisy,
                     ),
                     Actuation(
                         limits_l, alpha_l, hardware, a_delay_s[lane], rate_s[:, lane], rows
@@ -276,7 +279,7 @@ def advance_lanes(
             no_limits, alpha_s, resolution_s, s_delay_s, weights_s, lowpass_s, levant_s,
             a_delay_s, rate_s,
         )  # fmt: skip
-        lanes_state = (rng_s, acc_s, w_s, aux_s, z_s, status_s, k_next_s, q_stop_s)
+        lanes_state = (rng_s, acc_s, w_s, aux_s, z_s, status_s, k_next_s, q_stop_s, st_s, kn_s)
         if k % control_every == 0:
             _sample_lanes(
                 law, features, HINT_CONTROL | HINT_INNER, n_vec, k, grid, signals, ref_row,
@@ -320,9 +323,10 @@ def _sample_lanes(
         no_limits, alpha_s, resolution_s, s_delay_s, weights_s, lowpass_s, levant_s,
         a_delay_s, rate_s,
     ) = lanes_in  # fmt: skip
-    rng_s, acc_s, w_s, aux_s, z_s, status_s, k_next_s, q_stop_s = lanes_state
+    rng_s, acc_s, w_s, aux_s, z_s, status_s, k_next_s, q_stop_s, st_s, kn_s = lanes_state
     hardware = (features & F_HARDWARE) != 0
     friction = (features & F_FRICTION) != 0
+    noisy = (features & F_NOISE) != 0  # every lane draws its noise (Sensing.draw_always)
     rows = delay_rows(features)
     for lane in range(n_vec):
         noise_l = noise_s[:, lane] if features & F_NOISE else no_noise[:, 0]
@@ -342,7 +346,7 @@ def _sample_lanes(
             grid,
             Sensing(
                 noise_l, hardware, resolution_s[:, lane], s_delay_s[lane], weights_s[:, lane],
-                lowpass_s[lane], levant_s[:, lane], rows,
+                lowpass_s[lane], levant_s[:, lane], rows, noisy,
             ),
             Actuation(limits_l, alpha_l, hardware, a_delay_s[lane], rate_s[:, lane], rows),
             State(
@@ -354,7 +358,16 @@ def _sample_lanes(
             k + 1,
             hint,
         )  # fmt: skip
-        _stop_lane(st, kn, lane, status_s, k_next_s, q_stop_s, w_s)
+        st_s[lane] = st
+        kn_s[lane] = kn
+    # A lane that stops is booked after the loop, and only when one has: under a per-lane
+    # condition in the loop, these stores would be masked stores at every sample.
+    stops = 0
+    for lane in range(n_vec):
+        stops |= st_s[lane]
+    if stops != 0:
+        for lane in range(n_vec):
+            _stop_lane(st_s[lane], kn_s[lane], lane, status_s, k_next_s, q_stop_s, w_s)
 
 
 @jitable_literal

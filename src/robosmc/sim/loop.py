@@ -36,6 +36,7 @@ from __future__ import annotations
 import numpy as np
 
 from robosmc._jit import compile_kernel, jitable, jitable_literal
+from robosmc._vmath import count_divmod
 from robosmc.control.laws import law_init, law_step
 from robosmc.disturbances import sinusoid_sum_into
 from robosmc.metrics import metrics_update
@@ -241,13 +242,12 @@ def advance(
 
     status = STATUS_OK
     k_next = k_stop
-    phase = k_start % control_every  # samples since the last control sample
-    # The index of the last control sample, counted rather than divided at each one: a
-    # division under the branch below cannot be hoisted out of the SIMD lanes' loop (it
-    # might trap), and its overflow check stops that loop from vectorizing.
-    k_control = k_start // control_every
     known = (hint & (HINT_CONTROL | HINT_HELD)) != 0
     inner = (hint & HINT_INNER) != 0
+    # The samples since the last control sample, counted rather than divided at each one,
+    # and not at all where the caller knows (a division in the SIMD lanes' loop is made
+    # one lane at a time, and what follows from it is taken for a per-lane value).
+    phase = 0 if known else count_divmod(k_start, control_every)[1]
     for k in range(k_start, k_stop):
         t = k * dt
         j = k - k_start
@@ -259,13 +259,14 @@ def advance(
         else:
             reference_into(ref_kind, ref_offset, ref_terms, t, q_ref, dq_ref, ddq_ref)
 
-        # A control sample: k_control == k // control_every.
-        if (hint & HINT_CONTROL) != 0 or (not known and phase == 0):
-            measure(sensing, k_control, t_control, q, dq, rng, sens, qm, dqm)
+        at_control = (hint & HINT_CONTROL) != 0 or (not known and phase == 0)
+        first = not inner and k == 0
+        if at_control:
+            measure(sensing, first, t_control, q, dq, rng, sens, qm, dqm)
             for i in range(n):
                 e[i] = qm[i] - q_ref[i]
                 de[i] = dqm[i] - dq_ref[i]
-            if not inner and k == 0:
+            if first:
                 law_init(law, P, e, de, z_now)
             law_step(law, P, z_now, e, de, t_control, w, z_next, aux)
             for i in range(n):
@@ -273,11 +274,9 @@ def advance(
                     z_now[i, c] = z_next[i, c]
                 ddq_cmd[i] = ddq_ref[i] + w[i]
             robot_inverse_dynamics(robot_nom, qm, dqm, ddq_cmd, tau_cmd)
-            actuate(actuation, k_control, tau_cmd, act, tau)
+            actuate(actuation, first, tau_cmd, act, tau)
         phase += 1
-        if phase == control_every:
-            phase = 0
-            k_control += 1
+        phase = 0 if phase == control_every else phase
 
         # RK4 stage 1 at t_k: also the true acceleration that defines d.
         for i in range(n):
@@ -288,7 +287,7 @@ def advance(
         for i in range(n):
             e_true[i] = q[i] - q_ref[i]
             est_err[i] = aux[i, 1] - (a1[i] - ddq_ref[i] - w[i])
-        metrics_update(acc, k, e_true, tau, est_err, k >= first_scored, not inner and k == 0, grid)
+        metrics_update(acc, k, e_true, tau, est_err, k >= first_scored, first, at_control, grid)
         if keep and k % record_every == 0:
             r = k // record_every
             for i in range(n):

@@ -79,6 +79,7 @@ from numba.core import cgutils
 from numba.extending import intrinsic
 
 from robosmc._jit import compile_kernel, jitable, kernel_codegen
+from robosmc._vmath import count_divmod
 from robosmc.config import Scenario
 from robosmc.controller import (
     C_DDQ_CMD,
@@ -202,7 +203,8 @@ def mujoco_sample(
     for i in range(n):
         e[i] = qpos[i] - q_ref[i]
         est[i] = d_hat[i] - (qacc[i] - ddq_ref[i] - w[i])
-    metrics_update(acc, k, e, tau, est, scored, k == 0, grid)
+    at_control = count_divmod(k, max(grid.control_every, 1))[1] == 0
+    metrics_update(acc, k, e, tau, est, scored, k == 0, at_control, grid)
     if rec.shape[0] > 0 and k % every == 0:
         r = k // every
         for i in range(n):

@@ -32,7 +32,7 @@ import math
 import numpy as np
 
 from robosmc._jit import jitable
-from robosmc._vmath import cbrt, exp_pade_in_range, pow2
+from robosmc._vmath import cbrt, exp_pade_in_range, pow2, select
 from robosmc.config import DQ_ESTIMATORS, MAX_DELAY
 from robosmc.rng import gauss_pair
 
@@ -131,18 +131,16 @@ def levant_gains(lipschitz: float) -> np.ndarray:
 
 
 @jitable
-def _ring_push(ring, row0, c, i, x, rows):
+def _ring_push(ring, row0, first, i, x, rows):
     """Shift delay line ``ring[row0 : row0 + rows, i]`` by one row and write ``x`` at row 0.
 
     After the push at control sample ``c``, row ``s < rows`` holds the value of sample
-    ``max(c - s, 0)``: at ``c = 0`` every row takes ``x`` (a select). Every row's index is
-    a constant, so the SIMD lanes' loop vectorizes (a
-    store at a row that depends on ``c`` defeats LLVM's proof that the lanes do not overlap).
+    ``max(c - s, 0)``: at the ``first`` (c = 0) every row takes ``x`` (a select). Every
+    row's index is a constant, so the SIMD lanes' loop vectorizes (a store at a row that
+    depends on ``c`` defeats LLVM's proof that the lanes do not overlap).
     """
-    first = c == 0  # the same in every SIMD lane: a select, not a branch
-    for s in range(rows - 1, 0, -1):
-        prev = ring[row0 + s - 1, i]
-        ring[row0 + s, i] = x if first else prev
+    for s in range(rows - 1, 0, -1):  # first: the same in every SIMD lane (a select)
+        ring[row0 + s, i] = select(first, x, ring[row0 + s - 1, i])
     ring[row0, i] = x
 
 
@@ -156,16 +154,17 @@ def _ring_read(ring, row0, read, i, rows):
     """
     x = 0.0
     for s in range(rows):
-        x += ring[row0 + s, i] * (1.0 if s == read else 0.0)
+        x += ring[row0 + s, i] * select(s == read, 1.0, 0.0)
     return x
 
 
 @jitable
-def measure(sensing, c, t_control, q, dq, rng, sens, qm, dqm):
+def measure(sensing, first, t_control, q, dq, rng, sens, qm, dqm):
     """What the controller sees at control sample ``c`` (time ``c T_c``): ``qm``, ``dqm``.
 
     In this order (docs/model.md §7): the plant's ``q``, ``dq`` plus Gaussian noise of
-    ``sensing.noise_std`` (drawn from ``rng``); q quantized by the encoder,
+    ``sensing.noise_std`` (drawn from ``rng`` where a std is not 0, or always with
+    ``sensing.draw_always``); q quantized by the encoder,
     ``q_m = r round(q / r)`` (``r = sensing.resolution``, 0: ideal); both delayed by
     ``sensing.delay = d`` control samples (before ``c = d`` the measurement of ``c = 0``);
     then dq from the estimator that ``sensing.dq_weights`` (one-hot over
@@ -177,8 +176,10 @@ def measure(sensing, c, t_control, q, dq, rng, sens, qm, dqm):
     Parameters
     ----------
     sensing : Sensing record (:mod:`robosmc.sim.kernel_io`).
-    c : int
-        The control sample's index, 0 at t = 0 (the stages' state is reset there).
+    first : bool
+        Whether this is the first control sample, c = 0 at t = 0: the stages' state is
+        reset there (a flag, not the index c, which the stages need for nothing else: the
+        batched engine's lanes then need no division to find it).
     t_control : float
         The control period T_c [s].
     q, dq : (n,) the plant's state; rng : the noise generator (:mod:`robosmc.rng`).
@@ -190,11 +191,13 @@ def measure(sensing, c, t_control, q, dq, rng, sens, qm, dqm):
     for i in range(n):
         qm[i] = q[i]
         dqm[i] = dq[i]
-    if noise_std[0] != 0.0 or noise_std[1] != 0.0:
-        for i in range(n):
+    q_noisy = noise_std[0] != 0.0
+    dq_noisy = noise_std[1] != 0.0
+    if sensing.draw_always or q_noisy or dq_noisy:
+        for i in range(n):  # a std of 0 adds nothing (not even a -0 to a +0)
             zq, zdq = gauss_pair(rng)
-            qm[i] += noise_std[0] * zq
-            dqm[i] += noise_std[1] * zdq
+            qm[i] = select(q_noisy, qm[i] + noise_std[0] * zq, qm[i])
+            dqm[i] = select(dq_noisy, dqm[i] + noise_std[1] * zdq, dqm[i])
     if not sensing.on:
         return
     resolution = sensing.resolution
@@ -210,8 +213,8 @@ def measure(sensing, c, t_control, q, dq, rng, sens, qm, dqm):
     for i in range(n):  # the encoder, into the delay lines
         r = resolution[i]
         x = qm[i]
-        _ring_push(sens, S_RING_Q, c, i, r * np.rint(x / r) if r > 0.0 else x, rows)
-        _ring_push(sens, S_RING_DQ, c, i, dqm[i], rows)
+        _ring_push(sens, S_RING_Q, first, i, select(r > 0.0, r * np.rint(x / r), x), rows)
+        _ring_push(sens, S_RING_DQ, first, i, dqm[i], rows)
     for i in range(n):  # the delayed pair
         qm[i] = _ring_read(sens, S_RING_Q, read, i, rows)
     for i in range(n):
@@ -219,13 +222,12 @@ def measure(sensing, c, t_control, q, dq, rng, sens, qm, dqm):
     # The estimators' start at c = 0: a difference of 0, Levant's state (q_m,0, 0, 0); by
     # selects on a condition that is the same in every SIMD lane (a branch would stop the
     # lanes' vectorizer).
-    first = c == 0
     for i in range(n):
-        sens[S_PREV, i] = qm[i] if first else sens[S_PREV, i]
-        sens[S_LOWPASS, i] = 0.0 if first else sens[S_LOWPASS, i]
-        sens[S_Z0, i] = qm[i] if first else sens[S_Z0, i]
-        sens[S_Z1, i] = 0.0 if first else sens[S_Z1, i]
-        sens[S_Z2, i] = 0.0 if first else sens[S_Z2, i]
+        sens[S_PREV, i] = select(first, qm[i], sens[S_PREV, i])
+        sens[S_LOWPASS, i] = select(first, 0.0, sens[S_LOWPASS, i])
+        sens[S_Z0, i] = select(first, qm[i], sens[S_Z0, i])
+        sens[S_Z1, i] = select(first, 0.0, sens[S_Z1, i])
+        sens[S_Z2, i] = select(first, 0.0, sens[S_Z2, i])
     for i in range(n):  # the difference and the low-pass
         diff = (qm[i] - sens[S_PREV, i]) / t_control
         sens[S_PREV, i] = qm[i]
@@ -237,7 +239,7 @@ def measure(sensing, c, t_control, q, dq, rng, sens, qm, dqm):
         z2 = sens[S_Z2, i]
         sens[S_LEVANT, i] = z1
         sigma = z0 - qm[i]
-        sign = (1.0 if sigma > 0.0 else 0.0) - (1.0 if sigma < 0.0 else 0.0)
+        sign = select(sigma > 0.0, 1.0, 0.0) - select(sigma < 0.0, 1.0, 0.0)
         root = cbrt(abs(sigma))
         sens[S_Z0, i] = z0 + t_control * (z1 - g0 * root * root * sign)
         sens[S_Z1, i] = z1 + t_control * (z2 - g1 * root * sign)
@@ -255,8 +257,9 @@ def measure(sensing, c, t_control, q, dq, rng, sens, qm, dqm):
 
 
 @jitable
-def actuate(actuation, c, tau_cmd, act, tau):
-    """The torque applied from control sample ``c`` on, from the commanded ``tau_cmd``.
+def actuate(actuation, first, tau_cmd, act, tau):
+    """The torque applied from control sample ``c`` on, from the commanded ``tau_cmd``
+    (``first``: c = 0, where the delay line starts).
 
     In this order (docs/model.md §7): a transport delay of ``actuation.delay = d`` control
     samples (before ``c = d``: the first commanded torque); the motor's first-order lag
@@ -277,15 +280,15 @@ def actuate(actuation, c, tau_cmd, act, tau):
     for i in range(tau.shape[0]):
         u = tau_cmd[i]
         if on:
-            _ring_push(act, 0, c, i, u, rows)
+            _ring_push(act, 0, first, i, u, rows)
             u = _ring_read(act, 0, read, i, rows)
         if filter_alpha > 0.0:
             u = filter_alpha * tau[i] + (1.0 - filter_alpha) * u
         if on:
             step = rate_step[i]
             change = u - tau[i]
-            u = tau[i] + step if change > step else u
-            u = tau[i] - step if change < -step else u
+            u = select(change > step, tau[i] + step, u)
+            u = select(change < -step, tau[i] - step, u)
         if u > tau_max[i]:
             u = tau_max[i]
         elif u < -tau_max[i]:
