@@ -7,10 +7,10 @@ Compiles ``benchmarks/c_baseline/stismc_batch.c`` with the system C compiler
 (``cc -O3 -march=native -ffp-contract=off -fopenmp``), runs the paper's 20 s run of the
 proposed law for B scenarios with true masses within ±20 % through both, in this process,
 and prints scenario-steps per second side by side. The C loop does the same work per step
-(shared reference and disturbance tables, the law, the nominal inverse dynamics, RK4 on the
-true model with the engine's sine and cosine, the metric sums of the paper's table and the
-disturbance-estimate error, the divergence check); both give the same RMS errors and
-estimate errors (checked and printed). The C loop is scalar: one scenario at a time per
+(shared reference and disturbance tables, the law with the engine's inverse cube root, the
+nominal inverse dynamics, RK4 on the true model with the engine's sine and cosine, the metric
+sums of the paper's table and the disturbance-estimate error, the divergence check); both
+give the same RMS errors and estimate errors (checked and printed). The C loop is scalar: one scenario at a time per
 thread, where the engine runs eight in SIMD lanes (:mod:`robosmc.sim.lanes`).
 
 It also times one run the way a user makes it, ``robosmc.simulate`` with every signal

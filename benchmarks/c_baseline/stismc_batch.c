@@ -3,9 +3,10 @@
  *
  * The same work per scenario-step as robosmc.sim.loop.advance in a batch without noise,
  * torque limits or filter: the shared reference and external torque read from precomputed
- * tables, the ST-ISMC law (docs/model.md §3.6), the nominal inverse dynamics, RK4 with the
- * true forward dynamics (with the engine's sine and cosine), the metric running sums of
- * robosmc.metrics for the paper's table and the disturbance-estimate error d_hat - d (not
+ * tables, the ST-ISMC law (docs/model.md §3.6, with the engine's inverse cube root), the
+ * nominal inverse dynamics, RK4 with the true forward dynamics (with the engine's sine and
+ * cosine), the metric running sums of robosmc.metrics for the paper's table and the
+ * disturbance-estimate error d_hat - d (not
  * the high-pass of chatter_hf nor the control-sample sum of chatter_tv), the divergence
  * check. Its tables are filled before it runs, and it keeps no traces.
  * One OpenMP thread team over the scenarios.
@@ -13,6 +14,35 @@
  * Built by benchmarks/c_baseline.py with: cc -O3 -march=native -ffp-contract=off -fopenmp
  */
 #include <math.h>
+#include <stdint.h>
+#include <string.h>
+
+/* robosmc._vmath.inv_cbrt, operation for operation: x^(-1/3) by Newton's iteration, without
+ * libm's cbrt (a call that the engine's lanes would make one lane at a time). */
+static inline double inv_cbrt(double x) {
+    const int tiny = x < 2.2250738585072014e-308;
+    const double xs = tiny ? x * 18014398509481984.0 : x; /* 2^54 */
+    int64_t b;
+    memcpy(&b, &xs, sizeof b);
+    const double e = (double)((b >> 52) - 1023);
+    const int64_t fb = (b & (((int64_t)1 << 52) - 1)) | ((int64_t)1023 << 52);
+    double f;
+    memcpy(&f, &fb, sizeof f);
+    const double q = floor((e + 0.5) * (1.0 / 3.0));
+    const double r = e - 3.0 * q;
+    const double m = f * (1.0 + r + 0.5 * r * (r - 1.0));
+    const double c = r == 0.0 ? 1.0 : (r == 1.0 ? 0.7937005259840998 : 0.6299605249474366);
+    double y = (1.37912303 + f * (-0.47289623 + f * 0.09056579)) * c;
+    const double m3 = m * (1.0 / 3.0);
+    y = y * (4.0 / 3.0 - m3 * (y * y * y));
+    y = y * (4.0 / 3.0 - m3 * (y * y * y));
+    y = y * (4.0 / 3.0 - m3 * (y * y * y));
+    y = y + y * ((1.0 - m * (y * y * y)) * (1.0 / 3.0));
+    const int64_t pb = ((int64_t)(-q) + 1023) << 52;
+    double p2;
+    memcpy(&p2, &pb, sizeof p2);
+    return y * p2 * (tiny ? 262144.0 : 1.0); /* 2^18 = (2^54)^(1/3) */
+}
 
 /* robosmc._vmath.sin_cos, operation for operation (the engine's sine and cosine: branch-free
  * arithmetic, so that its lane loop vectorizes), so that both loops compute the same numbers. */
@@ -99,7 +129,7 @@ void run_batch(int B, const double *p_true, const double *p_nom, const double *g
             double e[2] = {q[0] - r[0], q[1] - r[1]}, de[2] = {dq[0] - r[2], dq[1] - r[3]};
             if (k == 0) { de0[0] = de[0]; de0[1] = de[1]; }
             double ne = e[0] * e[0] + e[1] * e[1], nde = de[0] * de[0] + de[1] * de[1];
-            double re = ne == 0.0 ? 0.0 : 1.0 / cbrt(ne);
+            double re = ne == 0.0 ? 0.0 : inv_cbrt(ne);
             double rde = nde == 0.0 ? 0.0 : 1.0 / sqrt(sqrt(nde));
             double s[2] = {de[0] - de0[0] - iu[0], de[1] - de0[1] - iu[1]};
             double ns = s[0] * s[0] + s[1] * s[1];

@@ -27,7 +27,12 @@ What makes the loop over lanes vectorizable:
 * the features a batch does not use (noise, torque limits, filter, the sensing and
   actuation stages, friction) enter as constants, as in the scalar kernel; the hardware
   stages (:mod:`robosmc.sim.stages`) are branch-free in a scenario's parameters, so one
-  compiled loop serves every combination of them.
+  compiled loop serves every combination of them;
+* nothing is stored under a mask (a masked store costs some ten times a plain one): what
+  the sample is in every lane (a control sample or a held one, neither the first nor the
+  last) reaches ``advance`` as a constant (:data:`robosmc.sim.loop.HINT_CONTROL` …), by one
+  vectorized loop per kind (:func:`_sample_lanes`); the first and last samples run apart,
+  and a lane that stops is booked after the loop, only when one has.
 
 Each lane computes exactly what a single run computes, in the same order (no fast-math, no
 fused multiply-add), so a batch gives the same numbers bit for bit with or without lanes.
