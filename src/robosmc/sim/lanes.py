@@ -224,6 +224,12 @@ def advance_lanes(
     n_vec = ((n_lanes + LANES - 1) >> _LANE_BITS) << _LANE_BITS
     control_every = max(grid.control_every, 1)
     n_steps = grid.n_steps
+    lanes_in = (
+        P_s, rt_s, rn_s, q0_s, dq0_s, bound_s, friction_s, noise_s, no_noise, limits_s,
+        no_limits, alpha_s, resolution_s, s_delay_s, weights_s, lowpass_s, levant_s,
+        a_delay_s, rate_s,
+    )  # fmt: skip
+    lanes_state = (rng_s, acc_s, w_s, aux_s, z_s, status_s, k_next_s, q_stop_s, st_s, kn_s)
     for k in range(k0, k1):
         j = k - k0
         for a in range(3):
@@ -279,12 +285,6 @@ def advance_lanes(
             continue
         # The sample's kind is the same in every lane: told to advance as a constant, so
         # that its branches on it fold away (loop.HINT_*; masked stores otherwise).
-        lanes_in = (
-            P_s, rt_s, rn_s, q0_s, dq0_s, bound_s, friction_s, noise_s, no_noise, limits_s,
-            no_limits, alpha_s, resolution_s, s_delay_s, weights_s, lowpass_s, levant_s,
-            a_delay_s, rate_s,
-        )  # fmt: skip
-        lanes_state = (rng_s, acc_s, w_s, aux_s, z_s, status_s, k_next_s, q_stop_s, st_s, kn_s)
         if k % control_every == 0:
             _sample_lanes(
                 law, features, HINT_CONTROL | HINT_INNER, n_vec, k, grid, signals, ref_row,
