@@ -10,8 +10,9 @@ and prints scenario-steps per second side by side. The C loop does the same work
 (shared reference and disturbance tables, the law with the engine's inverse cube root, the
 nominal inverse dynamics, RK4 on the true model with the engine's sine and cosine, the metric
 sums of the paper's table and the disturbance-estimate error, the divergence check); both
-give the same RMS errors and estimate errors (checked and printed). The C loop is scalar: one scenario at a time per
-thread, where the engine runs eight in SIMD lanes (:mod:`robosmc.sim.lanes`).
+give the same RMS errors and estimate errors (checked and printed). The C loop is scalar:
+one scenario at a time per thread, where the engine runs eight in SIMD lanes
+(:mod:`robosmc.sim.lanes`).
 
 It also times one run the way a user makes it, ``robosmc.simulate`` with every signal
 recorded, beside the C loop on that one scenario and one thread (best of
