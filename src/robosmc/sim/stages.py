@@ -213,7 +213,9 @@ def measure(sensing, first, t_control, q, dq, rng, sens, qm, dqm):
     for i in range(n):  # the encoder, into the delay lines
         r = resolution[i]
         x = qm[i]
-        _ring_push(sens, S_RING_Q, first, i, select(r > 0.0, r * np.rint(x / r), x), rows)
+        # select() takes both values: the ideal encoder (r = 0) divides by 1 instead.
+        coded = r * np.rint(x / select(r > 0.0, r, 1.0))
+        _ring_push(sens, S_RING_Q, first, i, select(r > 0.0, coded, x), rows)
         _ring_push(sens, S_RING_DQ, first, i, dqm[i], rows)
     for i in range(n):  # the delayed pair
         qm[i] = _ring_read(sens, S_RING_Q, read, i, rows)
