@@ -269,6 +269,8 @@ def select(c: bool, a: float, b: float) -> float:
     through the branches instead and duplicate the stores that follow along both paths,
     which the SIMD lanes' vectorizer then makes masked stores (some ten times slower
     than plain ones). Where a value is stored, the stages and the metrics choose it by this.
+    Both values are computed, compiled or not: neither may divide by zero where it is not
+    chosen (:func:`robosmc.sim.stages.measure`'s encoder).
     """
     return a if c else b
 
