@@ -14,7 +14,7 @@ from numba import njit
 
 from robosmc._vmath import (
     cbrt,
-    count_divmod,
+    count_mod,
     exp,
     exp_pade,
     exp_pade_in_range,
@@ -277,15 +277,13 @@ def _helpers_loop(c, a, b, k, m, out, counts):
         out[i, 0] = select(c[i], a[i], b[i])
         out[i, 1] = max_num(a[i], b[i])
         counts[i, 0] = select(c[i], k[i], m[i])
-        q, r = count_divmod(k[i], m[i])
-        counts[i, 1] = q
-        counts[i, 2] = r
+        counts[i, 1] = count_mod(k[i], m[i])
 
 
-def test_select_max_num_and_count_divmod_are_what_they_say_compiled_or_not():
+def test_select_max_num_and_count_mod_are_what_they_say_compiled_or_not():
     """The branch-free helpers of the lanes' loop: ``select`` is ``a if c else b`` (floats,
-    integers), ``max_num`` IEEE maxNum (a NaN loses to a number), ``count_divmod`` Python's
-    ``divmod`` for counts; the same bits compiled as in Python."""
+    integers), ``max_num`` IEEE maxNum (a NaN loses to a number), ``count_mod`` Python's
+    ``%`` for counts; the same bits compiled as in Python."""
     rng = np.random.default_rng(3)
     a = np.concatenate([rng.normal(size=200), [math.nan, 1.0, math.inf, -math.inf, math.nan]])
     b = np.concatenate([rng.normal(size=200), [2.0, math.nan, 1.0, 0.0, math.nan]])
@@ -293,10 +291,10 @@ def test_select_max_num_and_count_divmod_are_what_they_say_compiled_or_not():
     k = rng.integers(0, 10**12, a.shape[0])
     m = rng.integers(1, 10**4, a.shape[0])
     want = np.stack([np.where(c, a, b), np.fmax(a, b)], axis=1)
-    want_counts = np.stack([np.where(c, k, m), k // m, k % m], axis=1)
+    want_counts = np.stack([np.where(c, k, m), k % m], axis=1)
     for loop in (_helpers_loop, njit(error_model="numpy")(_helpers_loop)):
         out = np.empty((a.shape[0], 2))
-        counts = np.empty((a.shape[0], 3), dtype=np.int64)
+        counts = np.empty((a.shape[0], 2), dtype=np.int64)
         loop(c, a, b, k, m, out, counts)
         np.testing.assert_array_equal(out, want)
         np.testing.assert_array_equal(counts, want_counts)

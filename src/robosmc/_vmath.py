@@ -226,36 +226,34 @@ def _sqrt_jit(x):
     return impl
 
 
-def count_divmod(a: int, b: int) -> tuple[int, int]:
-    """``(a // b, a % b)`` for a count ``a >= 0`` and ``b >= 1``; compiled, one unsigned
-    division and nothing else.
+def count_mod(a: int, b: int) -> int:
+    """``a % b`` for a count ``a >= 0`` and ``b >= 1``; compiled, one unsigned remainder
+    and nothing else.
 
-    numba compiles ``//`` and ``%`` with a branch around the division (for a zero divisor)
-    and a fix-up for negative operands (Python rounds toward minus infinity). In the SIMD
-    lanes' loop, a division under a branch is made one lane at a time, and what follows
-    from its result (the control sample's index, the same in every lane) is then taken
-    for a per-lane value: the stages' selects on it became stores under masks. Counts need
-    neither the branch nor the fix-up.
+    numba compiles ``%`` with a branch around the division (for a zero divisor) and a
+    fix-up for negative operands (Python rounds toward minus infinity). In the SIMD lanes'
+    loop, a division under a branch is made one lane at a time, and what follows from its
+    result, though the same in every lane, is then taken for a per-lane value (selects on
+    it became stores under masks). Counts need neither the branch nor the fix-up.
     """
-    return a // b, a % b
+    return a % b
 
 
 @intrinsic
-def _udiv_count(typingctx, a, b):
+def _urem_count(typingctx, a, b):
     if not (isinstance(a, types.Integer) and isinstance(b, types.Integer)):
         return None
 
     def codegen(context, builder, signature, args):
-        return builder.udiv(args[0], args[1])
+        return builder.urem(args[0], args[1])
 
     return types.int64(types.int64, types.int64), codegen
 
 
-@overload(count_divmod, jit_options={"forceinline": True})
-def _count_divmod_jit(a, b):
+@overload(count_mod, jit_options={"forceinline": True})
+def _count_mod_jit(a, b):
     def impl(a, b):
-        q = _udiv_count(np.int64(a), np.int64(b))
-        return q, np.int64(a) - q * np.int64(b)
+        return _urem_count(np.int64(a), np.int64(b))
 
     return impl
 
@@ -448,21 +446,21 @@ def _log_normal(x, shift):
 
 # Cube roots: x = m 2^(3 q), m in [1, 8); x^(-1/3) = m^(-1/3) 2^(-q).
 _ONE_BITS = 1023 << 52
-_TWO_54_CBRT = 262144.0  # 2^18 = (2^54)^(1/3): undoes the scaling of a subnormal x
 
 
 @jitable
 def _inv_cbrt_parts(x):
     """``(m, y, q)`` with ``x = m 2^(3 q)``, m in [1, 8), and ``y = m^(-1/3)`` (1 ulp) for a
-    positive, finite, normal ``x``.
+    positive, finite ``x``.
 
     ``x = f 2^e`` with f in [1, 2) is split by its bits into ``(f 2^r) 2^(3 q)``, r in
     {0, 1, 2}; ``m^(-1/3)`` starts from a quadratic fit in f (within 0.4 %) times
     ``2^(-r/3)`` and takes three Newton steps ``y <- y (4 - m y^3) / 3`` (quadratic
-    convergence, products only).
+    convergence, products only). A subnormal x is split as ``x 2^54 = m 2^(3 (q + 18))``.
     """
-    b = float_bits(x)
-    e = np.float64((b >> 52) - 1023)
+    tiny = x < _SMALLEST_NORMAL
+    b = float_bits(x * _TWO_54 if tiny else x)
+    e = np.float64((b >> 52) - 1023) - (54.0 if tiny else 0.0)
     f = float_from_bits((b & _MANTISSA_MASK) | _ONE_BITS)
     q = np.floor((e + 0.5) * (1.0 / 3.0))  # e // 3, by a product (a division is slow)
     r = e - 3.0 * q
@@ -483,19 +481,18 @@ def cbrt(x: float) -> float:
     (within 1 ulp of the exact cube root; libm's ``cbrt`` is within 3).
 
     From :func:`_inv_cbrt_parts`: ``x^(1/3) = m y^2 2^q``, corrected by one Newton step.
-    0 gives 0, inf inf; a subnormal x is scaled by 2^54 first.
+    0 gives 0, inf inf; subnormal x too.
 
     Examples
     --------
     >>> float(cbrt(27.0))
     3.0
     """
-    tiny = x < _SMALLEST_NORMAL
-    m, y, q = _inv_cbrt_parts(x * _TWO_54 if tiny else x)
+    m, y, q = _inv_cbrt_parts(x)
     yy = y * y
     x3 = m * yy
     y = x3 - (x3 * x3 * x3 - m) * (yy * (1.0 / 3.0))
-    y = y * pow2(q) * ((1.0 / _TWO_54_CBRT) if tiny else 1.0)
+    y = y * pow2(q)
     y = 0.0 if x == 0.0 else y
     return x if x > 1.7976931348623157e308 else y
 
@@ -504,8 +501,8 @@ def cbrt(x: float) -> float:
 def inv_cbrt(x: float) -> float:
     """``x^(-1/3)`` for a positive, finite ``x``, in branch-free arithmetic and without a
     division: ``m^(-1/3) 2^(-q)`` of :func:`_inv_cbrt_parts` after a last Newton step in
-    the form of a residual, a subnormal x scaled by 2^54 first. Within 1.2 ulp of the exact
-    value (``1 / np.cbrt(x)`` is within 5).
+    the form of a residual, subnormal x too. Within 1.2 ulp of the exact value
+    (``1 / np.cbrt(x)`` is within 5).
 
     The proposed law's ``e / |e|^(2/3)`` (docs/model.md §3) takes it, once per control
     sample: libm's ``cbrt`` is a call, which the batched engine's lanes make one lane at a
@@ -516,7 +513,6 @@ def inv_cbrt(x: float) -> float:
     >>> float(inv_cbrt(0.125))
     2.0
     """
-    tiny = x < _SMALLEST_NORMAL
-    m, y, q = _inv_cbrt_parts(x * _TWO_54 if tiny else x)
+    m, y, q = _inv_cbrt_parts(x)
     y = y + y * ((1.0 - m * (y * y * y)) * (1.0 / 3.0))  # a last Newton step, by its residual
-    return y * pow2(-q) * (_TWO_54_CBRT if tiny else 1.0)
+    return y * pow2(-q)

@@ -27,7 +27,7 @@ from typing import NamedTuple
 import numpy as np
 
 from robosmc._jit import compile_kernel, jitable
-from robosmc._vmath import count_divmod, max_num, select
+from robosmc._vmath import count_mod, max_num, select
 from robosmc.robots.base import Array
 
 
@@ -167,6 +167,13 @@ class MetricRate(NamedTuple):
     chatter_pole: float
 
 
+@jitable
+def is_control_sample(k, rate):
+    """Whether sample ``k`` is a control sample, ``k % control_every == 0`` (for a caller
+    that does not count them; the loop does, and passes it to :func:`metrics_update`)."""
+    return count_mod(k, max(rate.control_every, 1)) == 0
+
+
 def chatter_pole(cutoff: float, dt: float) -> float:
     """The pole ``a`` of the high-pass ``H(z) = (1 + a)/2 · (1 - z⁻¹)/(1 - a z⁻¹)``.
 
@@ -291,7 +298,7 @@ def metrics_finalize(acc, dt, out):
 
 def _accumulate_arrays(e, tau, est_err, first_scored, dt, rate, acc, out):
     for k in range(e.shape[0]):
-        at_control = count_divmod(k, max(rate.control_every, 1))[1] == 0
+        at_control = is_control_sample(k, rate)
         metrics_update(
             acc, k, e[k], tau[k], est_err[k], k >= first_scored, k == 0, at_control, rate
         )

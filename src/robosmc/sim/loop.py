@@ -36,7 +36,7 @@ from __future__ import annotations
 import numpy as np
 
 from robosmc._jit import compile_kernel, jitable, jitable_literal
-from robosmc._vmath import count_divmod
+from robosmc._vmath import count_mod
 from robosmc.control.laws import law_init, law_step
 from robosmc.disturbances import sinusoid_sum_into
 from robosmc.metrics import metrics_update
@@ -247,7 +247,7 @@ def advance(
     # The samples since the last control sample, counted rather than divided at each one,
     # and not at all where the caller knows (a division in the SIMD lanes' loop is made
     # one lane at a time, and what follows from it is taken for a per-lane value).
-    phase = 0 if known else count_divmod(k_start, control_every)[1]
+    phase = 0 if known else count_mod(k_start, control_every)
     for k in range(k_start, k_stop):
         t = k * dt
         j = k - k_start

@@ -79,7 +79,6 @@ from numba.core import cgutils
 from numba.extending import intrinsic
 
 from robosmc._jit import compile_kernel, jitable, kernel_codegen
-from robosmc._vmath import count_divmod
 from robosmc.config import Scenario
 from robosmc.controller import (
     C_DDQ_CMD,
@@ -100,7 +99,7 @@ from robosmc.controller import (
 )
 from robosmc.disturbances import sinusoid_sum_into
 from robosmc.errors import ConfigError
-from robosmc.metrics import ACC_WIDTH, metrics_update
+from robosmc.metrics import ACC_WIDTH, is_control_sample, metrics_update
 from robosmc.robots.mujoco_robot import INTEGRATORS, MujocoModel, mujoco_module
 from robosmc.sim.drive import (
     ON_DIVERGENCE,
@@ -203,8 +202,7 @@ def mujoco_sample(
     for i in range(n):
         e[i] = qpos[i] - q_ref[i]
         est[i] = d_hat[i] - (qacc[i] - ddq_ref[i] - w[i])
-    at_control = count_divmod(k, max(grid.control_every, 1))[1] == 0
-    metrics_update(acc, k, e, tau, est, scored, k == 0, at_control, grid)
+    metrics_update(acc, k, e, tau, est, scored, k == 0, is_control_sample(k, grid), grid)
     if rec.shape[0] > 0 and k % every == 0:
         r = k // every
         for i in range(n):
