@@ -18,10 +18,12 @@ from robosmc._vmath import (
     exp,
     exp_pade,
     exp_pade_in_range,
+    exponent_of_bits,
     inv_cbrt,
     log,
     log_normal,
     max_num,
+    pow2,
     select,
     sin_cos,
 )
@@ -298,3 +300,37 @@ def test_select_max_num_and_count_mod_are_what_they_say_compiled_or_not():
         loop(c, a, b, k, m, out, counts)
         np.testing.assert_array_equal(out, want)
         np.testing.assert_array_equal(counts, want_counts)
+
+
+def _conversions_loop(n, b, powers, exponents):
+    for i in range(n.shape[0]):
+        powers[i] = pow2(n[i])
+    for i in range(b.shape[0]):
+        exponents[i] = exponent_of_bits(b[i])
+
+
+def test_pow2_and_exponent_of_bits_are_exact_and_convert_in_simd():
+    """``pow2`` is ``2 ** n`` for every integer n in [-1022, 1023], ``exponent_of_bits`` the
+    exponent of every non-negative float (-1023 for 0 and the subnormals, 1024 for inf);
+    compiled, the same bits, with no conversion between an integer and a float made one
+    lane at a time (AVX2 has none in SIMD: ``vcvttsd2si``, ``vcvtsi2sd``)."""
+    n = np.arange(-1022.0, 1024.0)
+    rng = np.random.default_rng(13)
+    x = np.concatenate(
+        [np.ldexp(1.0, np.arange(-1074, 1024)), rng.uniform(0.0, 10.0, 200), [0.0, math.inf]]
+    )
+    b = x.view(np.int64)
+    want_powers = np.array([math.ldexp(1.0, int(v)) for v in n])
+    normal = (x >= 2.2250738585072014e-308) & (x < math.inf)
+    want_exponents = np.where(x == math.inf, 1024.0, -1023.0)
+    want_exponents[normal] = [math.frexp(v)[1] - 1.0 for v in x[normal]]
+    compiled = njit(error_model="numpy")(_conversions_loop)
+    for loop in (_conversions_loop, compiled):
+        powers, exponents = np.empty(n.shape[0]), np.empty(x.shape[0])
+        loop(n, b, powers, exponents)
+        np.testing.assert_array_equal(powers, want_powers)
+        np.testing.assert_array_equal(exponents, want_exponents)
+    if platform.machine() in ("x86_64", "AMD64"):
+        asm = compiled.inspect_asm(compiled.signatures[0])
+        assert "vcvttsd2si" not in asm and "vcvtsi2sd" not in asm
+        assert "ymm" in asm or "zmm" in asm

@@ -133,9 +133,29 @@ def pow2(n: float) -> float:
     """``2 ** n`` for an integer-valued float ``n`` in [-1022, 1023], exactly.
 
     Called from Python it is ``math.ldexp``; compiled, it builds the float from its bits
-    (no call, so that loops over it vectorize).
+    (no call, so that loops over it vectorize), and finds the biased exponent ``n + 1023``
+    in the low bits of ``n + 2^52 + 1023`` (:data:`_TWO_52_PLUS_BIAS`) rather than by a
+    conversion to an integer, which AVX2 has no SIMD instruction for (LLVM makes it one
+    lane at a time).
     """
     return math.ldexp(1.0, int(n)) if n == n else n
+
+
+# 2^52 + 1023: for an integer 0 <= m < 2^52, the float 2^52 + m has the bits of 2^52 plus m,
+# so integers and floats convert by an addition or a subtraction and a bitcast (exactly).
+_TWO_52_PLUS_BIAS = 4503599627371519.0
+_TWO_52_BITS = 0x4330000000000000  # the bits of 2^52
+
+
+def exponent_of_bits(b: int) -> float:
+    """``(b >> 52) - 1023`` as a float, for the bits ``b >= 0`` of a non-negative float: its
+    exponent.
+
+    Compiled, ``(b >> 52) | bits(2^52)`` are the bits of the float ``2^52 + (b >> 52)``,
+    from which ``2^52 + 1023`` is subtracted exactly: no conversion of an integer to a
+    float, which AVX2 has no SIMD instruction for.
+    """
+    return float((b >> 52) - 1023)
 
 
 @intrinsic
@@ -189,7 +209,17 @@ def _float_from_bits_jit(b):
 @overload(pow2, jit_options={"forceinline": True})
 def _pow2_jit(n):
     def impl(n):
-        return _double_from_bits((np.int64(n) + 1023) << 52)
+        # n + 1023 in the low bits of the float's bits; the shift drops those of 2^52.
+        return _double_from_bits(_bits_from_double(np.float64(n) + _TWO_52_PLUS_BIAS) << 52)
+
+    return impl
+
+
+@overload(exponent_of_bits, jit_options={"forceinline": True})
+def _exponent_of_bits_jit(b):
+    def impl(b):
+        field = (np.int64(b) >> 52) | _TWO_52_BITS
+        return _double_from_bits(field) - _TWO_52_PLUS_BIAS
 
     return impl
 
@@ -432,7 +462,7 @@ def _log_normal(x, shift):
     # Shift the bits so that mantissas from sqrt(1/2) up carry into the exponent: the
     # exponent field is then k + 1023 with x = 2^k (1 + f), 1 + f in [sqrt(1/2), sqrt(2)).
     ix = float_bits(x) + ((1023 << 52) - _SQRT_HALF_BITS)
-    k = np.float64((ix >> 52) - 1023) - shift
+    k = exponent_of_bits(ix) - shift
     f = float_from_bits((ix & _MANTISSA_MASK) + _SQRT_HALF_BITS) - 1.0
     hfsq = 0.5 * f * f
     s = f / (2.0 + f)
@@ -460,7 +490,7 @@ def _inv_cbrt_parts(x):
     """
     tiny = x < _SMALLEST_NORMAL
     b = float_bits(x * _TWO_54 if tiny else x)
-    e = np.float64((b >> 52) - 1023) - (54.0 if tiny else 0.0)
+    e = exponent_of_bits(b) - (54.0 if tiny else 0.0)
     f = float_from_bits((b & _MANTISSA_MASK) | _ONE_BITS)
     q = np.floor((e + 0.5) * (1.0 / 3.0))  # e // 3, by a product (a division is slow)
     r = e - 3.0 * q
