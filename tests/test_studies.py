@@ -7,6 +7,7 @@ worker processes) with short horizons, so the whole file takes well under a minu
 from __future__ import annotations
 
 import functools
+import itertools
 import json
 import os
 import textwrap
@@ -131,6 +132,40 @@ def test_layout_and_seeds(spec):
     scale = info_a["factors"]["mass_scale"]
     assert s.robot.m1 == pytest.approx(0.5 * scale) and s.robot.m2 == pytest.approx(1.5 * scale)
     assert (s.robot.m1_nominal, s.robot.m2_nominal) == (0.4, 1.2)
+
+
+@pytest.mark.parametrize(
+    ("grid", "points"),
+    [
+        ({"sim.control_every": [1, 2], "controller.k1": [1.0, 2.0, 3.0]}, 3),
+        ({"controller.k1": [1.0, 2.0, 3.0], "sim.control_every": [1, 2]}, 1),
+        ({"robot.m2": [1.0, 2.0], "sim.control_every": [1, 2], "controller.k1": [1.0]}, 1),
+        ({"controller.k1": [1.0, 2.0, 3.0], "robot.m2": [1.0, 2.0]}, 6),
+    ],
+)
+def test_a_batch_takes_every_grid_point_that_shares_its_time_grid(grid, points):
+    """A chunk holds the consecutive grid points (of one controller) that share every field
+    a batch must share, and no more; the tasks take the controllers in turn."""
+    from robosmc.studies.run import make_tasks
+
+    data = {
+        "study": {"seed": 1, "controllers": ["smc", "ntsmc", "stismc"]},
+        "base": {"sim": {"t_final": 0.01}},
+        "grid": grid,
+        "random": {"samples": 2, "mass_scale": {"low": 0.8, "high": 1.2}},
+    }
+    spec = study_from_dict(data)
+    groups = spec.groups()
+    assert all(b - a == points * spec.n_samples for a, b in groups)
+    assert groups[0][0] == 0 and groups[-1][1] == spec.n_rows
+    assert all(a == b for (_, a), (b, _) in itertools.pairwise(groups))
+    for a, b in groups:
+        infos = [spec.row_info(r) for r in range(a, b)]
+        assert len({i["controller"] for i in infos}) == 1
+        assert len({i["overrides"].get("sim.control_every") for i in infos}) == 1
+    tasks = make_tasks(spec, groups, chunk_size=10**6)
+    assert [t.infos[0]["controller"] for t in tasks[:3]] == ["smc", "ntsmc", "stismc"]
+    assert sorted((t.start, t.stop) for t in tasks) == groups
 
 
 @pytest.mark.parametrize(

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import itertools
 import logging
 import math
 import os
@@ -157,9 +158,16 @@ def run_chunk(task: ChunkTask) -> dict[str, Any]:
 def make_tasks(
     spec: StudySpec, ranges: Sequence[tuple[int, int]], chunk_size: int
 ) -> list[ChunkTask]:
-    """Chunk tasks of at most ``chunk_size`` rows covering ``ranges``."""
+    """Chunk tasks of at most ``chunk_size`` rows covering ``ranges``, the controllers' in
+    turn.
+
+    The batched engine compiles a kernel per law on its first use (a minute or so, then
+    cached on disk): taken in turn, the workers' first tasks are of different laws and
+    compile different kernels at once, where tasks in row order would have every worker
+    compile the first law's.
+    """
     bases: dict[str, dict[str, Any]] = {}
-    tasks = []
+    by_law: dict[str, list[ChunkTask]] = {}
     for a, b in ranges:
         for start in range(a, b, chunk_size):
             stop = min(start + chunk_size, b)
@@ -168,8 +176,10 @@ def make_tasks(
             if controller not in bases:
                 bases[controller] = spec.controller_base(controller).to_dict()
             overrides = tuple(i["overrides"] for i in infos)
-            tasks.append(ChunkTask(start, stop, bases[controller], overrides, infos=tuple(infos)))
-    return tasks
+            task = ChunkTask(start, stop, bases[controller], overrides, infos=tuple(infos))
+            by_law.setdefault(controller, []).append(task)
+    turns = itertools.zip_longest(*by_law.values())
+    return [task for turn in turns for task in turn if task is not None]
 
 
 def auto_chunk_size(n_rows: int, n_threads: int) -> int:

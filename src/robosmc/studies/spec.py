@@ -110,8 +110,8 @@ from robosmc.metrics import ALL_METRICS
 from robosmc.robots.build import robot_dof
 
 FORMAT_VERSION = 1
-# Fields every scenario of one batch must share: a grid over them splits chunks per grid
-# point; they cannot be random.
+# Fields every scenario of one batch must share: a grid over them splits chunks where they
+# change (StudySpec.groups); they cannot be random.
 SHARED_PREFIXES = (
     "sim.dt",
     "sim.t_final",
@@ -461,8 +461,17 @@ class StudySpec:
         return c, g, r
 
     def groups(self) -> list[tuple[int, int]]:
-        """Row ranges ``[start, stop)`` that one batch may run together."""
-        step = self.n_samples if self.shared_grid else self.rows_per_controller
+        """Row ranges ``[start, stop)`` that one batch may run together.
+
+        A controller's rows, split where a field every scenario of a batch must share
+        changes (:data:`SHARED_PREFIXES`): grid points vary the last path fastest, so the
+        points after the last shared path's in the grid's order share its value and those
+        of every shared path before it. A grid of control rates × encoders × delays runs one
+        batch per controller and rate, not one per grid point.
+        """
+        shared = [i for i, path in enumerate(self.grid_paths) if _is_shared(path)]
+        points = math.prod(len(v) for _, v in self.grid[shared[-1] + 1 :]) if shared else None
+        step = self.rows_per_controller if points is None else points * self.n_samples
         return [(s, s + step) for s in range(0, self.n_rows, step)]
 
     # ------------------------------------------------------------------ scenarios
