@@ -447,11 +447,6 @@ class StudySpec:
     def grid_paths(self) -> tuple[str, ...]:
         return tuple(p for p, _ in self.grid)
 
-    @property
-    def shared_grid(self) -> bool:
-        """Whether the grid varies a field every scenario of a batch must share."""
-        return any(_is_shared(p) for p in self.grid_paths)
-
     def locate(self, row: int) -> tuple[int, int, int]:
         """``(controller index, grid point, random sample)`` of ``row``."""
         if not 0 <= row < self.n_rows:
@@ -464,9 +459,9 @@ class StudySpec:
         """Row ranges ``[start, stop)`` that one batch may run together.
 
         A controller's rows, split where a field every scenario of a batch must share
-        changes (:data:`SHARED_PREFIXES`): grid points vary the last path fastest, so the
-        points after the last shared path's in the grid's order share its value and those
-        of every shared path before it. A grid of control rates × encoders × delays runs one
+        (:data:`SHARED_PREFIXES`) may change. Grid points vary the last path fastest: each
+        block of consecutive points that spans the paths after the last shared one holds
+        every shared path at one value. A grid of control rates × encoders × delays runs one
         batch per controller and rate, not one per grid point.
         """
         shared = [i for i, path in enumerate(self.grid_paths) if _is_shared(path)]
