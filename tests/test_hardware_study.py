@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from robosmc import paper_scenario
 from robosmc.cli import main
 from robosmc.config import DQ_ESTIMATORS
 from robosmc.control.laws import LAW_NAMES, PROPOSED_LAW
@@ -85,6 +86,8 @@ def test_the_shipped_study_has_exactly_the_named_levels():
         "friction.scale": 0.0,
         "sensing.dq_estimator": "exact",
     }
+    # the runs last the paper's horizon (Table 2), taken from the paper's scenario
+    assert spec.base.sim.t_final == paper_scenario("ctc").sim.t_final == 20.0
     f = spec.base.friction
     assert min(np.min(f.viscous), np.min(f.coulomb)) > 0.0
     assert np.all(np.asarray(f.breakaway) > np.asarray(f.coulomb))
