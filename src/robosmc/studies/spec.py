@@ -465,8 +465,9 @@ class StudySpec:
         batch per controller and rate, not one per grid point.
         """
         shared = [i for i, path in enumerate(self.grid_paths) if _is_shared(path)]
-        points = math.prod(len(v) for _, v in self.grid[shared[-1] + 1 :]) if shared else None
-        step = self.rows_per_controller if points is None else points * self.n_samples
+        step = self.rows_per_controller
+        if shared:
+            step = math.prod(len(v) for _, v in self.grid[shared[-1] + 1 :]) * self.n_samples
         return [(s, s + step) for s in range(0, self.n_rows, step)]
 
     # ------------------------------------------------------------------ scenarios
