@@ -33,6 +33,7 @@ from robosmc.studies.hardware import (
     claim_tracking,
     control_rate,
     degradation,
+    divergences,
     load_hardware_study,
     point_study,
     study_path,
@@ -187,6 +188,31 @@ def test_degradation_is_each_level_over_the_ideal_cell(tmp_path):
         assert delay["path"] == "sensing.delay" and delay["chatter_hf_ratio"] == 2.0
 
 
+def test_divergences_count_the_failed_runs_at_each_level(tmp_path):
+    path = tmp_path / "tiny.toml"
+    path.write_text(TINY)
+    spec = load_hardware_study(path, samples=3)
+    rows = spec.n_rows
+    c, g, r = np.array([spec.locate(i) for i in range(rows)]).T
+    law = np.array([spec.controllers[i] for i in c], dtype=object)
+    every = np.array([spec.grid_point(gi)[RATE_PATH] for gi in g])
+    # the proposed law fails at the slow rate in samples 0 and 1; nothing else fails
+    ok = ~((law == PROPOSED_LAW) & (every == 10) & (r < 2))
+    nan = np.full((rows, 2), np.nan)
+    runs = Runs(controller=law, grid=g, sample=r, ok=ok, metrics={m: nan for m in REPORT_METRICS})
+    table = divergences(spec, runs)
+    per_law = rows // len(spec.controllers)
+    assert table["totals"] == {
+        name: [4 if name == PROPOSED_LAW else 0, per_law] for name in spec.controllers
+    }
+    levels = {(row["path"], row["value"]): row for row in table["levels"]}
+    assert list(levels) == [(p, v) for p, values in spec.grid for v in values]
+    assert levels[(RATE_PATH, 10)][PROPOSED_LAW] == [4, per_law // 2]
+    assert levels[(RATE_PATH, 1)][PROPOSED_LAW] == [0, per_law // 2]
+    assert levels[("sensing.delay", 0)][PROPOSED_LAW] == [2, per_law // 2]
+    assert all(levels[k]["ctc"][0] == 0 for k in levels)
+
+
 def test_the_command_writes_the_report_with_the_figure_and_both_verdicts(tmp_path, capsys):
     study = tmp_path / "tiny.toml"
     study.write_text(TINY)
@@ -211,6 +237,10 @@ def test_the_command_writes_the_report_with_the_figure_and_both_verdicts(tmp_pat
         assert claim["verdict"] in ("holds", "does not hold")
         assert f"**{claim['claim']}: {claim['verdict'].upper()}.**" in report
     assert data["claims"][0]["samples"] == 2 and data["ideal_claims"][0]["samples"] == 1
+    assert "## Where the loops diverge" in report
+    lost = data["divergences"]
+    assert set(lost["totals"]) == set(LAW_NAMES)
+    assert sum(t[1] for t in lost["totals"].values()) == data["grid"]["rows"]
     for law in LAW_NAMES:
         ideal = data["degradation"][law][0]
         assert ideal["path"] is None and ideal[f"{ERROR_METRIC}_ratio"] == pytest.approx(1.0)

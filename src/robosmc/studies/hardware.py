@@ -284,6 +284,39 @@ def degradation(spec: StudySpec, runs: Runs) -> dict[str, list[dict[str, Any]]]:
     return out
 
 
+def divergences(spec: StudySpec, runs: Runs) -> dict[str, Any]:
+    """Where the grid's runs diverged: per law, among the runs at each level of each factor.
+
+    Returns
+    -------
+    dict
+        ``totals``: law → ``[diverged, runs]`` over the whole grid; ``levels``: a row per
+        value of every grid path, in the grid's order,
+        ``{"path", "value", "level", "<law>": [diverged, runs]}`` over the runs at that
+        value, whatever the other factors' values.
+    """
+    points = [spec.grid_point(g) for g in range(spec.n_grid)]
+    failed = ~runs.ok
+    totals = {
+        c: [int((failed & (runs.controller == c)).sum()), int((runs.controller == c).sum())]
+        for c in spec.controllers
+    }
+    levels = []
+    for path, values in spec.grid:
+        at = np.array([points[g][path] for g in runs.grid], dtype=object)
+        for value in values:
+            row: dict[str, Any] = {
+                "path": path,
+                "value": value,
+                "level": _level_text(path, value, spec),
+            }
+            for c in spec.controllers:
+                sel = (runs.controller == c) & (at == value)
+                row[c] = [int((failed & sel).sum()), int(sel.sum())]
+            levels.append(row)
+    return {"totals": totals, "levels": levels}
+
+
 def rate_lines(
     spec: StudySpec, runs: Runs, others: Mapping[str, Any]
 ) -> dict[str, dict[str, Array]] | None:
@@ -539,6 +572,15 @@ def degradation_table(rows: Sequence[Mapping[str, Any]]) -> Table:
     return Table.build(cols, body)
 
 
+def divergence_table(spec: StudySpec, table: Mapping[str, Any]) -> Table:
+    """:func:`divergences` as a table: a row per factor level, ``diverged/runs`` per law."""
+    cols = [Column("level")] + [Column(label_of(c), align="right") for c in spec.controllers]
+    body = [
+        [r["level"], *(f"{r[c][0]}/{r[c][1]}" for c in spec.controllers)] for r in table["levels"]
+    ]
+    return Table.build(cols, body)
+
+
 def _claim_md(claim: Claim) -> list[str]:
     md = [f"**{claim.claim}: {claim.verdict.upper()}.** {claim.text}", ""]
     md += [f"- {line}" for line in claim.evidence]
@@ -572,9 +614,10 @@ def render_report(
     figure: str | None,
     *,
     dashed: bool = True,
+    diverged: Mapping[str, Any] | None = None,
 ) -> str:
     """The text of ``report.md`` (``figure``: the rate figure's path, ``dashed``: whether it
-    draws the :data:`HARDWARE_SLICE` lines)."""
+    draws the :data:`HARDWARE_SLICE` lines, ``diverged``: the grid's :func:`divergences`)."""
     sim = grid.base.sim
     rates = [control_rate(grid, v) for v in dict(grid.grid)[RATE_PATH]]
     md = [
@@ -635,6 +678,20 @@ def render_report(
     ]
     for c, rows in table.items():
         md += [f"### {label_of(c)}", "", degradation_table(rows).to_markdown(), ""]
+    if diverged is not None:
+        totals = diverged["totals"]
+        lost = sum(t[0] for t in totals.values())
+        per_law = "; ".join(f"{label_of(c)} {d} of {r}" for c, (d, r) in totals.items())
+        md += [
+            "## Where the loops diverge",
+            "",
+            f"{lost} of the grid's {grid.n_rows} runs diverged within "
+            f"{sim.t_final:g} s ({per_law}). Per factor level, the runs at that level "
+            "(whatever the other factors) that diverged, of all those at it:",
+            "",
+            divergence_table(grid, diverged).to_markdown(),
+            "",
+        ]
     md += [
         "Every run is stored: `grid/` and `point/` are study folders "
         "(`pyarrow.parquet.read_table('grid/chunks')`); `hardware.json` holds the numbers "
@@ -741,6 +798,7 @@ def run_hardware(
         PointRuns.from_runs(at, point.controllers, 0, point_words(grid, REALISTIC_POINT))
     )
     table = degradation(grid, runs)
+    lost = divergences(grid, runs)
     rates = [control_rate(grid, v) for v in dict(grid.grid)[RATE_PATH]]
     means = {
         c: {m: cell_score(*_pair(at, c, m))[0] for m in REPORT_METRICS} for c in point.controllers
@@ -768,13 +826,23 @@ def run_hardware(
         "claims": [c.to_dict() for c in at_point],
         "ideal_claims": [c.to_dict() for c in at_ideal],
         "degradation": table,
+        "divergences": lost,
         "point_means": means,
     }
     atomic_write_text(out / "hardware.json", json.dumps(data, indent=1, default=float) + "\n")
     path = out / "report.md"
     atomic_write_text(
         path,
-        render_report(grid, point, table, at_point, at_ideal, FIGURE, dashed=slice_ is not None),
+        render_report(
+            grid,
+            point,
+            table,
+            at_point,
+            at_ideal,
+            FIGURE,
+            dashed=slice_ is not None,
+            diverged=lost,
+        ),
     )
     return HardwareResult(out, path, tuple(at_point), tuple(at_ideal))
 
