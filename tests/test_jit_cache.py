@@ -1,8 +1,9 @@
-"""numba's on-disk cache of the kernels follows every edit of the package (robosmc._jit).
+"""numba's on-disk cache of the kernels follows every edit of the code they compile (robosmc._jit).
 
 A copy of the package, in a folder of its own, runs a short compiled CTC run in a fresh
 process; an edit to the law's module (not the module of the compiled loop) must reach the
-compiled path, and a run without an edit must load the kernels from the cache.
+compiled path, a run without an edit must load the kernels from the cache, and so must a run
+after edits that cannot change the compiled code (a module no kernel reaches, prose).
 """
 
 from __future__ import annotations
@@ -88,31 +89,63 @@ def test_an_edit_to_an_inlined_module_recompiles_and_an_unedited_run_hits_the_ca
     assert again["misses"] == 0 and again["hits"] > 0
     assert again["tau"] == edited["tau"]
 
+    # an edit to a module no kernel compiles, and to the prose of one it does: still cached
+    plots = copy / "plots.py"
+    plots.write_text(plots.read_text() + "\n\ndef _unused():\n    return 1\n")
+    law.write_text(law.read_text().replace('"""', '"""Edited. ', 1))
+    prose = _run(tmp_path, with_python=False)
+    assert prose["misses"] == 0 and prose["hits"] > 0
 
-def test_package_stamp_follows_contents_not_location_nor_caches(tmp_path, monkeypatch):
+
+_STAMP_PROBE = """
+import json
+from robosmc import _jit
+from robosmc.sim import batch
+
+kernel = batch._batch_lanes_jit.py_func
+print(json.dumps([_jit.kernel_stamp(kernel), sorted(_jit.compiled_modules(kernel))]))
+"""
+
+
+def _stamp_in(root: Path) -> tuple[str, list[str]]:
+    env = {k: v for k, v in os.environ.items() if not k.startswith("NUMBA_")}
+    env["PYTHONPATH"] = str(root)
+    done = subprocess.run(
+        [sys.executable, "-c", _STAMP_PROBE],
+        cwd=root,
+        env=env,
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    stamp, modules = json.loads(done.stdout.strip().splitlines()[-1])
+    return stamp, modules
+
+
+def test_kernel_stamp_follows_the_code_it_compiles_not_prose_nor_other_modules(tmp_path):
+    from robosmc.sim import batch
+
     package = Path(robosmc.__file__).resolve().parent
     copy = tmp_path / "robosmc"
     shutil.copytree(package, copy, ignore=shutil.ignore_patterns("__pycache__"))
-    stamp = _jit.package_stamp()
+    stamp = _jit.kernel_stamp(batch._batch_lanes_jit.py_func)
+    modules = set(_jit.compiled_modules(batch._batch_lanes_jit.py_func))
+    # the batch kernel reaches the laws, the maths and the loop, not plots, reports or the CLI
+    assert {"robosmc.control.ctc", "robosmc._vmath", "robosmc.sim.loop"} <= modules
+    assert not modules & {"robosmc.plots", "robosmc.animate", "robosmc.cli", "robosmc.outdir"}
 
-    def stamp_of(root: Path) -> str:
-        monkeypatch.setattr(_jit, "_PACKAGE_ROOT", root)
-        _jit.package_stamp.cache_clear()
-        try:
-            return _jit.package_stamp()
-        finally:
-            monkeypatch.undo()
-            _jit.package_stamp.cache_clear()
-
-    assert stamp_of(copy) == stamp  # same files elsewhere: same stamp
+    assert _stamp_in(tmp_path)[0] == stamp  # the same code elsewhere: the same stamp
     (copy / "__pycache__").mkdir(exist_ok=True)
     (copy / "__pycache__" / "kernel-1.py311.nbi").write_bytes(b"index")
-    (copy / ".kernel.py.swp").write_bytes(b"editor")
-    assert stamp_of(copy) == stamp  # caches and hidden files are not sources
+    plots = copy / "plots.py"
+    plots.write_text(plots.read_text() + "\n\ndef _unused():\n    return 1\n")
     vmath = copy / "_vmath.py"
-    vmath.write_text(vmath.read_text() + "\n")
-    assert stamp_of(copy) != stamp  # one byte anywhere in the package
-    assert _jit.package_stamp() == stamp
+    source = vmath.read_text()
+    assert source.startswith('"""')
+    vmath.write_text('"""Edited prose."""  # and a comment\n' + source.split('"""', 2)[2])
+    assert _stamp_in(tmp_path)[0] == stamp  # caches, a module it cannot reach, prose: kept
+    vmath.write_text(source + "\n_EDIT = 1\n")
+    assert _stamp_in(tmp_path)[0] != stamp  # code in a module it compiles in
 
 
 _PARALLEL = """

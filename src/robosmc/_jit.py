@@ -8,9 +8,9 @@ into the kernel (the fast path). Nothing is written twice.
 Kernels follow one convention: inputs first, preallocated output arrays last, no allocation
 inside the per-step work, so that the compiled loop runs at near-C speed.
 
-Compiled kernels are cached on disk keyed on every source file of the package
-(:func:`package_stamp`, :func:`compile_kernel`), so that a cached kernel is never older
-than the code it compiles.
+Compiled kernels are cached on disk keyed on the code of every source file they can compile
+in (:func:`kernel_stamp`, :func:`compile_kernel`), so that a cached kernel is never older
+than the code it compiles, and an edit elsewhere (plots, reports, docstrings) keeps it.
 
 numba internals relied on (``numba.core.caching`` of numba 0.68, pinned in
 ``pyproject.toml``): ``FunctionCache`` and its ``_impl_class`` attribute,
@@ -23,9 +23,10 @@ numba internals relied on (``numba.core.caching`` of numba 0.68, pinned in
 
 from __future__ import annotations
 
+import ast
 import functools
 import hashlib
-import os
+import inspect
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -93,15 +94,107 @@ def jitable_literal(func: F) -> F:
 _PACKAGE_ROOT = Path(__file__).resolve().parent
 
 
-@functools.cache
-def package_stamp() -> str:
-    """A sha256 of every source file of the installed ``robosmc`` package.
+def _module_file(name: str) -> Path | None:
+    """The source file of the ``robosmc`` module ``name``, or None for any other module."""
+    parts = name.split(".")
+    if parts[0] != "robosmc":
+        return None
+    base = _PACKAGE_ROOT.joinpath(*parts[1:])
+    for candidate in (base.with_suffix(".py"), base / "__init__.py"):
+        if candidate.is_file():
+            return candidate
+    return None
 
-    Hashes the sorted relative paths and the contents of every file under the package's
-    folder (``.py`` modules and the data shipped beside them), except ``__pycache__``
-    folders (bytecode, numba's cache files) and hidden files, together with the versions of
-    numba and llvmlite. Computed once per process, at the first kernel's definition: a file
-    edited while a process runs is seen by the next process.
+
+def _strip_docstrings(tree: ast.AST) -> ast.AST:
+    """``tree`` without the docstrings of its module, classes and functions."""
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Module | ast.ClassDef | ast.FunctionDef | ast.AsyncFunctionDef):
+            body = node.body
+            if (
+                body
+                and isinstance(body[0], ast.Expr)
+                and isinstance(body[0].value, ast.Constant)
+                and isinstance(body[0].value.value, str)
+            ):
+                node.body = body[1:] or [ast.Pass()]
+    return tree
+
+
+@functools.cache
+def _source_facts(path: Path, package: str) -> tuple[str, frozenset[str]]:
+    """The code digest of one source file and the ``robosmc`` modules it imports.
+
+    The digest hashes the file's syntax tree without docstrings, comments or positions
+    (``ast.dump`` without attributes): an edit to prose or layout leaves it as it was, an
+    edit to code does not. The imports are every ``import`` and ``from ... import`` of the
+    file, at module level or inside functions (lazy imports), resolved against ``package``
+    (the file's package, for relative imports); ``from robosmc.x import y`` names the
+    submodule ``robosmc.x.y`` where there is one, else ``robosmc.x``.
+    """
+    tree = ast.parse(path.read_bytes(), filename=str(path))
+    imports: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            imports.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                head = package.split(".")[: len(package.split(".")) - node.level + 1]
+                base = ".".join([*head, *([node.module] if node.module else [])])
+            for alias in node.names:
+                sub = f"{base}.{alias.name}"
+                imports.add(sub if _module_file(sub) is not None else base)
+    dump = ast.dump(_strip_docstrings(tree), include_attributes=False)
+    digest = hashlib.sha256(dump.encode()).hexdigest()
+    return digest, frozenset(m for m in imports if _module_file(m) is not None)
+
+
+def _package_of(path: Path, module: str) -> str:
+    return module if path.name == "__init__.py" else module.rpartition(".")[0]
+
+
+def compiled_modules(func: Callable) -> dict[str, Path]:
+    """The source files a kernel can compile in: its own and the ``robosmc`` modules it reaches.
+
+    Starting from the file that defines ``func``, follows every import of a ``robosmc``
+    module (lazy imports included, see :func:`_source_facts`) transitively. A function that
+    a kernel compiles in is reached by name from the kernel's module through these imports,
+    so the set holds every source that can change the compiled code; modules outside it
+    (plots, reports, the command line) cannot.
+
+    Returns
+    -------
+    dict of str to Path
+        Module name (``"<kernel>"`` for the kernel's own file) to its source file.
+    """
+    own = Path(inspect.getsourcefile(func) or "").resolve()
+    module = getattr(func, "__module__", "") or ""
+    found: dict[str, Path] = {"<kernel>": own}
+    todo = sorted(_source_facts(own, _package_of(own, module))[1])
+    while todo:
+        name = todo.pop()
+        if name in found:
+            continue
+        path = _module_file(name)
+        assert path is not None
+        found[name] = path
+        todo.extend(sorted(_source_facts(path, _package_of(path, name))[1] - found.keys()))
+    return found
+
+
+def kernel_stamp(func: Callable) -> str:
+    """A sha256 of the code of every source file a kernel compiles in.
+
+    Hashes, in a fixed order, the code digest (:func:`_source_facts`: syntax without
+    docstrings, comments or positions) of each file of :func:`compiled_modules`, together
+    with the versions of numba and llvmlite. Files are read once per process, at the first
+    kernel's definition: a file edited while a process runs is seen by the next process.
+
+    Parameters
+    ----------
+    func : callable
+        The kernel's plain Python function.
 
     Returns
     -------
@@ -110,31 +203,27 @@ def package_stamp() -> str:
     """
     digest = hashlib.sha256()
     digest.update(f"numba {numba.__version__} llvmlite {llvmlite.__version__}".encode())
-    files = []
-    for folder, subfolders, names in os.walk(_PACKAGE_ROOT):
-        subfolders[:] = [d for d in subfolders if d != "__pycache__" and not d.startswith(".")]
-        for name in names:
-            path = Path(folder, name)
-            if not name.startswith(".") and path.is_file():
-                files.append((path.relative_to(_PACKAGE_ROOT).as_posix(), path))
-    for name, path in sorted(files):
-        content = path.read_bytes()
-        digest.update(f"\0{name}\0{len(content)}\0".encode())
-        digest.update(content)
+    for name, path in sorted(compiled_modules(func).items()):
+        module = func.__module__ if name == "<kernel>" else name
+        code, _ = _source_facts(path, _package_of(path, module or ""))
+        digest.update(f"\0{name}\0{code}".encode())
     return digest.hexdigest()
 
 
-class _PackageStampLocator(_CacheLocator):
-    """numba's locator for a kernel, its source stamp widened to the whole package.
+class _KernelStampLocator(_CacheLocator):
+    """numba's locator for a kernel, its source stamp the code of every file it compiles in.
 
-    numba's own stamp is a hash of the one file that defines the compiled function; the
-    functions it compiles in from other modules are not in it. Here the stamp is the pair
-    (that hash, :func:`package_stamp`): the index of a kernel cached under another version
-    of any file of the package no longer matches, and the kernel is compiled again.
+    numba's own stamp is the modification time and size of the one file that defines the
+    compiled function; the functions it compiles in from other modules are not in it, and a
+    touch or a fresh checkout of unchanged code invalidates it. Here the stamp is
+    :func:`kernel_stamp`: the index of a kernel cached under another version of the code of
+    any module it can compile in no longer matches, and the kernel is compiled again; an
+    edit to a module it cannot reach, or to prose only, keeps the cache.
     """
 
-    def __init__(self, inner: _CacheLocator) -> None:
+    def __init__(self, inner: _CacheLocator, py_func: Callable) -> None:
         self._inner = inner
+        self._stamp = kernel_stamp(py_func)
 
     def ensure_cache_path(self) -> None:
         self._inner.ensure_cache_path()
@@ -142,29 +231,29 @@ class _PackageStampLocator(_CacheLocator):
     def get_cache_path(self) -> str:
         return self._inner.get_cache_path()
 
-    def get_source_stamp(self) -> tuple[Any, str]:
-        return (self._inner.get_source_stamp(), package_stamp())
+    def get_source_stamp(self) -> str:
+        return self._stamp
 
     def get_disambiguator(self) -> str:
         return self._inner.get_disambiguator()
 
 
-class _PackageCacheImpl(CompileResultCacheImpl):
-    """numba's cache of compile results, with the locator of :class:`_PackageStampLocator`."""
+class _KernelCacheImpl(CompileResultCacheImpl):
+    """numba's cache of compile results, with the locator of :class:`_KernelStampLocator`."""
 
     def __init__(self, py_func: Callable) -> None:
         super().__init__(py_func)
-        self._locator = _PackageStampLocator(self._locator)
+        self._locator = _KernelStampLocator(self._locator, py_func)
 
 
-class PackageCache(FunctionCache):
-    """numba's on-disk cache of a kernel, invalidated by an edit to any file of the package.
+class KernelCache(FunctionCache):
+    """numba's on-disk cache of a kernel, invalidated by an edit to the code it compiles in.
 
     Files, folders and index keys are numba's own (``cache=True``); only the source stamp
-    stored in the index differs (:class:`_PackageStampLocator`).
+    stored in the index differs (:class:`_KernelStampLocator`).
     """
 
-    _impl_class = _PackageCacheImpl
+    _impl_class = _KernelCacheImpl
 
 
 def compile_kernel(func: F, *, parallel: bool = False) -> F:
@@ -180,10 +269,10 @@ def compile_kernel(func: F, *, parallel: bool = False) -> F:
     that divides (the exponential of :mod:`robosmc._vmath`) stays vectorizable, where
     Python's error model would put a zero test and a raise in it.
 
-    The cache (:class:`PackageCache`) is keyed, besides numba's own key (signature, target
-    CPU, the function's bytecode, numba's version), on :func:`package_stamp`: the kernels
-    compile in functions from across the package, and an edit to any of them compiles the
-    kernel again instead of running the version cached before.
+    The cache (:class:`KernelCache`) is keyed, besides numba's own key (signature, target
+    CPU, the function's bytecode, numba's version), on :func:`kernel_stamp`: the kernels
+    compile in functions from across the package, and an edit to the code of any module
+    they reach compiles the kernel again instead of running the version cached before.
 
     Parameters
     ----------
@@ -202,7 +291,7 @@ def compile_kernel(func: F, *, parallel: bool = False) -> F:
     if parallel:
         options["parallel"] = True
     dispatcher = njit(**options)(func)
-    dispatcher._cache = PackageCache(dispatcher.py_func)
+    dispatcher._cache = KernelCache(dispatcher.py_func)
     return dispatcher
 
 
