@@ -10,8 +10,11 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import time
+import tomllib
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from robosmc.errors import RobosmcError
 from robosmc.limits import ALLOW_LARGE_ENV, add_allow_large
@@ -38,14 +41,15 @@ def _cmd_paper(args: argparse.Namespace) -> int:
     return 0
 
 
-def _check_record_memory(path: Path) -> None:
+def _check_record_memory(path: Path, overrides: dict[str, Any] | None = None) -> None:
     """Refuse a run whose record (every signal at every sample, per law) cannot fit."""
     from robosmc.config import load_run_file
+    from robosmc.experiments.single import apply_overrides
     from robosmc.limits import check_memory, count_text
     from robosmc.robots.build import robot_dof
     from robosmc.sim.loop import N_RECORDED
 
-    run_file = load_run_file(path)
+    run_file = apply_overrides(load_run_file(path), overrides or {})
     sim = run_file.scenario.sim
     runs = len(run_file.compare or ()) or 1
     samples = sim.n_steps + 1
@@ -57,12 +61,83 @@ def _check_record_memory(path: Path) -> None:
 def _cmd_run(args: argparse.Namespace) -> int:
     from robosmc.experiments.single import run_scenario_file
 
-    _check_record_memory(args.scenario)
+    overrides = dict(args.set or ())
+    _check_record_memory(args.scenario, overrides)
     animate = _animate_options(args)
     run_scenario_file(
-        args.scenario, args.out, progress=not args.quiet, animate=animate, rerun=args.rerun
+        args.scenario,
+        args.out,
+        progress=not args.quiet,
+        animate=animate,
+        rerun=args.rerun,
+        overrides=overrides,
+        trajectories=args.trajectories or args.record_every is not None,
+        record_every=args.record_every or 1,
+        started=getattr(args, "started", None),
     )
     return 0
+
+
+def parse_set(text: str) -> tuple[str, Any]:
+    """``--set PATH=VALUE``: the dotted path and its value, read as a TOML value.
+
+    ``5``, ``3.0``, ``[1.0, 1.5]``, ``true``, ``"text"`` are TOML values; anything else
+    (``smc``, ``my-run``) is taken as a string. The scenario validates the value.
+
+    Raises
+    ------
+    argparse.ArgumentTypeError
+        Without ``=``.
+    """
+    path, eq, raw = text.partition("=")
+    if not eq:
+        raise argparse.ArgumentTypeError(f"expected PATH=VALUE, got {text!r}")
+    path = path.strip()
+    try:
+        parsed = tomllib.loads(f"value = {raw.strip()}")
+    except tomllib.TOMLDecodeError:
+        return path, raw
+    return (path, parsed["value"]) if list(parsed) == ["value"] else (path, raw)
+
+
+def _add_set_argument(p: argparse.ArgumentParser) -> None:
+    """``--set PATH=VALUE`` (repeatable): a field of the file by its dotted path."""
+    p.add_argument(
+        "--set",
+        type=parse_set,
+        action="append",
+        metavar="PATH=VALUE",
+        help="override a field of the file by dotted path, e.g. --set sim.t_final=5 "
+        "--set controller.k1=3 --set initial.q0=[1.0,1.5] (compare.<law>.<gain> for a "
+        "[compare] table); VALUE is a TOML value, validated as the file is",
+    )
+
+
+def _record_every(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
+def _add_trajectory_arguments(p: argparse.ArgumentParser) -> None:
+    """``--trajectories`` and ``--record-every`` (which implies it)."""
+    p.add_argument(
+        "--trajectories",
+        action="store_true",
+        help="also write trajectories.parquet: t, q, dq, q_ref, tau, d_hat of every law, "
+        "units in its metadata (needs pyarrow: pip install 'robosmc[studies]')",
+    )
+    p.add_argument(
+        "--record-every",
+        type=_record_every,
+        default=None,
+        metavar="K",
+        help="trajectories.parquet keeps every K-th sample (default 1); implies --trajectories",
+    )
 
 
 def _add_animate_arguments(p: argparse.ArgumentParser) -> None:
@@ -137,6 +212,12 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return bench_main(args)
 
 
+def _version_text() -> str:
+    from robosmc._version import package_version
+
+    return f"robosmc {package_version()}"
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``robosmc`` command."""
     parser = _Parser(
@@ -144,6 +225,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Robust tracking control of robot manipulators: the paper reproduced, "
         "any scenario, batches, URDF robots and studies on Dask.",
     )
+    parser.add_argument("--version", action="version", version=_version_text())
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     p = sub.add_parser("paper", help="reproduce the paper's experiment (Table 2, Figs 2-9)")
@@ -168,6 +250,8 @@ def build_parser() -> argparse.ArgumentParser:
         help="also write a Rerun recording (q, q_ref, tau, d_hat, the robot's poses); "
         "needs rerun-sdk",
     )
+    _add_set_argument(p)
+    _add_trajectory_arguments(p)
     p.set_defaults(func=_cmd_run)
 
     p = sub.add_parser("bench", help="measure speed against a baseline in the same run")
@@ -240,9 +324,26 @@ def _add_study_commands(sub) -> None:
     add_commands(sub)
 
 
+def _process_start() -> float:
+    """The :func:`time.perf_counter` at which this process started (its imports too).
+
+    Read from ``/proc`` where there is one; elsewhere, now.
+    """
+    now = time.perf_counter()
+    try:
+        fields = Path("/proc/self/stat").read_text().rsplit(")", 1)[1].split()
+        uptime = float(Path("/proc/uptime").read_text().split()[0])
+        age = uptime - int(fields[19]) / os.sysconf("SC_CLK_TCK")  # field 22: starttime
+    except (OSError, ValueError, IndexError, AttributeError):
+        return now
+    return now - max(age, 0.0)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``robosmc`` console script."""
+    started = _process_start() if argv is None else time.perf_counter()
     args = build_parser().parse_args(argv)
+    args.started = started  # "done in" covers the whole command
     saved = os.environ.get(ALLOW_LARGE_ENV)
     if getattr(args, "allow_large", False):  # seen by this process and its LocalCluster
         os.environ[ALLOW_LARGE_ENV] = "1"

@@ -15,21 +15,29 @@ Writes into the output folder (atomically: on failure nothing is written):
   estimates the disturbance), from :func:`robosmc.plots.plot_run`;
 - ``animation.gif`` (with ``animate``, ``--animate``): every law's arm following the
   reference, from :func:`robosmc.animate.animate_run`;
+- ``trajectories.parquet`` (with ``trajectories``, ``--trajectories``): every law's
+  t, q, dq, q_ref, τ and d̂ at the record rate, one row per law and sample, the units in the
+  file's metadata (:func:`write_trajectories`; needs pyarrow, the ``studies`` extra);
 - ``report.md``: the metrics table and the figures (and the animation).
+
+``overrides`` (``--set PATH=VALUE``) change fields of the file by dotted path before
+anything runs, validated as the file is (:func:`apply_overrides`).
 """
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import math
 import time
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from robosmc._io import atomic_output_dir
-from robosmc._version import package_version
+from robosmc._version import dependency_versions, package_version
 from robosmc.animate import (
     AnimationOptions,
     animate_run,
@@ -37,7 +45,8 @@ from robosmc.animate import (
     report_lines,
     require_rerun,
 )
-from robosmc.config import dump_toml, load_run_file, with_controller
+from robosmc.config import RunFile, choice_message, dump_toml, load_run_file, with_controller
+from robosmc.errors import ConfigError
 from robosmc.metrics import ALL_METRICS, ESTIMATE_SETTLE_TIME, UNITS, summary
 from robosmc.outdir import check_before, input_job
 from robosmc.progress import Progress
@@ -45,7 +54,14 @@ from robosmc.robots.build import robot_dof
 from robosmc.sim.simulate import simulate
 from robosmc.tables import Column, Table
 
-__all__ = ["UNITS", "run_scenario_file"]
+__all__ = [
+    "TRAJECTORY_FILE",
+    "TRAJECTORY_UNITS",
+    "UNITS",
+    "apply_overrides",
+    "run_scenario_file",
+    "write_trajectories",
+]
 
 DIGITS = 5  # significant digits of the report's and the terminal's numbers
 
@@ -187,6 +203,181 @@ def _plain_metrics(result) -> dict[str, list[float | None]]:
     }
 
 
+# --------------------------------------------------------------------------- --set overrides
+
+
+def _rename_field(exc: ConfigError, old: str, new: str) -> ConfigError:
+    """``exc`` with the prefix ``old`` of its field replaced by ``new``."""
+    message = str(exc)[len(exc.field) + 2 :] if exc.field else str(exc)
+    return ConfigError(new + exc.field[len(old) :], message)
+
+
+def apply_overrides(run_file: RunFile, overrides: Mapping[str, Any]) -> RunFile:
+    """A run file with fields replaced by dotted path, validated as the file is.
+
+    Scenario paths (``"sim.t_final"``, ``"controller.k1"``, ``"initial.q0"``) go through
+    :meth:`Scenario.replace <robosmc.config.Scenario.replace>`; ``"compare.<law>.<gain>"``
+    sets a gain of one of the file's ``[compare.<law>]`` tables.
+
+    Parameters
+    ----------
+    run_file : RunFile
+        What :func:`robosmc.config.load_run_file` read.
+    overrides : Mapping
+        Dotted path -> value (a TOML value: a number, a string, an array, ...).
+
+    Returns
+    -------
+    RunFile
+        The run file with the overrides; ``run_file`` itself when there are none.
+
+    Raises
+    ------
+    ConfigError
+        Naming the path, for a path that is no field of the file, a value the field does not
+        take, or ``controller.*`` in a file whose laws come from its ``[compare]`` tables.
+    """
+    if not overrides:
+        return run_file
+    compare = dict(run_file.compare) if run_file.compare is not None else None
+    scenario_set = {k: v for k, v in overrides.items() if not k.startswith("compare.")}
+    if compare is not None:
+        for path in scenario_set:
+            if path.startswith("controller."):
+                key = path.partition(".")[2]
+                raise ConfigError(
+                    path,
+                    "this file runs the laws of its [compare.<law>] tables; "
+                    f"set compare.<law>.{key} instead",
+                )
+    scenario = run_file.scenario.replace(**scenario_set) if scenario_set else run_file.scenario
+    by_law: dict[str, dict[str, Any]] = {}
+    for path, value in overrides.items():
+        if not path.startswith("compare."):
+            continue
+        parts = path.split(".", 2)
+        law, gain = parts[1], (parts[2] if len(parts) > 2 else "")
+        if compare is None:
+            raise ConfigError(path, "this file has no [compare.<law>] tables")
+        if law not in compare:
+            raise ConfigError(f"compare.{law}", choice_message(law, compare))
+        if not gain or "." in gain:
+            raise ConfigError(path, "not a gain path (expected 'compare.<law>.<gain>')")
+        if gain == "name":
+            raise ConfigError(path, "the law is the table's name")
+        by_law.setdefault(law, {})[f"controller.{gain}"] = value
+    for law, gains in (compare or {}).items():
+        try:
+            sc = with_controller(scenario, law, gains)  # the gains' sizes on this robot
+            if law in by_law:
+                compare[law] = sc.replace(**by_law[law]).controller.gains
+        except ConfigError as exc:
+            if not exc.field.startswith("controller"):
+                raise
+            raise _rename_field(exc, "controller", f"compare.{law}") from None
+    return RunFile(scenario, compare)
+
+
+# --------------------------------------------------------------------------- trajectories
+
+TRAJECTORY_FILE = "trajectories.parquet"
+# The signals of trajectories.parquet (one column per joint: q1, q2, ...) and their units.
+TRAJECTORY_UNITS: dict[str, str] = {
+    "t": "s",
+    "q": "rad",
+    "dq": "rad/s",
+    "q_ref": "rad",
+    "tau": "N m",
+    "d_hat": "rad/s^2",
+}
+PYARROW_HINT = "pip install 'robosmc[studies]' (or pip install pyarrow)"
+
+
+def require_pyarrow() -> None:
+    """Raise :class:`ConfigError` (``trajectories``) unless pyarrow can be imported."""
+    if importlib.util.find_spec("pyarrow") is None:
+        raise ConfigError(
+            "trajectories", f"writing {TRAJECTORY_FILE} needs pyarrow: {PYARROW_HINT}"
+        )
+
+
+def write_trajectories(
+    results: Mapping[str, Any],
+    path: str | Path,
+    *,
+    every: int = 1,
+    metadata: Mapping[str, Any] | None = None,
+) -> Path:
+    """Write every law's recorded signals to one Parquet file (columns, one row per sample).
+
+    Columns: ``law`` (the controller, dictionary-encoded), ``t`` [s], then per joint
+    j = 1 … n ``q<j>`` [rad], ``dq<j>`` [rad/s], ``q_ref<j>`` [rad], ``tau<j>`` [N m] and
+    ``d_hat<j>`` [rad/s²] (the disturbance estimate −v of ``docs/model.md §3``; null for
+    a law that does not estimate it). Rows are sample ``k = 0, every, 2 every, …`` of each
+    law, the laws one after another in the order of ``results``.
+
+    The file's key-value metadata holds ``units`` (JSON: column -> unit), ``record_every``,
+    ``dt`` [s], ``laws`` (JSON list) and the items of ``metadata`` (JSON text); each
+    column's own metadata holds its ``unit`` too.
+
+    Parameters
+    ----------
+    results : Mapping
+        Law name -> :class:`~robosmc.sim.result.SimResult`, all of one scenario and grid.
+    path : str or Path
+        The file to write (replaced if it exists).
+    every : int
+        Keep every ``every``-th sample (1: every sample of the run, at ``dt``).
+    metadata : Mapping, optional
+        More file metadata, each value stored as its JSON text.
+
+    Returns
+    -------
+    Path
+        ``path``.
+    """
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    runs = list(results.values())
+    n = int(runs[0].q.shape[1])
+    laws = list(results)
+    columns: dict[str, list[np.ndarray | None]] = {"t": [r.t[::every] for r in runs]}
+    for signal in ("q", "dq", "q_ref", "tau", "d_hat"):
+        for j in range(n):
+            columns[f"{signal}{j + 1}"] = [
+                None if getattr(r, signal) is None else getattr(r, signal)[::every, j]
+                for r in runs
+            ]
+    lengths = [len(t) for t in columns["t"]]
+    indices = np.repeat(np.arange(len(laws), dtype=np.int32), lengths)
+    arrays = {"law": pa.DictionaryArray.from_arrays(indices, pa.array(laws, pa.string()))}
+    units = {}
+    for name, parts in columns.items():
+        units[name] = TRAJECTORY_UNITS[name.rstrip("0123456789")]
+        chunks = [
+            pa.array(np.ascontiguousarray(x, dtype=np.float64))
+            if x is not None
+            else pa.nulls(size, pa.float64())
+            for x, size in zip(parts, lengths, strict=True)
+        ]
+        arrays[name] = pa.concat_arrays(chunks)
+    fields = [pa.field("law", arrays["law"].type, nullable=False)] + [
+        pa.field(name, pa.float64(), metadata={"unit": unit}) for name, unit in units.items()
+    ]
+    meta = {
+        "units": units,
+        "record_every": every,
+        "dt": float(runs[0].scenario.sim.dt),
+        "laws": laws,
+        **(metadata or {}),
+    }
+    schema = pa.schema(fields, metadata={k: json.dumps(v) for k, v in meta.items()})
+    table = pa.Table.from_arrays(list(arrays.values()), schema=schema)
+    pq.write_table(table, path, compression="zstd")
+    return Path(path)
+
+
 def run_scenario_file(
     path: str | Path,
     out: str | Path,
@@ -194,6 +385,10 @@ def run_scenario_file(
     progress: bool = True,
     animate: AnimationOptions | None = None,
     rerun: str | Path | None = None,
+    overrides: Mapping[str, Any] | None = None,
+    trajectories: bool = False,
+    record_every: int = 1,
+    started: float | None = None,
 ) -> dict[str, Any]:
     """Run one scenario TOML file and write its metrics, figures and report into ``out``.
 
@@ -215,12 +410,23 @@ def run_scenario_file(
     rerun : str or Path, optional
         Also write a Rerun recording of the runs to this ``.rrd`` file, after the output
         folder (:func:`robosmc.animate.record_rerun`; needs the optional rerun-sdk).
+    overrides : Mapping, optional
+        Dotted path -> value applied to the file before anything runs
+        (:func:`apply_overrides`, ``--set``); ``scenario.toml`` holds the result.
+    trajectories : bool
+        Also write ``trajectories.parquet`` (:func:`write_trajectories`; needs pyarrow).
+    record_every : int
+        With ``trajectories``: keep every ``record_every``-th sample (1: every sample).
+    started : float, optional
+        The :func:`time.perf_counter` at which the command began, so that the closing
+        "done in" line covers it whole (default: this call's start).
 
     Returns
     -------
     dict
         ``scenario`` (the Scenario), ``metrics`` (metric → per-joint list; with
-        ``[compare]``: law → metric → list), ``seconds`` and ``paths`` (the written files).
+        ``[compare]``: law → metric → list), ``seconds`` (per run), ``paths`` (the written
+        files) and ``elapsed`` (the whole command's wall time, s).
 
     Raises
     ------
@@ -231,9 +437,14 @@ def run_scenario_file(
         If a run diverges (its message names the controller, the time and the state);
         nothing is written.
     """
-    run_file = load_run_file(path)
+    started = time.perf_counter() if started is None else started
+    run_file = apply_overrides(load_run_file(path), overrides or {})
     if rerun is not None:
         require_rerun()  # before any run: say what to install
+    if trajectories:
+        if isinstance(record_every, bool) or not isinstance(record_every, int) or record_every < 1:
+            raise ConfigError("record_every", f"must be a whole number >= 1, got {record_every!r}")
+        require_pyarrow()
     job = input_job("run", path)
     check_before(out, job)  # another job's folder, or the input inside it: before any run
     scenario = run_file.scenario
@@ -254,6 +465,7 @@ def run_scenario_file(
     single = run_file.compare is None
     metrics = per_law[scenario.controller.name] if single else per_law
     version = package_version()
+    versions = dependency_versions()
 
     from robosmc.plots import plot_run, save_figure
 
@@ -277,7 +489,9 @@ def run_scenario_file(
             data = {
                 "package": "robosmc",
                 "version": version,
+                "versions": versions,
                 "command": "robosmc run",
+                "overrides": dict(overrides or {}),
                 "controller": scenario.controller.name,
                 "n_samples": n_samples,
                 "units": {k: UNITS[k] for k in metrics},
@@ -293,7 +507,9 @@ def run_scenario_file(
             data = {
                 "package": "robosmc",
                 "version": version,
+                "versions": versions,
                 "command": "robosmc run",
+                "overrides": dict(overrides or {}),
                 "controllers": list(laws),
                 "n_samples": n_samples,
                 "units": {k: UNITS[k] for k in UNITS},
@@ -302,6 +518,12 @@ def run_scenario_file(
                 "scenario": scenario_dict,
             }
             report = _compare_report(scenario, laws, per_law, seconds, figure_files, animation)
+        if trajectories:
+            every = "every sample" if record_every == 1 else f"every {record_every}th sample"
+            report += (
+                f"\nThe trajectories (t, q, dq, q_ref, τ, d̂; {every}) are in "
+                f"`{TRAJECTORY_FILE}`, one row per law and sample, the units in its metadata.\n"
+            )
         (stage / "metrics.json").write_text(json.dumps(data, indent=1) + "\n", encoding="utf-8")
         (stage / "metrics.csv").write_text(metrics_table(per_law).to_csv(), encoding="utf-8")
         (stage / "scenario.toml").write_text(dump_toml(scenario_dict), encoding="utf-8")
@@ -309,13 +531,18 @@ def run_scenario_file(
         written = ["metrics.json", "metrics.csv", "scenario.toml", "report.md", *figure_files]
         if animate is not None:
             written.append(animate.filename)
+        if trajectories:
+            meta = {"robosmc_version": version, "versions": versions, "scenario": scenario_dict}
+            write_trajectories(results, stage / TRAJECTORY_FILE, every=record_every, metadata=meta)
+            written.append(TRAJECTORY_FILE)
     out = Path(out)
-    Progress("robosmc run", enabled=progress).say(
-        f"done in {sum(seconds.values()):.2f} s; wrote {out}"
-    )
     paths = {name: out / name for name in written}
     if rerun is not None:
         paths["rerun"] = record_rerun(list(results.values()), rerun)
+    elapsed = time.perf_counter() - started
+    Progress("robosmc run", enabled=progress).say(
+        f"done in {elapsed:.2f} s (simulation {sum(seconds.values()):.2f} s); wrote {out}"
+    )
     for law, m in per_law.items():
         print(_by_metric(m).to_text(f"{scenario.name} ({law})"), end="", flush=True)
     return {
@@ -323,4 +550,5 @@ def run_scenario_file(
         "metrics": metrics,
         "seconds": seconds[scenario.controller.name] if single else seconds,
         "paths": paths,
+        "elapsed": elapsed,
     }
