@@ -87,12 +87,12 @@ def parse_set(text: str) -> tuple[str, Any]:
     Raises
     ------
     argparse.ArgumentTypeError
-        Without ``=``.
+        Without ``=`` or without a path before it.
     """
     path, eq, raw = text.partition("=")
-    if not eq:
-        raise argparse.ArgumentTypeError(f"expected PATH=VALUE, got {text!r}")
     path = path.strip()
+    if not eq or not path:
+        raise argparse.ArgumentTypeError(f"expected PATH=VALUE, got {text!r}")
     try:
         parsed = tomllib.loads(f"value = {raw.strip()}")
     except tomllib.TOMLDecodeError:
