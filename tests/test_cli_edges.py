@@ -115,6 +115,16 @@ def test_set_equals_editing_the_file(tmp_path):
     assert apply_overrides(base, {}) is base
 
 
+def test_a_field_of_another_section_is_named():
+    base = load_run_file(PAPER)
+    for path, hint in [("robot.q0", "initial.q0"), ("sim.k1", "controller.k1")]:
+        with pytest.raises(ConfigError) as info:
+            apply_overrides(base, {path: 1.0})
+        assert str(info.value).startswith(f"{path}: unknown key") and f"{hint} is a field" in str(
+            info.value
+        )
+
+
 # --------------------------------------------------------------------------- a run with --set
 
 

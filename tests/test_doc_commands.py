@@ -171,31 +171,53 @@ def test_doc_command_parses_and_its_files_exist(cmd):
         )
 
 
-def _inline_commands() -> list[tuple[str, str]]:
-    """(where, text) of each ``robosmc …`` in inline code or in a synopsis (```text) line."""
+def _inline_commands() -> list[tuple[str, str, Path, int]]:
+    """(where, text, file, line) of each ``robosmc …`` in inline code or a synopsis line.
+
+    A synopsis line is one of a ```text block (its indented lines after it are its wrap).
+    """
     found = []
     for path in DOCS:
         text = path.read_text(encoding="utf-8")
-        prose = re.sub(r"(?ms)^ {0,3}```.*?^ {0,3}```", "", text)
-        for m in re.finditer(r"`(robosmc [^`]*)`", prose):
-            found.append((path.name, " ".join(m[1].split())))
+        blocks = [m.span() for m in re.finditer(r"(?ms)^ {0,3}```.*?^ {0,3}```", text)]
+        for m in re.finditer(r"`(robosmc [^`]*)`", text):
+            if not any(a <= m.start() < b for a, b in blocks):
+                line = text.count("\n", 0, m.start()) + 1
+                found.append((f"{path.name}:{line}", " ".join(m[1].split()), path, line))
     for b in BLOCKS:
         if b.lang == "text":
             for k, line in enumerate(b.lines):
                 if line.startswith("robosmc "):
                     rest = [x for x in b.lines[k + 1 :] if x.startswith(" ")]  # its wrap
-                    found.append((f"{b.file.name}:{b.line + k}", " ".join([line, *rest])))
+                    where = f"{b.file.name}:{b.line + k}"
+                    found.append((where, " ".join([line, *rest]), b.file, b.line + k))
     return found
+
+
+def _words(text: str) -> list[str]:
+    return text.replace("\\|", "|").split()[1:]
+
+
+def _whole(words: list[str]) -> bool:
+    """Whether inline words are a whole command (not a name alone, no placeholder)."""
+    return len(words) > 1 and not any(PLACEHOLDER.search(w) for w in words)
+
+
+INLINE = _inline_commands()
+INLINE_WHOLE = [
+    DocCommand(file, line, tuple(_words(text)), False, ())
+    for _, text, file, line in INLINE
+    if _whole(_words(text))
+]
 
 
 def test_inline_commands_name_real_subcommands_and_options():
     parser = build_parser()
     subparsers = next(a for a in parser._actions if a.dest == "command").choices
-    inline = _inline_commands()
-    assert len(inline) > 40
+    assert len(INLINE) > 40 and len(INLINE_WHOLE) > 3
     bad = []
-    for where, text in inline:
-        words = text.replace("\\|", "|").split()[1:]
+    for where, text, _, _ in INLINE:
+        words = _words(text)
         sub = words[0] if words else ""
         if sub.startswith("--"):
             known = set(parser._option_string_actions)
@@ -208,7 +230,7 @@ def test_inline_commands_name_real_subcommands_and_options():
         for flag in re.findall(r"(?<![\w-])(--[a-z][a-z-]*)", text):
             if flag not in known:
                 bad.append(f"{where}: {text}: robosmc {sub} has no {flag}")
-        if len(words) > 1 and not any(PLACEHOLDER.search(w) for w in words):
+        if _whole(words):
             try:  # a whole command, no placeholder in it: it parses, its files exist
                 args = _parse(words)
             except AssertionError as exc:
@@ -229,7 +251,7 @@ def _robot_kind(scenario: Path) -> str:
 
 def _runnable() -> list:
     params = []
-    for cmd in COMMANDS:
+    for cmd in [*COMMANDS, *INLINE_WHOLE]:
         args = _parse(cmd.argv)
         if cmd.console or (args is None and cmd.argv != ("--version",)):
             continue
@@ -281,6 +303,6 @@ def test_doc_command_runs(cmd, tmp_path, capsys):
             cmd.argv[k + 1].partition("=")[0] for k, a in enumerate(cmd.argv) if a == "--set"
         }
     if argv[0] == "schema":
-        assert json.loads(captured.out)["type"] == "object"
+        assert "$defs" in json.loads(captured.out)  # a JSON Schema
     if argv == ["--version"]:
         assert captured.out.startswith("robosmc ")

@@ -96,8 +96,8 @@ def parse_set(text: str) -> tuple[str, Any]:
     try:
         parsed = tomllib.loads(f"value = {raw.strip()}")
     except tomllib.TOMLDecodeError:
-        return path, raw
-    return (path, parsed["value"]) if list(parsed) == ["value"] else (path, raw)
+        return path, raw.strip()
+    return (path, parsed["value"]) if list(parsed) == ["value"] else (path, raw.strip())
 
 
 def _add_set_argument(p: argparse.ArgumentParser) -> None:

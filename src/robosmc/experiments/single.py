@@ -6,8 +6,9 @@ every output covers every law.
 
 Writes into the output folder (atomically: on failure nothing is written):
 
-- ``metrics.json``: every metric of :func:`robosmc.metrics.summary` per joint, and the
-  scenario as a dict;
+- ``metrics.json``: every metric of :func:`robosmc.metrics.summary` per joint, the
+  scenario as a dict, the ``overrides`` and the ``versions`` of robosmc, Python, numpy,
+  numba, Pinocchio and MuJoCo (:func:`robosmc._version.dependency_versions`);
 - ``metrics.csv``: one row per law and joint;
 - ``scenario.toml``: the complete scenario, defaults filled in, so the run can be
   repeated with ``robosmc run scenario.toml``;
@@ -45,7 +46,14 @@ from robosmc.animate import (
     report_lines,
     require_rerun,
 )
-from robosmc.config import RunFile, choice_message, dump_toml, load_run_file, with_controller
+from robosmc.config import (
+    RunFile,
+    choice_message,
+    dump_toml,
+    field_paths,
+    load_run_file,
+    with_controller,
+)
 from robosmc.errors import ConfigError
 from robosmc.metrics import ALL_METRICS, ESTIMATE_SETTLE_TIME, UNITS, summary
 from robosmc.outdir import check_before, input_job
@@ -212,6 +220,22 @@ def _rename_field(exc: ConfigError, old: str, new: str) -> ConfigError:
     return ConfigError(new + exc.field[len(old) :], message)
 
 
+def _elsewhere(exc: ConfigError, scenario: Any) -> ConfigError:
+    """``exc``, for an unknown key that is a field of another section, naming that field."""
+    section, _, key = exc.field.partition(".")
+    if "unknown key" not in str(exc) or not key:
+        return exc
+    paths = [
+        *field_paths(scenario),
+        *(f"controller.{g}" for g in scenario.controller.gains.names()),
+    ]
+    others = [p for p in paths if p.partition(".")[2] == key and p.partition(".")[0] != section]
+    if not others:
+        return exc
+    message = str(exc)[len(exc.field) + 2 :]
+    return ConfigError(exc.field, f"{message}; {' and '.join(others)} is a field")
+
+
 def apply_overrides(run_file: RunFile, overrides: Mapping[str, Any]) -> RunFile:
     """A run file with fields replaced by dotted path, validated as the file is.
 
@@ -250,7 +274,10 @@ def apply_overrides(run_file: RunFile, overrides: Mapping[str, Any]) -> RunFile:
                     "this file runs the laws of its [compare.<law>] tables; "
                     f"set compare.<law>.{key} instead",
                 )
-    scenario = run_file.scenario.replace(**scenario_set) if scenario_set else run_file.scenario
+    try:
+        scenario = run_file.scenario.replace(**scenario_set)
+    except ConfigError as exc:
+        raise _elsewhere(exc, run_file.scenario) from None
     by_law: dict[str, dict[str, Any]] = {}
     for path, value in overrides.items():
         if not path.startswith("compare."):
