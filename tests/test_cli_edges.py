@@ -11,6 +11,7 @@ import json
 import re
 import subprocess
 import sys
+import time
 from importlib.metadata import version
 
 import numpy as np
@@ -289,28 +290,22 @@ def test_bad_record_every_is_refused(tmp_path, capsys, every):
     assert not out.exists()
 
 
-def test_no_trajectories_without_the_flag(tmp_path):
+def test_no_trajectories_without_the_flag_and_done_in_covers_the_command(tmp_path, capsys):
     out = tmp_path / "out"
-    assert main(["run", PAPER, "--out", str(out), "--quiet", "--set", "sim.t_final=0.01"]) == 0
+    tic = time.perf_counter()
+    assert main(["run", PAPER, "--out", str(out), "--set", "sim.t_final=0.01"]) == 0
+    wall = time.perf_counter() - tic
     assert not (out / TRAJECTORY_FILE).exists()
     assert "trajectories" not in (out / "report.md").read_text(encoding="utf-8")
-
-
-# --------------------------------------------------------------------------- done in
-
-
-def test_done_in_covers_the_whole_command(tmp_path, capsys):
-    out = tmp_path / "out"
-    assert main(["run", PAPER, "--out", str(out), "--set", "sim.t_final=0.01"]) == 0
     err = capsys.readouterr().err
     done = re.search(r"done in ([0-9.]+) s \(simulation ([0-9.]+) s\)", err)
     assert done, err
-    assert float(done[1]) >= float(done[2])
+    total, simulation = float(done[1]), float(done[2])
+    assert simulation <= total <= wall + 0.01  # the whole command: loading, runs, figures, files
+    assert total >= wall - 1.0, (total, wall)  # only the metrics table is printed after it
 
 
 def test_process_start_is_in_the_past():
-    import time
-
     now = time.perf_counter()
     start = _process_start()
     assert start <= now

@@ -250,9 +250,15 @@ def _robot_kind(scenario: Path) -> str:
 
 
 def _runnable() -> list:
-    params = []
+    params, seen = [], set()
     for cmd in [*COMMANDS, *INLINE_WHOLE]:
         args = _parse(cmd.argv)
+        same = list(cmd.argv)
+        if "--out" in same:
+            del same[same.index("--out") + 1]
+        if tuple(same) in seen:  # the same command elsewhere but for its --out: run once
+            continue
+        seen.add(tuple(same))
         if cmd.console or (args is None and cmd.argv != ("--version",)):
             continue
         if args is not None and args.command not in RUN_HERE:

@@ -546,7 +546,7 @@ def run_scenario_file(
             }
             report = _compare_report(scenario, laws, per_law, seconds, figure_files, animation)
         if trajectories:
-            every = "every sample" if record_every == 1 else f"every {record_every}th sample"
+            every = "every sample" if record_every == 1 else f"one sample in {record_every}"
             report += (
                 f"\nThe trajectories (t, q, dq, q_ref, τ, d̂; {every}) are in "
                 f"`{TRAJECTORY_FILE}`, one row per law and sample, the units in its metadata.\n"
@@ -559,7 +559,7 @@ def run_scenario_file(
         if animate is not None:
             written.append(animate.filename)
         if trajectories:
-            meta = {"robosmc_version": version, "versions": versions, "scenario": scenario_dict}
+            meta = {"versions": versions, "scenario": scenario_dict}
             write_trajectories(results, stage / TRAJECTORY_FILE, every=record_every, metadata=meta)
             written.append(TRAJECTORY_FILE)
     out = Path(out)
