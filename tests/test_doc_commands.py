@@ -252,7 +252,10 @@ def _robot_kind(scenario: Path) -> str:
 def _runnable() -> list:
     params, seen = [], set()
     for cmd in [*COMMANDS, *INLINE_WHOLE]:
-        args = _parse(cmd.argv)
+        try:
+            args = _parse(cmd.argv)
+        except AssertionError:  # the parse tests report it
+            continue
         same = list(cmd.argv)
         if "--out" in same:
             del same[same.index("--out") + 1]
