@@ -164,6 +164,9 @@ class MujocoRobot(_PinocchioRobot, frozen=True, kw_only=True, tag_field="kind", 
     nominal_urdf: str = ""  # with mjcf: the same robot as URDF, for a Pinocchio nominal
     integrator: Literal[MUJOCO_INTEGRATORS] = "model"  # "model": the file's own
     disable: tuple[Literal[MUJOCO_DISABLE], ...] = ()  # model features to switch off
+    # [m/s²] the world's gravity (x, y, z), replacing the model's; unset: an MJCF's own
+    # <option gravity>, and (0, 0, -g) for a URDF, an example robot or the paper's arm
+    gravity: tuple[float, float, float] | None = None
 
 
 RobotConfig = TwoLinkRobot | UrdfRobot | ExampleRobot | MujocoRobot
@@ -577,6 +580,8 @@ def validate_robot(r: RobotConfig) -> int:
             raise ConfigError(f"robot.{given[1]}", f"give at most one of {', '.join(given)}")
         if r.nominal_urdf and not r.mjcf:
             raise ConfigError("robot.nominal_urdf", "goes with robot.mjcf only")
+        if r.gravity is not None:
+            _shape("robot.gravity", r.gravity, (3,))
     else:
         source = "urdf" if isinstance(r, UrdfRobot) else "example"
         if not getattr(r, source):

@@ -6,8 +6,9 @@ every output covers every law.
 
 Writes into the output folder (atomically: on failure nothing is written):
 
-- ``metrics.json``: every metric of :func:`robosmc.metrics.summary` per joint, and the
-  scenario as a dict;
+- ``metrics.json``: every metric of :func:`robosmc.metrics.summary` per joint, the
+  gravity the plant ran under (``gravity``, m/s² in its world frame) and the scenario as
+  a dict;
 - ``metrics.csv``: one row per law and joint;
 - ``scenario.toml``: the complete scenario, defaults filled in, so the run can be
   repeated with ``robosmc run scenario.toml``;
@@ -41,7 +42,7 @@ from robosmc.config import dump_toml, load_run_file, with_controller
 from robosmc.metrics import ALL_METRICS, ESTIMATE_SETTLE_TIME, UNITS, summary
 from robosmc.outdir import check_before, input_job
 from robosmc.progress import Progress
-from robosmc.robots.build import robot_dof
+from robosmc.robots.build import robot_dof, robot_gravity
 from robosmc.sim.simulate import simulate
 from robosmc.tables import Column, Table
 
@@ -86,6 +87,11 @@ def _by_law(metrics: dict[str, dict], key: str) -> Table | None:
     return Table.build([Column("law"), *_joint_columns(n)], rows)
 
 
+def _gravity_text(scenario) -> str:
+    """``"gravity (0, 0, -9.8) m/s²"``: the plant's, as :func:`robot_gravity` gives it."""
+    return "gravity (" + ", ".join(f"{x:g}" for x in robot_gravity(scenario.robot)) + ") m/s²"
+
+
 def _robot_text(scenario) -> str:
     r = scenario.robot
     if r.kind == "two_link":
@@ -119,7 +125,7 @@ def _report(
     md = [
         f"# robosmc run — {scenario.name}",
         "",
-        f"Law `{scenario.controller.name}`, {_robot_text(scenario)}, "
+        f"Law `{scenario.controller.name}`, {_robot_text(scenario)}, {_gravity_text(scenario)}, "
         f"q(0) = {tuple(scenario.initial.q0)}, dq(0) = {tuple(scenario.initial.dq0)}, "
         f"T = {sim.t_final:g} s, dt = {sim.dt:g} s ({sim.n_steps + 1} samples). "
         "The complete scenario is in `scenario.toml` (`robosmc run scenario.toml` repeats "
@@ -150,7 +156,8 @@ def _compare_report(
     md = [
         f"# robosmc run — {scenario.name}: {len(laws)} laws",
         "",
-        f"{_robot_text(scenario)[0].upper()}{_robot_text(scenario)[1:]}; reference "
+        f"{_robot_text(scenario)[0].upper()}{_robot_text(scenario)[1:]}, "
+        f"{_gravity_text(scenario)}; reference "
         f"`{scenario.reference.kind}`, q(0) = {tuple(round(x, 4) for x in scenario.initial.q0)}, "
         f"T = {sim.t_final:g} s, dt = {sim.dt:g} s. The complete file is in `scenario.toml`; "
         "the numbers are in `metrics.json` and `metrics.csv`.",
@@ -280,6 +287,7 @@ def run_scenario_file(
                 "command": "robosmc run",
                 "controller": scenario.controller.name,
                 "n_samples": n_samples,
+                "gravity": list(robot_gravity(scenario.robot)),  # m/s², the plant's world frame
                 "units": {k: UNITS[k] for k in metrics},
                 "metrics": metrics,
                 "joints": {
@@ -296,6 +304,7 @@ def run_scenario_file(
                 "command": "robosmc run",
                 "controllers": list(laws),
                 "n_samples": n_samples,
+                "gravity": list(robot_gravity(scenario.robot)),  # m/s², the plant's world frame
                 "units": {k: UNITS[k] for k in UNITS},
                 "metrics": per_law,
                 "seconds": seconds,

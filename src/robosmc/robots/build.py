@@ -71,6 +71,21 @@ def robot_dof(cfg: Any) -> int:
     return load_true_robot(cfg).n
 
 
+def robot_gravity(cfg: Any) -> tuple[float, float, float]:
+    """The gravity [m/s², world frame] of a robot section's plant.
+
+    ``(0, 0, -g)`` for URDF robots and the two-link arm (whose plane of motion is upright,
+    as in ``robots/data/two_link.urdf``); for a MuJoCo robot the plant's own:
+    ``robot.gravity``, an MJCF's ``<option gravity>``, or ``(0, 0, -g)``
+    (:func:`~robosmc.robots.mujoco_robot.config_gravity`).
+    """
+    if cfg.kind == "mujoco":
+        from robosmc.robots.mujoco_robot import plant_gravity
+
+        return plant_gravity(cfg)
+    return (0.0, 0.0, -float(cfg.g))
+
+
 def build_robots(cfg: Any) -> tuple[Any, Any]:
     """``(true, nominal)`` robots of a robot section (:data:`robosmc.config.RobotConfig`)."""
     if cfg.kind == "two_link":

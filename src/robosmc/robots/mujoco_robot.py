@@ -37,8 +37,16 @@ equality constraints and actuators on them go with them; Pinocchio locks the sam
 at the same position, so the two models agree. Accepted joints are hinges and slides only
 (``nq == nv``); a free or ball joint is refused with a clear message.
 
-MuJoCo (PyPI ``mujoco``, major version 3) is an optional dependency (the
-``robosmc[mujoco]`` extra) imported only when a model is built.
+Refused, naming the field (``robot.mjcf`` …): an include, mesh or other asset file that is
+not a regular file (a FIFO, a device, a folder: MuJoCo would block on it or fail obscurely),
+checked before MuJoCo opens anything; and after compiling, a body, joint or geom whose
+parameters are not finite numbers (``mass="inf"``, ``armature="nan"``) or are physically
+meaningless (a negative mass, inertia, armature, damping, frictionloss or stiffness)
+(:func:`check_model_parameters`).
+
+MuJoCo (PyPI ``mujoco``, 3.3.6 to 4.x) is an optional dependency (the ``robosmc[mujoco]``
+extra) imported only when a model is built; what differs between its releases is
+:mod:`robosmc.robots._mujoco_compat`'s.
 """
 
 from __future__ import annotations
@@ -47,7 +55,10 @@ import copy
 import difflib
 import importlib
 import math
+import os
 import re
+import stat
+import xml.etree.ElementTree as ET
 from collections.abc import Sequence
 from importlib import resources
 from pathlib import Path
@@ -56,11 +67,14 @@ from typing import Any
 import numpy as np
 
 from robosmc.errors import ConfigError
+from robosmc.robots import _mujoco_compat
 from robosmc.robots.base import Array
 from robosmc.robots.pinocchio_robot import MissingDependencyError
 from robosmc.robots.two_link import TwoLinkParams
 
-MUJOCO_INSTALL_HINT = "pip install 'robosmc[mujoco]'  (installs mujoco 3)"
+MUJOCO_INSTALL_HINT = (
+    f"pip install 'robosmc[mujoco]'  (installs mujoco >= {_mujoco_compat.MIN_VERSION}, < 5)"
+)
 
 # What ``disable`` may switch off, and MuJoCo's flag for each.
 DISABLE_CHOICES: tuple[str, ...] = ("contact", "limit", "damping", "frictionloss", "spring")
@@ -87,14 +101,32 @@ INTEGRATORS: dict[str, str] = {
 POINT_INERTIA = 1e-14
 
 
+_CHECKED_MODULE: list[Any] = []  # the mujoco module once its API has been checked
+
+
 def mujoco_module() -> Any:
-    """Import MuJoCo, or say what to install (one line)."""
+    """Import MuJoCo, or say what to install (one line).
+
+    A MuJoCo that lacks part of the API robosmc uses (:data:`_mujoco_compat.REQUIRED`: a
+    release older than 3.3.6, or one that renamed something) is refused the same way,
+    naming what is missing.
+    """
     try:
-        return importlib.import_module("mujoco")
+        mujoco = importlib.import_module("mujoco")
     except ImportError as exc:
         raise MissingDependencyError(
             f"MuJoCo robots need mujoco, which is not installed ({exc}); {MUJOCO_INSTALL_HINT}"
         ) from None
+    if not _CHECKED_MODULE or _CHECKED_MODULE[0] is not mujoco:
+        missing = _mujoco_compat.missing_api(mujoco)
+        if missing:
+            version = getattr(mujoco, "__version__", "?")
+            raise MissingDependencyError(
+                f"mujoco {version} lacks {', '.join(missing)}, which robosmc uses; "
+                f"{MUJOCO_INSTALL_HINT}"
+            )
+        _CHECKED_MODULE[:] = [mujoco]
+    return mujoco
 
 
 # --------------------------------------------------------------------------- the paper's arm
@@ -160,11 +192,44 @@ def _compile_error(field: str, path: Path, exc: Exception) -> ConfigError:
     return ConfigError(field, f"{path}: MuJoCo cannot compile it ({detail})")
 
 
-def _resolve_mesh(name: str, urdf: Path) -> str:
-    """A URDF mesh path as a file MuJoCo can open (``package://`` resolved), else as is."""
+def _file_kind(path: Path) -> str | None:
+    """What ``path`` is when it exists but is no regular file (``"a FIFO"`` …), else None."""
+    try:
+        mode = os.stat(path).st_mode  # follows links: what a reader would open
+    except (OSError, ValueError):
+        return None  # missing or unreadable: MuJoCo says so itself
+    if stat.S_ISREG(mode):
+        return None
+    if stat.S_ISDIR(mode):
+        return "a folder"
+    if stat.S_ISFIFO(mode):
+        return "a FIFO"
+    if stat.S_ISCHR(mode) or stat.S_ISBLK(mode):
+        return "a device"
+    if stat.S_ISSOCK(mode):
+        return "a socket"
+    return "not a regular file"
+
+
+def _refuse_special(path: Path, what: str, field: str) -> None:
+    kind = _file_kind(path)
+    if kind is not None:
+        raise ConfigError(field, f"{what} {path} is {kind}, not a regular file")
+
+
+def _resolve_mesh(name: str, urdf: Path, field: str = "urdf") -> str:
+    """A URDF mesh path as a file MuJoCo can open (``package://`` resolved), else as is.
+
+    Raises
+    ------
+    ConfigError
+        If the file it names is not a regular file (a FIFO, a device, a folder).
+    """
     if not name.startswith("package://"):
         path = Path(name)
-        return str(path if path.is_absolute() else (urdf.parent / path).resolve())
+        path = path if path.is_absolute() else (urdf.parent / path).resolve()
+        _refuse_special(path, f"mesh of {urdf.name}:", field)
+        return str(path)
     rest = name.removeprefix("package://")
     _, _, below = rest.partition("/")  # the path below the package's folder
     candidates = [folder / below for folder in urdf.parents]
@@ -179,13 +244,79 @@ def _resolve_mesh(name: str, urdf: Path) -> str:
     for candidate in candidates:
         if candidate.is_file():
             return str(candidate.resolve())
+    for candidate in candidates:  # none is a regular file: say what the path leads to
+        if below:
+            _refuse_special(candidate, f"mesh {name} of {urdf.name}:", field)
     return name
 
 
-def _urdf_text(path: Path) -> str:
-    """The URDF's text with every mesh path made absolute (MuJoCo cannot read package://)."""
+def _urdf_text(path: Path, field: str = "urdf") -> str:
+    """The URDF's text as MuJoCo should compile it: every mesh path absolute (MuJoCo cannot
+    read ``package://``), the folders kept (:func:`_mujoco_compat.urdf_keep_mesh_paths`)."""
     text = path.read_text(encoding="utf-8")
-    return re.sub(r'filename="([^"]*)"', lambda m: f'filename="{_resolve_mesh(m[1], path)}"', text)
+    text = re.sub(
+        r'filename="([^"]*)"', lambda m: f'filename="{_resolve_mesh(m[1], path, field)}"', text
+    )
+    return _mujoco_compat.urdf_keep_mesh_paths(text)
+
+
+# MJCF elements whose files are found in a <compiler> folder (else: the model's folder).
+_ASSET_DIRS = {"mesh": "meshdir", "hfield": "meshdir", "skin": "meshdir", "texture": "texturedir"}
+_FILE_ATTRIBUTE = re.compile(r"file(?:right|left|up|down|front|back)?")
+
+
+def check_mjcf_files(path: str | Path, field: str = "mjcf") -> None:
+    """Refuse an MJCF whose includes or asset files are not regular files, before MuJoCo
+    opens any (a FIFO would block it for ever, a folder or a device fail obscurely).
+
+    Follows ``<include file>`` (relative to the main file's folder, as MuJoCo does) and
+    checks every ``file*`` attribute (meshes, height fields, skins, textures, models) in
+    the folder MuJoCo looks in (``<compiler meshdir | texturedir | assetdir>``). Missing
+    files and XML that does not parse are left to MuJoCo, which names them itself.
+
+    Raises
+    ------
+    ConfigError
+        Naming ``field``, the file, the element that refers to it and what it is.
+    """
+    main = Path(path)
+    base = main.parent
+    seen: set[Path] = set()
+    pending = [main]
+    trees = []
+    while pending:
+        current = pending.pop()
+        if current in seen:
+            continue
+        seen.add(current)
+        try:
+            tree = ET.parse(current)
+        except (ET.ParseError, OSError, ValueError):
+            continue
+        trees.append((current, tree))
+        for element in tree.iter("include"):
+            name = element.get("file")
+            if name:
+                target = base / name
+                _refuse_special(target, f"include of {current.name}:", field)
+                pending.append(target)
+    folders: dict[str, str] = {}
+    for _, tree in trees:
+        for compiler in tree.iter("compiler"):
+            for key in ("meshdir", "texturedir", "assetdir"):
+                if compiler.get(key) is not None:
+                    folders[key] = compiler.get(key, "")
+    for current, tree in trees:
+        for element in tree.iter():
+            if element.tag == "include" or not isinstance(element.tag, str):
+                continue
+            key = _ASSET_DIRS.get(element.tag)
+            folder = folders.get(key, folders.get("assetdir", "")) if key else ""
+            for attribute, name in element.attrib.items():
+                if _FILE_ATTRIBUTE.fullmatch(attribute) and name:
+                    _refuse_special(
+                        base / folder / name, f"{element.tag} file of {current.name}:", field
+                    )
 
 
 def _lock(spec: Any, lock_joints: Sequence[str], field: str) -> None:
@@ -234,38 +365,145 @@ def load_model(
     Raises
     ------
     ConfigError
-        A missing file, a file MuJoCo cannot compile, or an unknown joint to lock.
+        A missing file, a file, include or mesh that is not a regular file
+        (:func:`check_mjcf_files`), a file MuJoCo cannot compile, an unknown joint to lock,
+        or a model whose parameters are not finite or not physical
+        (:func:`check_model_parameters`).
     MissingDependencyError
         If MuJoCo is not installed.
     """
     mujoco = mujoco_module()
     path = Path(path)
+    kind = _file_kind(path)
+    if kind is not None:
+        raise ConfigError(field, f"{path} is {kind}, not a regular file")
     if not path.is_file():
         raise ConfigError(field, f"file not found: {path}")
     try:
         head = path.read_text(encoding="utf-8", errors="replace")
         urdf = re.search(r"<\s*robot[\s>]", head) is not None and "<mujoco" not in head[:200]
         if urdf:
-            spec = mujoco.MjSpec.from_string(_urdf_text(path))
+            spec = mujoco.MjSpec.from_string(_urdf_text(path, field))
         else:
+            check_mjcf_files(path, field)
             spec = mujoco.MjSpec.from_file(str(path))
     except ValueError as exc:
+        if isinstance(exc, ConfigError):
+            raise
         raise _compile_error(field, path, exc) from None
     if lock_joints:
         _lock(spec, tuple(lock_joints), "lock_joints")
     try:
-        return spec.compile()
+        model = spec.compile()
     except ValueError as exc:
         raise _compile_error(field, path, exc) from None
+    check_model_parameters(model, field, where=f"{path}: ")
+    return model
 
 
-def check_mujoco_model(model: Any, field: str = "mjcf") -> None:
-    """Refuse a model robosmc cannot drive: a free or ball joint, or no joint at all.
+# Model parameters that must be >= 0 (beyond finite), with the MJCF attribute of each.
+_NON_NEGATIVE: dict[str, str] = {
+    "body_mass": "mass",
+    "body_inertia": "inertia",
+    "dof_armature": "armature",
+    "dof_damping": "damping",
+    "dof_frictionloss": "frictionloss",
+    "jnt_stiffness": "stiffness",
+}
+# Other parameters named by their MJCF attribute in messages (the rest by MjModel's name).
+_ATTRIBUTES: dict[str, str] = {
+    "body_pos": "pos",
+    "body_quat": "quat",
+    "body_ipos": "inertial pos",
+    "body_iquat": "inertial quat",
+    "jnt_pos": "pos",
+    "jnt_axis": "axis",
+    "jnt_range": "range",
+    "jnt_springref": "springref",
+    "geom_size": "size",
+    "geom_pos": "pos",
+    "geom_quat": "quat",
+    "geom_friction": "friction",
+}
+_CHECKED_PREFIXES = ("body", "jnt", "dof", "geom")
+
+
+def _element_name(model: Any, prefix: str, i: int) -> str:
+    if prefix == "body":
+        return f"body {model.body(i).name or f'#{i}'!r}"
+    if prefix == "jnt":
+        return f"joint {model.joint(i).name or f'#{i}'!r}"
+    if prefix == "dof":
+        j = int(model.dof_jntid[i])
+        return f"joint {model.joint(j).name or f'#{j}'!r}"
+    body = model.body(int(model.geom_bodyid[i])).name
+    return f"geom {model.geom(i).name or f'#{i}'!r} of body {body!r}"
+
+
+def check_model_parameters(model: Any, field: str = "mjcf", where: str = "") -> None:
+    """Refuse a compiled model whose parameters are not finite, or not physical.
+
+    MuJoCo compiles ``mass="inf"``, ``armature="nan"``, ``damping="-1"``; a run of such a
+    model "diverges" at its first step. Checked: every floating-point parameter of the
+    bodies, joints, degrees of freedom and geoms is a finite number; mass, inertia,
+    armature, damping, frictionloss and stiffness are ``>= 0``; gravity is finite and the
+    time step finite and positive.
+
+    Parameters
+    ----------
+    model : mujoco.MjModel
+    field : str
+        The configuration field named in errors.
+    where : str
+        A prefix of the message (the file).
 
     Raises
     ------
     ConfigError
-        Naming ``field``, the joint and its kind.
+        One line naming ``field``, the body, joint or geom, the parameter and its value.
+    """
+    names = list(_NON_NEGATIVE) + list(_ATTRIBUTES)
+    names += sorted(
+        a
+        for a in dir(model)
+        if a.split("_", 1)[0] in _CHECKED_PREFIXES and "_" in a and a not in names
+    )
+    for attr in names:
+        try:
+            values = getattr(model, attr)
+        except Exception:  # a property the bindings cannot read: nothing to check
+            continue
+        if not isinstance(values, np.ndarray) or values.dtype.kind != "f" or values.size == 0:
+            continue
+        rows = values.reshape(values.shape[0], -1)
+        label = _NON_NEGATIVE.get(attr) or _ATTRIBUTES.get(attr) or attr
+        bad = ~np.isfinite(rows)
+        problem = "is not a finite number"
+        if attr in _NON_NEGATIVE and not bad.any():
+            bad = rows < 0.0
+            problem = "must be >= 0"
+        if bad.any():
+            i = int(np.argwhere(bad.any(axis=1))[0, 0])
+            value = rows[i].tolist()
+            shown = value[0] if len(value) == 1 else value
+            element = _element_name(model, attr.split("_", 1)[0], i)
+            raise ConfigError(field, f"{where}{element}: {label} = {shown} {problem}")
+    gravity = np.asarray(model.opt.gravity, dtype=float)
+    if not np.all(np.isfinite(gravity)):
+        raise ConfigError(field, f"{where}<option gravity> = {gravity.tolist()} is not finite")
+    step = float(model.opt.timestep)
+    if not (math.isfinite(step) and step > 0.0):
+        raise ConfigError(field, f"{where}<option timestep> = {step} must be finite and > 0")
+
+
+def check_mujoco_model(model: Any, field: str = "mjcf") -> None:
+    """Refuse a model robosmc cannot drive: a free or ball joint, no joint at all, or
+    parameters that are not finite or not physical (:func:`check_model_parameters`).
+
+    Raises
+    ------
+    ConfigError
+        Naming ``field``, the joint and its kind (or the parameter).
     """
     mujoco = mujoco_module()
     allowed = (mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtJoint.mjJNT_SLIDE)
@@ -280,6 +518,90 @@ def check_mujoco_model(model: Any, field: str = "mjcf") -> None:
             )
     if model.nv == 0:
         raise ConfigError(field, "the model has no degree of freedom (no movable joint)")
+    check_model_parameters(model, field)
+
+
+def mujoco_from_urdf(
+    urdf: str | Path | None = None,
+    *,
+    example: str | None = None,
+    lock_joints: Sequence[str] = (),
+    armature: Sequence[float] | None = None,
+    gravity: Sequence[float] | None = None,
+) -> Any:
+    """A URDF compiled by MuJoCo: a ``mujoco.MjModel`` for a simulation loop of your own.
+
+    MuJoCo compiles URDF itself but cannot open ``package://`` mesh paths; this resolves
+    them (against the URDF's folders and the installed example-robot-data, offline) and
+    keeps the collision meshes (MuJoCo drops the visual ones). The model is MuJoCo's own:
+    no actuators (a URDF declares none), the integrator and time step MuJoCo's defaults.
+    :class:`robosmc.Controller` drives it through ``qfrc_applied``
+    (``docs/controller.md``, "A MuJoCo plant from a URDF"); ``robosmc.simulate`` builds
+    the same model for ``[robot] kind = "mujoco"`` with ``urdf`` or ``example``.
+
+    Parameters
+    ----------
+    urdf : path-like, optional
+        The URDF file.
+    example : str, optional
+        Instead of ``urdf``: a fixed-base robot of example-robot-data by name (``"panda"``).
+    lock_joints : sequence of str
+        Joints to weld at 0, with the equality constraints on them (the Panda's fingers:
+        :data:`robosmc.robots.pinocchio_robot.PANDA_FINGERS`).
+    armature : sequence of float (size n), optional
+        Rotor inertia per remaining joint [kg m² or kg] (URDF has no field for it).
+    gravity : sequence of 3 floats, optional
+        Gravity in the world frame [m/s²]; default: MuJoCo's ``(0, 0, -9.81)`` (a URDF has
+        none; robosmc's URDF robots default to ``g = 9.8``).
+
+    Returns
+    -------
+    mujoco.MjModel
+
+    Raises
+    ------
+    ConfigError
+        Naming the argument: neither or both of ``urdf`` and ``example``, a missing file or
+        mesh (or one that is not a regular file), a URDF MuJoCo cannot compile, an unknown
+        example robot or a floating-base one, an unknown joint to lock, an armature of the
+        wrong size, a gravity that is not 3 finite numbers.
+    MissingDependencyError
+        If MuJoCo (or, for ``example``, example-robot-data) is not installed.
+
+    Examples
+    --------
+    >>> from robosmc.robots import mujoco_from_urdf
+    >>> from robosmc.robots.pinocchio_robot import PANDA_FINGERS
+    >>> model = mujoco_from_urdf(example="panda", lock_joints=PANDA_FINGERS)
+    >>> model.nv, model.nmesh > 0
+    (7, True)
+    """
+    if (urdf is None) == (example is None):
+        raise ConfigError("urdf", "give one of urdf (a path) and example (a robot's name)")
+    field = "urdf"
+    if example is not None:
+        from robosmc.robots.pinocchio_robot import _example_entry, example_urdf_path
+
+        _, floating = _example_entry(example)
+        if floating:
+            raise ConfigError(
+                "example", f"example robot {example!r} is a floating-base robot; not supported"
+            )
+        urdf, field = example_urdf_path(example), "example"
+    model = load_model(urdf, lock_joints=lock_joints, field=field)
+    if armature is not None:
+        arr = np.asarray(armature, dtype=float)
+        if arr.shape != (model.nv,) or not np.all(np.isfinite(arr)) or np.any(arr < 0.0):
+            raise ConfigError(
+                "armature", f"must be {model.nv} finite numbers >= 0, got {list(armature)!r}"
+            )
+        model.dof_armature[:] = arr
+    if gravity is not None:
+        g = np.asarray(gravity, dtype=float)
+        if g.shape != (3,) or not np.all(np.isfinite(g)):
+            raise ConfigError("gravity", f"must be 3 finite numbers, got {gravity!r}")
+        model.opt.gravity[:] = g
+    return model
 
 
 # --------------------------------------------------------------------------- the robot
@@ -402,7 +724,10 @@ class MujocoModel:
                 )
             m.dof_armature[:] = arr
         if gravity is not None:
-            m.opt.gravity[:] = np.asarray(gravity, dtype=float)
+            g = np.asarray(gravity, dtype=float)
+            if g.shape != (3,) or not np.all(np.isfinite(g)):
+                raise ConfigError("gravity", f"must be 3 finite numbers, got {gravity!r}")
+            m.opt.gravity[:] = g
         for what in disable:
             if what not in _DISABLE_FLAGS:
                 raise ConfigError(
@@ -538,12 +863,13 @@ class MujocoModel:
         return out
 
     def mass_matrix(self, q: Array) -> Array:
-        """``M(q)`` (size n x n), armature included: ``mj_fullM``."""
+        """``M(q)`` (size n x n, symmetric), armature included: ``mj_fullM`` after
+        ``mj_forward`` (:func:`robosmc.robots._mujoco_compat.full_mass_matrix`)."""
         mujoco = mujoco_module()
         d = self._set_state(q, np.zeros(self.n))
         mujoco.mj_forward(self._model, d)
         out = np.zeros((self.n, self.n))
-        mujoco.mj_fullM(self._model, out, d.qM)
+        _mujoco_compat.full_mass_matrix(mujoco, self._model, d, out)
         return out
 
     def bias_torque(self, q: Array, dq: Array) -> Array:
@@ -580,28 +906,57 @@ _PLANT_CACHE: dict[tuple, MujocoModel] = {}
 
 
 def _plant_key(cfg: Any) -> tuple:
-    return (cfg.mjcf, cfg.urdf, cfg.example, cfg.lock_joints, cfg.armature, cfg.g, cfg.disable)
+    return (
+        cfg.mjcf,
+        cfg.urdf,
+        cfg.example,
+        cfg.lock_joints,
+        cfg.armature,
+        cfg.g,
+        cfg.disable,
+        cfg.gravity,
+    )
+
+
+def _default_g(cfg: Any) -> float:
+    import msgspec
+
+    return next(f.default for f in msgspec.structs.fields(type(cfg)) if f.name == "g")
+
+
+def config_gravity(cfg: Any) -> tuple[float, float, float] | None:
+    """The gravity a ``kind = "mujoco"`` section sets on its model: ``robot.gravity``, else
+    ``(0, 0, -g)`` for a model that has none of its own (a URDF, an example robot, the
+    paper's arm); None for an MJCF, which keeps its ``<option gravity>``."""
+    if cfg.gravity is not None:
+        return tuple(float(x) for x in cfg.gravity)  # type: ignore[return-value]
+    if cfg.mjcf:
+        return None
+    return (0.0, 0.0, -float(cfg.g))
 
 
 def load_plant(cfg: Any) -> MujocoModel:
     """The MuJoCo plant of a ``kind = "mujoco"`` robot section (loaded once per process).
 
-    The model as its file says (damping, frictionloss, armature, limits, contacts), gravity
-    ``(0, 0, -g)``, the armature replaced where ``robot.armature`` is given, the features in
+    The model as its file says (damping, frictionloss, armature, limits, contacts, and an
+    MJCF's gravity), gravity replaced where the section sets one (:func:`config_gravity`),
+    the armature replaced where ``robot.armature`` is given, the features in
     ``robot.disable`` switched off. The integrator and the step are the run's (the loop sets
     them on its own copy).
 
     Raises
     ------
     ConfigError
-        Naming ``robot.mjcf``, ``robot.urdf``, ``robot.example``, ``robot.lock_joints`` …
+        Naming ``robot.mjcf``, ``robot.urdf``, ``robot.example``, ``robot.lock_joints`` …;
+        ``robot.g`` where it is set for an MJCF (whose own gravity stands: set
+        ``robot.gravity`` to replace it).
     """
     key = _plant_key(cfg)
     if key not in _PLANT_CACHE:
         kwargs: dict[str, Any] = {
             "lock_joints": cfg.lock_joints,
             "armature": cfg.armature or None,
-            "gravity": (0.0, 0.0, -cfg.g),
+            "gravity": config_gravity(cfg),
             "disable": cfg.disable,
         }
         try:
@@ -615,8 +970,20 @@ def load_plant(cfg: Any) -> MujocoModel:
         except ConfigError as exc:
             field = exc.field if exc.field.startswith("robot") else f"robot.{exc.field}"
             raise ConfigError(field, str(exc).split(": ", 1)[-1]) from None
+        if cfg.mjcf and cfg.gravity is None and cfg.g != _default_g(cfg):
+            own = [float(x) for x in plant.model.opt.gravity]
+            raise ConfigError(
+                "robot.g",
+                f"an MJCF keeps its own gravity {own} m/s², g = {cfg.g!r} would be ignored: "
+                "set robot.gravity = [x, y, z] to replace it",
+            )
         _PLANT_CACHE[key] = plant
     return _PLANT_CACHE[key]
+
+
+def plant_gravity(cfg: Any) -> tuple[float, float, float]:
+    """The gravity [m/s², world frame] of the plant of a ``kind = "mujoco"`` section."""
+    return tuple(float(x) for x in load_plant(cfg).model.opt.gravity)  # type: ignore[return-value]
 
 
 def nominal_source(cfg: Any) -> str:
@@ -639,7 +1006,7 @@ def _pinocchio_true(cfg: Any) -> Any:
     kwargs: dict[str, Any] = {
         "lock_joints": cfg.lock_joints,
         "armature": cfg.armature or None,
-        "gravity": (0.0, 0.0, -cfg.g),
+        "gravity": plant_gravity(cfg),  # the plant's: an MJCF's own, or the section's
     }
     try:
         if cfg.example:
