@@ -12,6 +12,8 @@ MuJoCo is part of the ``[dev]`` extra, so these run in CI. The cross-checks:
 
 from __future__ import annotations
 
+import os
+import re
 import sys
 from pathlib import Path
 
@@ -457,3 +459,381 @@ def test_without_libmujoco_the_python_driven_loop_runs(monkeypatch):
     assert timings.n_steps == s.sim.n_steps and 0.0 < timings.mujoco_s < timings.loop_s
     with pytest.raises(RuntimeError, match="library"):
         simulate_mujoco(s, compiled=True)
+
+
+# --------------------------------------------------------------------------- MuJoCo 3 and 4
+
+
+def test_the_installed_mujoco_has_every_call_robosmc_makes():
+    """The compat layer's list is complete for this MuJoCo, and its one switch (the form
+    of mj_fullM) is the one this release has: a renamed call fails here, by name."""
+    from robosmc.robots import _mujoco_compat
+
+    assert _mujoco_compat.missing_api(mujoco) == []
+    version = tuple(int(x) for x in mujoco.__version__.split(".")[:2])
+    assert version >= tuple(int(x) for x in _mujoco_compat.MIN_VERSION.split(".")[:2])
+    assert _mujoco_compat.fullm_takes_data(mujoco) == (version >= (3, 10))
+    assert mujoco.mj_versionString() == mujoco.__version__
+
+
+def test_a_mujoco_without_the_calls_is_refused_in_one_line(monkeypatch):
+    import types
+
+    old = types.ModuleType("mujoco")
+    old.__version__ = "3.2.0"
+    old.MjModel = old.MjData = object
+    monkeypatch.setitem(sys.modules, "mujoco", old)
+    with pytest.raises(MissingDependencyError) as err:
+        mujoco_module()
+    message = str(err.value)
+    assert "mujoco 3.2.0 lacks" in message and "mj_fullM" in message
+    assert "robosmc[mujoco]" in message and "\n" not in message
+
+
+def _mass_matrix_by_columns(robot: MujocoModel, q) -> np.ndarray:
+    """M(q) column by column with mj_mulM (M e_j): independent of mj_fullM's form."""
+    d = robot._set_state(q, np.zeros(robot.n))
+    mujoco.mj_forward(robot.model, d)
+    out, column = np.zeros((robot.n, robot.n)), np.zeros(robot.n)
+    for j in range(robot.n):
+        mujoco.mj_mulM(robot.model, d, column, np.eye(robot.n)[j])
+        out[:, j] = column
+    return out
+
+
+def test_mass_matrix_of_the_shipped_arm_is_the_analytic_one():
+    """M(q) of two_link.xml: symmetric positive definite, equal to the analytic arm's
+    (eq. 17) and to Pinocchio's crba on two_link.urdf (the point inertias add 2e-14)."""
+    from robosmc.robots.two_link import TwoLinkArm
+
+    params = TwoLinkParams.paper_true()
+    mj, analytic, pin = MujocoModel.paper_two_link(), TwoLinkArm(params), paper_two_link(params)
+    rng = np.random.default_rng(5)
+    for q, _, _ in _random_states(rng, 2, count=20):
+        m = mj.mass_matrix(q)
+        assert np.array_equal(m, m.T) and np.all(np.linalg.eigvalsh(m) > 0.0)
+        assert np.allclose(m, analytic.mass_matrix(q), rtol=1e-12, atol=1e-12)
+        assert np.allclose(m, pin.mass_matrix(q), rtol=1e-12, atol=1e-12)
+        assert np.allclose(m, _mass_matrix_by_columns(mj, q), rtol=1e-14, atol=1e-14)
+
+
+def test_mass_matrix_and_bias_make_mj_inverse(panda_pair):
+    """M(q) ddq + C dq + G = tau of mj_inverse (rigid body), the paper's arm and the Panda."""
+    for robot in (MujocoModel.paper_two_link().rigid_body(), panda_pair[0].rigid_body()):
+        for q, dq, ddq in _random_states(np.random.default_rng(6), robot.n, count=20):
+            m = robot.mass_matrix(q)
+            assert np.array_equal(m, m.T) and np.all(np.linalg.eigvalsh(m) > 0.0)
+            want = robot.inverse_dynamics(q, dq, ddq)
+            got = m @ ddq + robot.bias_torque(q, dq)
+            assert np.max(np.abs(got - want)) <= 1e-10 * np.max(np.abs(want))
+
+
+def test_tau_d_hat_of_an_mjcf_only_stismc_run():
+    """SimResult.tau_d_hat with the MJCF-only nominal (mj_inverse, masses x 0.8): M0(q) d̂
+    with M0 the analytic arm's of Table 1's nominal masses."""
+    from robosmc.robots.two_link import TwoLinkArm
+
+    s = robosmc.paper_scenario("stismc").replace(
+        **{"robot.kind": "mujoco", "robot.mjcf": str(two_link_mjcf_path()), "sim.t_final": 0.01}
+    )
+    result = robosmc.simulate(s)
+    nominal = TwoLinkArm(TwoLinkParams.paper_nominal())
+    want = np.array(
+        [nominal.mass_matrix(q) @ d for q, d in zip(result.q, result.d_hat, strict=True)]
+    )
+    got = result.tau_d_hat
+    assert got.shape == result.d_hat.shape and np.any(got != 0.0)
+    assert np.allclose(got, want, rtol=1e-10, atol=1e-10 * np.max(np.abs(want)))
+
+
+# --------------------------------------------------------------------------- gravity
+
+
+def _planar_arm(tmp_path: Path, gravity: str = "0 -9.8 0") -> Path:
+    """The paper's arm in the x–y plane of the world (no upright turn), gravity along -y:
+    the height of a point is its y, so the analytic arm's G holds as it is."""
+    text = two_link_mjcf()
+    text = re.sub(r'<body name="base" quat="[^"]*">', '<body name="base">', text)
+    text = re.sub(r'<option gravity="[^"]*"', f'<option gravity="{gravity}"', text)
+    path = tmp_path / "planar_arm.xml"
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+def _ctc_bound(base) -> float:
+    """The hold bound of the paper's CTC run (see the 20 s test above) for ``base``."""
+    params = TwoLinkParams.paper_true()
+    gains = base.controller.gains
+    c = base.robot.m1_nominal / base.robot.m1
+
+    def gain(w):
+        return 1.0 / np.abs(c * gains.kp - w**2 + 1j * c * gains.kv * w)
+
+    return float(np.linalg.norm(_hold_torque_bound(base, min(params.J1, params.J2), gain)))
+
+
+def test_an_mjcf_keeps_its_own_gravity(tmp_path):
+    """An arm in the x–y plane with gravity along -y (MJCF-only, mj_inverse nominal)
+    follows the analytic arm over 2 s within the hold bound; it is the gravity that
+    makes the run (without it the two differ by orders of magnitude more)."""
+    base = robosmc.paper_scenario("ctc").replace(**{"sim.t_final": 2.0})
+    mj = base.replace(
+        **{
+            "robot.kind": "mujoco",
+            "robot.mjcf": str(_planar_arm(tmp_path)),
+            "robot.integrator": "RK4",
+        }
+    )
+    plant, nominal = build_robots(mj.robot)
+    assert np.array_equal(plant.model.opt.gravity, [0.0, -9.8, 0.0])
+    assert np.array_equal(nominal.model.opt.gravity, [0.0, -9.8, 0.0])
+    ours, theirs = robosmc.simulate(mj), robosmc.simulate(base)
+    weightless = robosmc.simulate(base.replace(**{"robot.g": 0.0}))
+    bound = _ctc_bound(base)
+    err = np.max(np.abs(ours.q - theirs.q))
+    assert ours.status == 0 and 0.0 < err <= bound, (err, bound)
+    assert np.max(np.abs(weightless.q - theirs.q)) > 100 * bound
+
+
+def test_a_scenario_gravity_replaces_the_mjcf_s(tmp_path):
+    """robot.gravity along the joints' axes (z) leaves the planar arm weightless: it then
+    follows the analytic arm with g = 0, plant and MJCF-only nominal alike."""
+    base = robosmc.paper_scenario("ctc").replace(**{"sim.t_final": 2.0, "robot.g": 0.0})
+    mj = base.replace(
+        **{
+            "robot.kind": "mujoco",
+            "robot.mjcf": str(_planar_arm(tmp_path)),
+            "robot.integrator": "RK4",
+            "robot.gravity": [0.0, 0.0, -9.8],
+        }
+    )
+    plant, nominal = build_robots(mj.robot)
+    assert np.array_equal(plant.model.opt.gravity, [0.0, 0.0, -9.8])
+    assert np.array_equal(nominal.model.opt.gravity, [0.0, 0.0, -9.8])
+    ours, theirs = robosmc.simulate(mj), robosmc.simulate(base)
+    err = np.max(np.abs(ours.q - theirs.q))
+    assert ours.status == 0 and 0.0 < err <= _ctc_bound(base), err
+
+
+def test_the_pinocchio_nominal_takes_the_plant_s_gravity():
+    """With nominal_urdf the nominal model's gravity is the plant's (here robot.gravity):
+    its G is 0.8 of the plant's (the masses x 0.8, the motors carry none)."""
+    s = robosmc.paper_scenario().replace(
+        **{
+            "robot.kind": "mujoco",
+            "robot.mjcf": str(two_link_mjcf_path()),
+            "robot.nominal_urdf": str(robosmc.robots.pinocchio_robot.two_link_urdf_path()),
+            "robot.gravity": [0.0, 0.0, -9.7],
+        }
+    )
+    plant, nominal = build_robots(s.robot)
+    assert isinstance(nominal, PinocchioRobot)
+    for q, _, _ in _random_states(np.random.default_rng(7), 2, count=10):
+        want = 0.8 * plant.gravity_torque(q)
+        assert np.allclose(nominal.gravity_torque(q), want, rtol=1e-9, atol=1e-12)
+        assert np.allclose(
+            plant.gravity_torque(q), paper_two_link(TwoLinkParams(g=9.7)).gravity_torque(q)
+        )
+
+
+def test_g_beside_an_mjcf_is_refused_not_ignored(tmp_path):
+    with pytest.raises(ConfigError) as err:
+        robosmc.paper_scenario().replace(
+            **{"robot.kind": "mujoco", "robot.mjcf": str(_planar_arm(tmp_path)), "robot.g": 9.81}
+        )
+    assert err.value.field == "robot.g" and "robot.gravity" in str(err.value)
+    assert "[0.0, -9.8, 0.0]" in str(err.value) and "\n" not in str(err.value)
+
+
+@pytest.mark.parametrize("gravity", [[0.0, -9.8], [0.0, 0.0, float("inf")]])
+def test_a_bad_gravity_names_the_field(gravity):
+    with pytest.raises(ConfigError) as err:
+        robosmc.paper_scenario().replace(**{"robot.kind": "mujoco", "robot.gravity": gravity})
+    assert err.value.field == "robot.gravity" and "\n" not in str(err.value)
+
+
+def test_gravity_in_the_schema_and_back_from_a_file(tmp_path):
+    schema = robosmc.config.scenario_json_schema()["$defs"]["MujocoRobot"]["properties"]
+    assert (
+        schema["gravity"]["anyOf"][0]["minItems"] == schema["gravity"]["anyOf"][0]["maxItems"] == 3
+    )
+    path = tmp_path / "s.toml"
+    path.write_text('[robot]\nkind = "mujoco"\ngravity = [0, -9.8, 0]\n', encoding="utf-8")
+    s = load_scenario(path)
+    assert s.robot.gravity == (0.0, -9.8, 0.0)
+    assert robosmc.config.scenario_from_dict(s.to_dict()) == s
+
+
+def test_the_run_report_and_metrics_name_the_gravity(tmp_path):
+    import json
+
+    from robosmc.experiments.single import run_scenario_file
+
+    _planar_arm(tmp_path)
+    path = tmp_path / "s.toml"
+    path.write_text(
+        '[robot]\nkind = "mujoco"\nmjcf = "planar_arm.xml"\n[sim]\nt_final = 0.01\n',
+        encoding="utf-8",
+    )
+    run_scenario_file(path, tmp_path / "out", progress=False)
+    data = json.loads((tmp_path / "out" / "metrics.json").read_text(encoding="utf-8"))
+    assert data["gravity"] == [0.0, -9.8, 0.0]
+    report = (tmp_path / "out" / "report.md").read_text(encoding="utf-8")
+    assert "gravity (0, -9.8, 0) m/s²" in report
+
+
+# --------------------------------------------------------------------------- URDF into MuJoCo
+
+
+def _binary_stl(path: Path) -> None:
+    """A tetrahedron as binary STL (what MuJoCo reads)."""
+    v = np.array([[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0], [0, 0, 0.1]], dtype=np.float32)
+    faces = [(0, 2, 1), (0, 1, 3), (0, 3, 2), (1, 2, 3)]
+    out = bytearray(b"\0" * 80) + np.uint32(len(faces)).tobytes()
+    for f in faces:
+        normal = np.cross(v[f[1]] - v[f[0]], v[f[2]] - v[f[0]])
+        out += np.concatenate([normal, *v[list(f)]]).astype(np.float32).tobytes() + b"\0\0"
+    path.write_bytes(bytes(out))
+
+
+_PACKAGE_URDF = """<robot name="one">
+  <link name="base"/>
+  <link name="arm">
+    <inertial><origin xyz="0.5 0 0"/><mass value="1.0"/>
+      <inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial>
+    <collision><geometry><mesh filename="package://mypkg/meshes/tip.stl"/></geometry>
+    </collision>
+  </link>
+  <joint name="j1" type="revolute"><parent link="base"/><child link="arm"/>
+    <axis xyz="0 0 1"/><limit lower="-3" upper="3" effort="10" velocity="10"/></joint>
+</robot>
+"""
+
+
+def test_mujoco_from_urdf_resolves_package_meshes(tmp_path):
+    """A user's URDF with a package:// mesh: MuJoCo gets the file (the mesh is there and
+    collides); the model steps in a plain mj_step loop."""
+    from robosmc.robots import mujoco_from_urdf
+
+    (tmp_path / "mypkg" / "urdf").mkdir(parents=True)
+    (tmp_path / "mypkg" / "meshes").mkdir()
+    _binary_stl(tmp_path / "mypkg" / "meshes" / "tip.stl")
+    urdf = tmp_path / "mypkg" / "urdf" / "one.urdf"
+    urdf.write_text(_PACKAGE_URDF, encoding="utf-8")
+    model = mujoco_from_urdf(urdf, gravity=(0.0, -9.8, 0.0), armature=[0.1])
+    assert model.nv == 1 and model.nmesh == 1 and model.ngeom == 1
+    assert np.array_equal(model.opt.gravity, [0.0, -9.8, 0.0])
+    assert model.dof_armature[0] == 0.1
+    data = mujoco.MjData(model)
+    for _ in range(10):
+        mujoco.mj_step(model, data)
+    assert data.qpos[0] < 0.0  # the arm falls towards -y
+
+
+def test_mujoco_from_urdf_is_the_plant_robosmc_runs(panda_pair):
+    """The Panda from mujoco_from_urdf: the same dynamics as the plant of
+    ``kind = "mujoco"``, ``example = "panda"``, bit for bit; MuJoCo's default gravity."""
+    from robosmc.robots import mujoco_from_urdf
+
+    model = mujoco_from_urdf(example="panda", lock_joints=PANDA_FINGERS)
+    assert np.array_equal(model.opt.gravity, [0.0, 0.0, -9.81]) and model.nmesh > 0
+    model.opt.gravity[:] = (0.0, 0.0, -PANDA_G)
+    plant = panda_pair[0]
+    data = mujoco.MjData(model)
+    for q, dq, tau in _random_states(np.random.default_rng(8), 7, count=5):
+        data.qpos[:], data.qvel[:], data.qfrc_applied[:] = q, dq, tau
+        mujoco.mj_forward(model, data)
+        assert np.array_equal(data.qacc, plant.forward_dynamics(q, dq, tau))
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "field"),
+    [
+        ({}, "urdf"),
+        ({"urdf": "a.urdf", "example": "panda"}, "urdf"),
+        ({"example": "solo12"}, "example"),
+        ({"example": "panda", "gravity": (0.0, 9.8)}, "gravity"),
+        ({"example": "panda", "armature": [0.1]}, "armature"),
+        ({"urdf": "/nonexistent/arm.urdf"}, "urdf"),
+    ],
+)
+def test_mujoco_from_urdf_refuses_in_one_line(kwargs, field):
+    from robosmc.robots import mujoco_from_urdf
+
+    with pytest.raises(ConfigError) as err:
+        mujoco_from_urdf(**kwargs)
+    assert err.value.field == field and "\n" not in str(err.value)
+
+
+# --------------------------------------------------------------------------- refused models
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "names"),
+    [
+        ('mass="0.5"', 'mass="inf"', ("link1", "mass", "inf")),
+        ('armature="5.0"', 'armature="nan"', ("joint1", "armature", "nan")),
+        ('armature="5.0"', 'armature="5.0" damping="nan"', ("joint1", "damping", "nan")),
+        ('armature="5.0"', 'armature="-1"', ("joint1", "armature", ">= 0")),
+        ('armature="5.0"', 'armature="5.0" damping="-0.5"', ("joint1", "damping", ">= 0")),
+        ('armature="5.0"', 'armature="5.0" frictionloss="-1"', ("joint1", "frictionloss", ">= 0")),
+        ('armature="5.0"', 'armature="5.0" stiffness="-2"', ("joint1", "stiffness", ">= 0")),
+        ('armature="5.0"', 'armature="5.0" stiffness="inf"', ("joint1", "stiffness", "inf")),
+    ],
+)
+def test_non_finite_or_unphysical_parameters_are_refused(tmp_path, old, new, names):
+    path = tmp_path / "arm.xml"
+    path.write_text(two_link_mjcf().replace(old, new, 1), encoding="utf-8")
+    with pytest.raises(ConfigError) as err:
+        robosmc.paper_scenario().replace(**{"robot.kind": "mujoco", "robot.mjcf": str(path)})
+    message = str(err.value)
+    assert err.value.field == "robot.mjcf" and "\n" not in message
+    assert str(path) in message and all(name in message for name in names), message
+
+
+def _fifo(path: Path) -> Path:
+    os.mkfifo(path)
+    return path
+
+
+@pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="no FIFOs on this system")
+@pytest.mark.parametrize("case", ["include", "mesh", "main", "folder", "device", "urdf_mesh"])
+def test_files_that_are_not_regular_are_refused_before_mujoco_opens_them(tmp_path, case):
+    """A FIFO (MuJoCo would wait on it for ever), a folder or a device as the model, an
+    include or a mesh: one line naming it, before MuJoCo reads anything."""
+    arm = two_link_mjcf()
+    field, path = "robot.mjcf", tmp_path / "arm.xml"
+    if case == "include":
+        bad = _fifo(tmp_path / "part.xml")
+        arm = arm.replace("<worldbody>", '<include file="part.xml"/>\n  <worldbody>')
+    elif case == "mesh":
+        (tmp_path / "meshes").mkdir()
+        bad = _fifo(tmp_path / "meshes" / "link.stl")
+        arm = arm.replace(
+            "<worldbody>",
+            '<compiler meshdir="meshes"/>\n  <asset><mesh name="link" file="link.stl"/></asset>'
+            "\n  <worldbody>",
+        )
+    elif case == "device":
+        bad = Path(os.devnull)
+        arm = arm.replace(
+            "<worldbody>", f'<asset><mesh name="m" file="{bad}"/></asset>\n  <worldbody>'
+        )
+    if case == "main":
+        bad = path = _fifo(path)
+    elif case == "folder":
+        bad = path = tmp_path / "arm_folder.xml"
+        path.mkdir()
+    elif case == "urdf_mesh":
+        field = "robot.urdf"
+        (tmp_path / "mypkg" / "meshes").mkdir(parents=True)
+        bad = _fifo(tmp_path / "mypkg" / "meshes" / "tip.stl")
+        path = tmp_path / "mypkg" / "one.urdf"
+        path.write_text(_PACKAGE_URDF, encoding="utf-8")
+    else:
+        path.write_text(arm, encoding="utf-8")
+    with pytest.raises(ConfigError) as err:
+        robosmc.paper_scenario().replace(**{"robot.kind": "mujoco", field: str(path)})
+    message = str(err.value)
+    assert err.value.field == field and "\n" not in message
+    assert str(bad) in message and "not a regular file" in message, message
