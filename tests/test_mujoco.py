@@ -465,28 +465,35 @@ def test_without_libmujoco_the_python_driven_loop_runs(monkeypatch):
 
 
 def test_the_installed_mujoco_has_every_call_robosmc_makes():
-    """The compat layer's list is complete for this MuJoCo, and its one switch (the form
-    of mj_fullM) is the one this release has: a renamed call fails here, by name."""
+    """The compat layer's list is complete for this MuJoCo, and mj_fullM has the one form
+    robosmc calls: a renamed or reshaped call fails here, by name."""
     from robosmc.robots import _mujoco_compat
 
     assert _mujoco_compat.missing_api(mujoco) == []
-    version = tuple(int(x) for x in mujoco.__version__.split(".")[:2])
-    assert version >= tuple(int(x) for x in _mujoco_compat.MIN_VERSION.split(".")[:2])
-    assert _mujoco_compat.fullm_takes_data(mujoco) == (version >= (3, 10))
+    assert _mujoco_compat.unsupported(mujoco) is None
+    assert _mujoco_compat.fullm_takes_data(mujoco)
+    assert _mujoco_compat.version_tuple(mujoco.__version__) >= (3, 14)
     assert mujoco.mj_versionString() == mujoco.__version__
 
 
-def test_a_mujoco_without_the_calls_is_refused_in_one_line(monkeypatch):
+@pytest.mark.parametrize(
+    ("version", "drop", "words"),
+    [("3.10.0", None, "older than 3.14"), ("4.9.0", "mj_fullM", "lacks mj_fullM")],
+)
+def test_a_mujoco_robosmc_cannot_use_is_refused_in_one_line(monkeypatch, version, drop, words):
+    """Too old (it builds another Panda), or without a call robosmc makes: one line."""
     import types
 
-    old = types.ModuleType("mujoco")
-    old.__version__ = "3.2.0"
-    old.MjModel = old.MjData = object
-    monkeypatch.setitem(sys.modules, "mujoco", old)
+    fake = types.ModuleType("mujoco")
+    for name in dir(mujoco):
+        if not name.startswith("__") and name != drop:
+            setattr(fake, name, getattr(mujoco, name))
+    fake.__version__ = version
+    monkeypatch.setitem(sys.modules, "mujoco", fake)
     with pytest.raises(MissingDependencyError) as err:
         mujoco_module()
     message = str(err.value)
-    assert "mujoco 3.2.0 lacks" in message and "mj_fullM" in message
+    assert words in message and f"mujoco {version}" in message
     assert "robosmc[mujoco]" in message and "\n" not in message
 
 

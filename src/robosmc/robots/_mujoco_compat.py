@@ -1,26 +1,33 @@
-"""What differs between the MuJoCo releases robosmc supports (3.3.6 to 4.x), in one place.
+"""What robosmc needs of MuJoCo's Python bindings, and what differs between releases.
 
-robosmc drives MuJoCo through a small part of its Python bindings: the calls of
-:mod:`robosmc.robots.mujoco_robot` and :mod:`robosmc.sim.mujoco_loop`, the enum members
-named in :data:`REQUIRED`, ``MjSpec`` (loading, joint locking). Across the supported lines
-these are the same but for the dense mass matrix:
+robosmc supports MuJoCo 3.14 to 4.x (the ``mujoco`` extra: ``mujoco>=3.14,<5``). It drives
+MuJoCo through a small part of the bindings: the calls of
+:mod:`robosmc.robots.mujoco_robot` and :mod:`robosmc.sim.mujoco_loop`, ``MjSpec`` (loading,
+joint locking) and the enum members named in :data:`REQUIRED`. Across 3.14 – 4.x these are
+the same; the one call whose form changed within the 3 line, the dense mass matrix, goes
+through :func:`full_mass_matrix` here:
 
 ==================  =============================  =================================
 releases            ``mj_fullM``                   the sparse inertia in ``MjData``
 ==================  =============================  =================================
-3.3.6 – 3.9         ``mj_fullM(m, dst, qM)``       ``qM`` (from 3.3.3 also ``M``)
+3.3 – 3.9           ``mj_fullM(m, dst, qM)``       ``qM`` (from 3.3.3 also ``M``)
 3.10                ``mj_fullM(m, d, dst)``        ``qM`` and ``M``
 3.11 – 3.x, 4.x     ``mj_fullM(m, d, dst)``        ``M`` only (``qM`` is gone)
 ==================  =============================  =================================
 
-:func:`full_mass_matrix` hides that; :func:`urdf_keep_mesh_paths` the one difference in
-compiling a URDF (before 3.7 MuJoCo keeps only the file names of its meshes). Before
-3.3.6 the bindings lack the ``mjDSBL_SPRING`` / ``mjDSBL_DAMPER`` flags (``disable``),
-before 3.3.4 ``MjSpec.delete`` (joint locking): hence the lower bound of the ``mujoco``
-extra. :func:`missing_api` lists what an installed MuJoCo lacks
-of :data:`REQUIRED`; :func:`robosmc.robots.mujoco_robot.mujoco_module` refuses a MuJoCo
-that lacks any of it, in one line, rather than failing later inside a run, and
-``tests/test_mujoco.py`` holds the installed MuJoCo to it.
+Why 3.14 is the floor: older releases compile example-robot-data's Panda URDF into a
+different robot than its URDF says (and than Pinocchio builds). Before 3.11 the static
+bodies fused into the last link (the flange and the hand) put its centre of mass elsewhere
+(M off by 0.14 kg m² on the diagonal); 3.11 – 3.13 leave M off by 2e-8 kg m². From 3.14 on
+MuJoCo's and Pinocchio's dynamics of the Panda agree to 3e-14 relative
+(``tests/test_mujoco.py``). Still older releases lack the ``mjDSBL_SPRING`` /
+``mjDSBL_DAMPER`` flags (before 3.3.6) and ``MjSpec.delete`` (before 3.3.4).
+
+:func:`unsupported` says why an installed MuJoCo will not do (older than
+:data:`MIN_VERSION`, or lacking a name of :data:`REQUIRED`, or another ``mj_fullM``);
+:func:`robosmc.robots.mujoco_robot.mujoco_module` refuses such a MuJoCo in one line, rather
+than failing later inside a run or quietly simulating another robot, and
+``tests/test_mujoco.py`` holds the installed MuJoCo to all of it.
 """
 
 from __future__ import annotations
@@ -30,8 +37,8 @@ from typing import Any
 
 import numpy as np
 
-# The oldest release with everything robosmc uses (the ``mujoco`` extra's lower bound).
-MIN_VERSION = "3.3.6"
+# The oldest release robosmc supports (the ``mujoco`` extra's lower bound; see above).
+MIN_VERSION = "3.14"
 
 # Every name robosmc takes from the ``mujoco`` module: "a.b" is attribute b of a.
 REQUIRED: tuple[str, ...] = (
@@ -102,30 +109,29 @@ def fullm_takes_data(mujoco: Any) -> bool:
 def full_mass_matrix(mujoco: Any, model: Any, data: Any, out: np.ndarray) -> None:
     """The dense joint-space inertia ``M(q)`` (armature included) into ``out`` (nv x nv).
 
-    ``data`` must hold ``M`` for its ``qpos`` (after ``mj_forward``, or ``mj_crb``);
-    ``out`` is a C-contiguous float64 array. ``mj_fullM`` writes both triangles.
+    ``data`` must hold the inertia for its ``qpos`` (after ``mj_forward``, or ``mj_crb``);
+    ``out`` is a C-contiguous float64 array; ``mj_fullM`` writes both triangles.
     """
-    if fullm_takes_data(mujoco):
-        mujoco.mj_fullM(model, data, out)
-    else:
-        mujoco.mj_fullM(model, out, data.qM)
+    mujoco.mj_fullM(model, data, out)
 
 
-_MUJOCO_ELEMENT = re.compile(r"<\s*mujoco[\s>/]")
-_ROBOT_ELEMENT = re.compile(r"<\s*robot(?:\s[^>]*)?>")
+def version_tuple(version: str) -> tuple[int, ...]:
+    """``"3.14.0"`` -> ``(3, 14, 0)``: the leading numbers of a release string."""
+    return tuple(int(x) for x in re.findall(r"\d+", version.split("+")[0])[:3])
 
 
-def urdf_keep_mesh_paths(text: str) -> str:
-    """A URDF's text with MuJoCo told to keep its mesh paths' folders.
+def unsupported(mujoco: Any) -> str | None:
+    """Why robosmc cannot use the module ``mujoco`` (one clause), or None.
 
-    MuJoCo reads a URDF's ``<mujoco><compiler …/></mujoco>`` extension; releases before
-    3.7 strip the folders of a URDF's mesh file names by default (``strippath``), newer
-    ones keep them. robosmc hands MuJoCo absolute mesh paths, so it adds
-    ``<mujoco><compiler strippath="false"/></mujoco>`` (the same model on every release),
-    unless the URDF has a ``<mujoco>`` extension of its own, which is left as it is.
+    A release older than :data:`MIN_VERSION`, names of :data:`REQUIRED` it lacks, or an
+    ``mj_fullM`` of another form than ``(m, d, dst)``.
     """
-    if _MUJOCO_ELEMENT.search(text):
-        return text
-    return _ROBOT_ELEMENT.sub(
-        lambda m: m[0] + '<mujoco><compiler strippath="false"/></mujoco>', text, count=1
-    )
+    version = str(getattr(mujoco, "__version__", "0"))
+    if version_tuple(version) < version_tuple(MIN_VERSION):
+        return f"mujoco {version} is older than {MIN_VERSION}"
+    missing = missing_api(mujoco)
+    if missing:
+        return f"mujoco {version} lacks {', '.join(missing)}"
+    if not fullm_takes_data(mujoco):
+        return f"mujoco {version}'s mj_fullM is not mj_fullM(m, d, dst)"
+    return None

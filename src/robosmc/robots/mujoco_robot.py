@@ -44,7 +44,7 @@ parameters are not finite numbers (``mass="inf"``, ``armature="nan"``) or are ph
 meaningless (a negative mass, inertia, armature, damping, frictionloss or stiffness)
 (:func:`check_model_parameters`).
 
-MuJoCo (PyPI ``mujoco``, 3.3.6 to 4.x) is an optional dependency (the ``robosmc[mujoco]``
+MuJoCo (PyPI ``mujoco``, 3.14 to 4.x) is an optional dependency (the ``robosmc[mujoco]``
 extra) imported only when a model is built; what differs between its releases is
 :mod:`robosmc.robots._mujoco_compat`'s.
 """
@@ -107,9 +107,8 @@ _CHECKED_MODULE: list[Any] = []  # the mujoco module once its API has been check
 def mujoco_module() -> Any:
     """Import MuJoCo, or say what to install (one line).
 
-    A MuJoCo that lacks part of the API robosmc uses (:data:`_mujoco_compat.REQUIRED`: a
-    release older than 3.3.6, or one that renamed something) is refused the same way,
-    naming what is missing.
+    A MuJoCo older than 3.14 or lacking part of the API robosmc uses
+    (:func:`_mujoco_compat.unsupported`) is refused the same way, saying why.
     """
     try:
         mujoco = importlib.import_module("mujoco")
@@ -118,13 +117,9 @@ def mujoco_module() -> Any:
             f"MuJoCo robots need mujoco, which is not installed ({exc}); {MUJOCO_INSTALL_HINT}"
         ) from None
     if not _CHECKED_MODULE or _CHECKED_MODULE[0] is not mujoco:
-        missing = _mujoco_compat.missing_api(mujoco)
-        if missing:
-            version = getattr(mujoco, "__version__", "?")
-            raise MissingDependencyError(
-                f"mujoco {version} lacks {', '.join(missing)}, which robosmc uses; "
-                f"{MUJOCO_INSTALL_HINT}"
-            )
+        why = _mujoco_compat.unsupported(mujoco)
+        if why is not None:
+            raise MissingDependencyError(f"{why}, robosmc cannot use it; {MUJOCO_INSTALL_HINT}")
         _CHECKED_MODULE[:] = [mujoco]
     return mujoco
 
@@ -251,13 +246,11 @@ def _resolve_mesh(name: str, urdf: Path, field: str = "urdf") -> str:
 
 
 def _urdf_text(path: Path, field: str = "urdf") -> str:
-    """The URDF's text as MuJoCo should compile it: every mesh path absolute (MuJoCo cannot
-    read ``package://``), the folders kept (:func:`_mujoco_compat.urdf_keep_mesh_paths`)."""
+    """The URDF's text with every mesh path made absolute (MuJoCo cannot read package://)."""
     text = path.read_text(encoding="utf-8")
-    text = re.sub(
+    return re.sub(
         r'filename="([^"]*)"', lambda m: f'filename="{_resolve_mesh(m[1], path, field)}"', text
     )
-    return _mujoco_compat.urdf_keep_mesh_paths(text)
 
 
 # MJCF elements whose files are found in a <compiler> folder (else: the model's folder).
