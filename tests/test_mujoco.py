@@ -8,6 +8,11 @@ MuJoCo is part of the ``[dev]`` extra, so these run in CI. The cross-checks:
   and the Panda under each law against the Pinocchio plant, within a bound derived from
   the one difference between them — MuJoCo holds the external torque over a step where the
   loop's RK4 evaluates it at its stages.
+
+And the model's loading: the MuJoCo release (every call robosmc makes; ``mj_fullM``'s
+form), the mass matrix against the analytic arm and ``mj_inverse``, an MJCF's own gravity
+and ``robot.gravity`` against the analytic arm, ``mujoco_from_urdf``, and the models and
+files refused in one line.
 """
 
 from __future__ import annotations
