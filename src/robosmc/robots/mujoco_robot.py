@@ -9,7 +9,7 @@ method                      MuJoCo
 ==========================  ============================================================
 ``forward_dynamics``        ``mj_forward`` with the torque in ``qfrc_applied``: ``qacc``
 ``inverse_dynamics``        ``mj_inverse``: ``qfrc_inverse``
-``mass_matrix``             ``mj_fullM`` of ``qM`` after ``mj_forward``
+``mass_matrix``             ``mj_fullM`` after ``mj_forward`` (symmetric)
 ``bias_torque``             ``qfrc_bias`` (``C dq + G``)
 ``gravity_torque``          ``qfrc_bias`` at ``dq = 0``
 ==========================  ============================================================
