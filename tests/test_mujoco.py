@@ -793,7 +793,8 @@ def test_mujoco_from_urdf_refuses_in_one_line(kwargs, field):
         ('armature="5.0"', 'armature="5.0" stiffness="inf"', ("joint1", "stiffness", "inf")),
     ],
 )
-def test_non_finite_or_unphysical_parameters_are_refused(tmp_path, old, new, names):
+def test_non_finite_or_unphysical_parameters_are_refused(tmp_path, monkeypatch, old, new, names):
+    monkeypatch.chdir(tmp_path)  # MuJoCo's warning about the NaN goes to ./MUJOCO_LOG.TXT
     path = tmp_path / "arm.xml"
     path.write_text(two_link_mjcf().replace(old, new, 1), encoding="utf-8")
     with pytest.raises(ConfigError) as err:
