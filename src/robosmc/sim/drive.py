@@ -48,6 +48,7 @@ class LoopOutput:
     acc: Array  # (n, ACC_WIDTH)
     work: Array  # (WORK_ROWS, n): the final (or offending) state in rows W_Q, W_DQ
     every: int = 1  # the record keeps every ``every``-th sample
+    reason: str = ""  # why the run stopped, where the driver words it (else from status)
 
 
 def run_loop(inp: RunInputs, *, backend: Backend = "jit", record_every: int = 1) -> LoopOutput:
@@ -98,7 +99,7 @@ def result_from_loop(
         n_kept = out.rec.shape[0]
     else:
         t_stop = out.k_next * inp.grid.dt
-        reason = stop_reason(status, scenario.sim.state_bound)
+        reason = out.reason or stop_reason(status, scenario.sim.state_bound)
         divergence = SimulationDiverged(
             name, t_stop, out.work[W_Q].copy(), out.work[W_DQ].copy(), reason
         )

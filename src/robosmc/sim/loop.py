@@ -45,9 +45,11 @@ from robosmc.robots.dispatch import robot_forward_dynamics, robot_inverse_dynami
 from robosmc.sim.stages import ACTUATOR_ROWS, SENSOR_ROWS, actuate, friction_sub, measure
 
 STATUS_OK, STATUS_NONFINITE, STATUS_BOUND = 0, 1, 2
+STATUS_ENGINE = 3  # a MuJoCo plant's engine error (robosmc.sim.mujoco_loop)
 STATUS_REASONS = {
     STATUS_NONFINITE: "state became non-finite",
     STATUS_BOUND: "|q| or |dq| exceeded state_bound",
+    STATUS_ENGINE: "the physics engine failed",
 }
 # Rows of the work buffer. Rows up to W_TAU_EXT carry state from one sample to the next,
 # and so do the hardware stages' rows from W_SENSOR on (robosmc.sim.stages).

@@ -11,13 +11,21 @@ loop's (:mod:`robosmc.sim.loop`):
 * the torque is held over the sample (zero-order hold); MuJoCo's step is ``dt``
   (``opt.timestep``) and the integrator is the scenario's ``robot.integrator`` (``"model"``:
   the file's own; the cross-checks use ``"RK4"``);
-* per sample: ``qfrc_applied = tau + tau_ext(t_k)``, ``mj_forward`` (its ``qacc`` is the true
-  acceleration at ``t_k`` that defines ``d = ddq - ddq_ref - w``, as RK4's first stage does in
-  the loop), then the integrator's half of ``mj_step`` (``mj_RungeKutta``, ``mj_Euler`` or
-  ``mj_implicit``: together the very computation ``mj_step`` makes, without its automatic
-  reset of a bad state, which the loop reports as a divergence instead); the metrics'
-  running sums (:func:`robosmc.metrics.metrics_update`) and the record every
-  ``record_every`` samples (:func:`mujoco_sample`).
+* the hardware stages of every other plant (docs/model.md §7, ``docs/hardware.md``), split
+  at the controller as :func:`robosmc.controller.split_stages` splits them: at a control
+  sample the sensor's stages (measurement noise, encoder, measurement delay:
+  :func:`robosmc.sim.stages.measure`) turn MuJoCo's ``qpos``, ``qvel`` into what the
+  controller sees, and the actuator's (transport delay, motor lag, rate limit, saturation:
+  :func:`robosmc.sim.stages.actuate`) its torque into the one applied; the joint friction
+  ``[friction]`` (:func:`robosmc.sim.stages.friction_sub`) is subtracted at ``dq(t_k)`` and
+  held over the sample, as the external torque is (below);
+* per sample: ``qfrc_applied = tau + tau_ext(t_k) - tau_f(dq_k)``, ``mj_forward`` (its
+  ``qacc`` is the true acceleration at ``t_k`` that defines ``d = ddq - ddq_ref - w``, as
+  RK4's first stage does in the loop), then the integrator's half of ``mj_step``
+  (``mj_RungeKutta``, ``mj_Euler`` or ``mj_implicit``: together the very computation
+  ``mj_step`` makes, without its automatic reset of a bad state, which the loop reports as
+  a divergence instead); the metrics' running sums (:func:`robosmc.metrics.metrics_update`)
+  and the record every ``record_every`` samples (:func:`mujoco_sample`).
 
 Two drivers of one loop
 -----------------------
@@ -39,11 +47,13 @@ bindings, :func:`mujoco_sample`; it is the shape of a user's own MuJoCo loop. Th
 the same numbers bit for bit (``tests/test_mujoco.py``).
 
 A state that is not finite stops both as a divergence (the Python loop learns it from
-``Controller.step``'s refusal). Where they differ: an engine error of MuJoCo
-(``mju_error``: its stack out of memory, for a model whose ``<size memory>`` is too small
-for its contacts) raises ``mujoco.FatalError`` in the Python loop, while in the compiled loop
-MuJoCo's default handler prints it (and writes ``MUJOCO_LOG.TXT``) and ends the process,
-as in any C program.
+``Controller.step``'s refusal), its reason followed by the warnings MuJoCo counted during
+the run, if any. So does an engine error of MuJoCo (``mju_error``: its stack out of memory,
+for a model whose ``<size memory>`` is too small for its contacts): a divergence
+(``STATUS_ENGINE``) whose reason is MuJoCo's message, at the sample whose call failed. The
+Python loop catches the bindings' ``mujoco.FatalError``; the compiled loop makes each MuJoCo
+call through a trampoline that catches the error (:mod:`robosmc.sim.mujoco_guard`), where
+MuJoCo's default handler would end the process.
 
 The external torque is held too
 -------------------------------
@@ -54,10 +64,17 @@ on average a delay of ``dt/2``, so the difference between the two plants is firs
 in ``dt``: a torque error ``(dt/2) |tau_ext'|`` (``tests/test_mujoco.py`` bounds its effect on
 the paper's run).
 
-What MuJoCo adds and the loop has not: the model's joint damping, ``frictionloss``, limits
-and contacts (switched off by ``robot.disable``). What the loop has and this path does not
-(yet): measurement noise and the hardware sections (``[friction]``, ``[sensing]``,
-``[actuation]``); a scenario that sets them is refused, naming the field.
+Friction is held the same way: where the loop's RK4 evaluates it at each stage's velocity,
+the MuJoCo loop subtracts ``tau_f(dq_k)`` over the whole step, a difference of first order
+in dt as well. What MuJoCo adds and the loop has not: the model's joint damping,
+``frictionloss``, limits and contacts (switched off by ``robot.disable``).
+
+Joints by name
+--------------
+The plant's joints are the scenario's, in the plant's order. A nominal model that names its
+joints (``joint_names``: Pinocchio's, MuJoCo's) must name the same ones: in another order
+they are mapped by name (:class:`ReorderedNominal`), other names are refused, naming both
+lists (:func:`match_nominal`).
 """
 
 from __future__ import annotations
@@ -74,7 +91,7 @@ from typing import Any
 
 import llvmlite.ir as llvmir
 import numpy as np
-from numba import types
+from numba import typeof, types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
@@ -100,7 +117,9 @@ from robosmc.controller import (
 from robosmc.disturbances import sinusoid_sum_into
 from robosmc.errors import ConfigError
 from robosmc.metrics import ACC_WIDTH, is_control_sample, metrics_update
+from robosmc.rng import rng_state
 from robosmc.robots.mujoco_robot import INTEGRATORS, MujocoModel, mujoco_module
+from robosmc.sim import mujoco_guard
 from robosmc.sim.drive import (
     ON_DIVERGENCE,
     LoopOutput,
@@ -121,17 +140,32 @@ from robosmc.sim.loop import (
     R_S,
     R_TAU,
     R_W,
+    STATUS_ENGINE,
     STATUS_OK,
     W_DQ,
     W_Q,
     WORK_ROWS,
     check_state,
+    stop_reason,
 )
 from robosmc.sim.result import SimResult
+from robosmc.sim.stages import (
+    ACTUATOR_ROWS,
+    SENSOR_ROWS,
+    actuate,
+    friction_sub,
+    measure,
+)
 
 # Rows of the sample kernel's vectors (size n each).
 V_TAU_EXT, V_E, V_EST = range(3)
 N_VECTORS = 3
+# Rows of the hardware stages' buffer ``hw`` (HW_ROWS, n): what the sensor gives the
+# controller, the torque applied to the plant, then the sensor's and the actuator's state.
+H_QM, H_DQM, H_TAU = range(3)
+H_SENSOR = 3
+H_ACTUATOR = H_SENSOR + SENSOR_ROWS
+HW_ROWS = H_ACTUATOR + ACTUATOR_ROWS
 
 
 @dataclass
@@ -223,47 +257,97 @@ def mujoco_sample(
 mujoco_sample_jit = compile_kernel(mujoco_sample)
 
 
+@jitable
+def plant_measure(sensor, first, t_control, qpos, qvel, rng, hw):
+    """The sensor's stages at a control sample: MuJoCo's ``qpos``, ``qvel`` as the
+    controller sees them, into ``hw[H_QM]``, ``hw[H_DQM]``.
+
+    :func:`robosmc.sim.stages.measure` with the sensor's part of the scenario's sensing
+    (:attr:`robosmc.controller.StageSplit.sensor`: noise drawn from ``rng``, the encoder,
+    the measurement delay; the dq estimator is the controller's), its state in
+    ``hw[H_SENSOR:H_ACTUATOR]``; ``first``: the first control sample (t = 0).
+    """
+    sens = hw[H_SENSOR:H_ACTUATOR]
+    measure(sensor, first, t_control, qpos, qvel, rng, sens, hw[H_QM], hw[H_DQM])
+
+
+@jitable
+def plant_torque(
+    actuator, control, first, act_on, tau_cmd, hw, tau_ext, friction, fric, qvel, qfrc
+):
+    """What MuJoCo is driven by over the sample: ``qfrc_applied``.
+
+    At a control sample (``control``) the actuator's stages turn the controller's torque
+    ``tau_cmd`` into the applied one ``hw[H_TAU]`` (:func:`robosmc.sim.stages.actuate` with
+    :attr:`robosmc.controller.StageSplit.actuator`: transport delay, motor lag, rate limit,
+    saturation, its state in ``hw[H_ACTUATOR:]``; ``act_on`` False: none of them acts, the
+    torque is the controller's); between control samples the applied torque is held. Then
+    ``qfrc = tau + tau_ext - tau_f(qvel)``, the friction (``fric``: on) at the sample's
+    velocity (docs/model.md §7).
+    """
+    tau = hw[H_TAU]
+    n = tau.shape[0]
+    if control:
+        if act_on:
+            actuate(actuator, first, tau_cmd, hw[H_ACTUATOR:HW_ROWS], tau)
+        else:
+            for i in range(n):
+                tau[i] = tau_cmd[i]
+    for i in range(n):
+        qfrc[i] = tau[i] + tau_ext[i]
+    if fric:
+        friction_sub(friction, qvel, qfrc)
+
+
+plant_measure_jit = compile_kernel(plant_measure)
+plant_torque_jit = compile_kernel(plant_torque)
+
+
 # --------------------------------------------------------------------------- the compiled loop
 #
 # MuJoCo's C functions, called from compiled code by address: ``fn(m, d)`` with the
-# addresses of the ``mjModel`` and ``mjData`` structs (``MjModel._address``). The addresses
+# addresses of the ``mjModel`` and ``mjData`` structs (``MjModel._address``), through the
+# trampolines of robosmc.sim.mujoco_guard that catch MuJoCo's engine errors. The addresses
 # are arguments, not constants, so that the kernel stays in numba's on-disk cache.
 
 
 @intrinsic
-def mj_call(typingctx, fn, m, d):
-    """``fn(m, d)``: the MuJoCo function at address ``fn`` (``void f(const mjModel*,
+def mj_call(typingctx, guard, fn, m, d):
+    """``guard(fn, m, d)``: the MuJoCo function at address ``fn`` (``void f(const mjModel*,
     mjData*)``: ``mj_forward``, ``mj_Euler``, ``mj_implicit``, ``mj_step``, ``mj_inverse``)
-    on the structs at addresses ``m`` and ``d`` (compiled kernels only)."""
-    if not all(isinstance(t, types.Integer) for t in (fn, m, d)):
+    on the structs at addresses ``m`` and ``d``, through the trampoline at ``guard``
+    (:data:`robosmc.sim.mujoco_guard.GUARD_IR`): 0, or 1 where MuJoCo raised an engine
+    error (compiled kernels only)."""
+    if not all(isinstance(t, types.Integer) for t in (guard, fn, m, d)):
         return None
 
     def codegen(context, builder, signature, args):
         ptr = llvmir.IntType(8).as_pointer()
-        fnty = llvmir.FunctionType(llvmir.VoidType(), [ptr, ptr])
+        i64 = llvmir.IntType(64)
+        fnty = llvmir.FunctionType(i64, [ptr, ptr, ptr])
         f = builder.inttoptr(args[0], fnty.as_pointer())
-        builder.call(f, [builder.inttoptr(args[1], ptr), builder.inttoptr(args[2], ptr)])
-        return context.get_dummy_value()
+        pointers = [builder.inttoptr(a, ptr) for a in args[1:]]
+        return builder.call(f, pointers)
 
-    return types.void(fn, m, d), codegen
+    return types.int64(guard, fn, m, d), codegen
 
 
 @intrinsic
-def mj_call_int(typingctx, fn, m, d, count):
-    """``fn(m, d, count)`` with an ``int`` last argument (``mj_RungeKutta(m, d, 4)``)."""
-    if not all(isinstance(t, types.Integer) for t in (fn, m, d, count)):
+def mj_call_int(typingctx, guard, fn, m, d, count):
+    """``guard(fn, m, d, count)``, :func:`mj_call` with an ``int`` last argument
+    (``mj_RungeKutta(m, d, 4)``): 0, or 1 after an engine error."""
+    if not all(isinstance(t, types.Integer) for t in (guard, fn, m, d, count)):
         return None
 
     def codegen(context, builder, signature, args):
         ptr = llvmir.IntType(8).as_pointer()
-        i32 = llvmir.IntType(32)
-        fnty = llvmir.FunctionType(llvmir.VoidType(), [ptr, ptr, i32])
+        i32, i64 = llvmir.IntType(32), llvmir.IntType(64)
+        fnty = llvmir.FunctionType(i64, [ptr, ptr, ptr, i32])
         f = builder.inttoptr(args[0], fnty.as_pointer())
-        m_ptr, d_ptr = builder.inttoptr(args[1], ptr), builder.inttoptr(args[2], ptr)
-        builder.call(f, [m_ptr, d_ptr, builder.trunc(args[3], i32)])
-        return context.get_dummy_value()
+        pointers = [builder.inttoptr(a, ptr) for a in args[1:4]]
+        return builder.call(f, [*pointers, builder.trunc(args[4], i32)])
 
-    return types.void(fn, m, d, count), codegen
+    return types.int64(guard, fn, m, d, count), codegen
 
 
 @intrinsic
@@ -342,8 +426,10 @@ def py_call(typingctx, api, obj):
     MJ_CLOCK_ID,
     MJ_NOMINAL,
     MJ_CALLBACK,
-) = range(12)
-MJ_WIDTH = 12
+    MJ_GUARD,
+    MJ_GUARD_INT,
+) = range(14)
+MJ_WIDTH = 14
 MJ_PYTHON = MJ_WIDTH  # from here: python_api()'s addresses, for py_call
 PYTHON_API = (
     "PyGILState_Ensure",
@@ -355,9 +441,23 @@ PYTHON_API = (
 # Where the controller's nominal inverse dynamics runs: compiled in (the analytic arm),
 # mj_inverse on the nominal copy, or in Python (Pinocchio's rnea, any Python robot).
 NOMINAL_COMPILED, NOMINAL_MUJOCO, NOMINAL_OUTSIDE = range(3)
-# Entries of the kernel's int64 array ``loop``: where the run stands between calls.
-L_K, L_PHASE, L_PENDING, L_STATUS, L_K_NEXT, L_NS, L_HAS_S, L_HAS_D_HAT, L_FAILED = range(9)
-LOOP_WIDTH = 9
+# Entries of the kernel's int64 array ``loop``: where the run stands between calls, and
+# which of the hardware stages act (the sensor's, the actuator's, the friction).
+(
+    L_K,
+    L_PHASE,
+    L_PENDING,
+    L_STATUS,
+    L_K_NEXT,
+    L_NS,
+    L_HAS_S,
+    L_HAS_D_HAT,
+    L_FAILED,
+    L_SENSE,
+    L_ACTUATE,
+    L_FRICTION,
+) = range(12)
+LOOP_WIDTH = 12
 # What a call of the kernel returns: the run is over, or it waits for the inverse dynamics.
 RUN_DONE, RUN_INVERSE = 0, 1
 
@@ -384,14 +484,17 @@ def mujoco_run(
     rec,
     every,
     loop,
+    stages,
 ):
     """The MuJoCo loop of :func:`run_loop_mujoco`, compiled: every sample from ``loop[L_K]``.
 
-    The statements of the Python-driven loop, in its order, on the same buffers: the
+    The statements of the Python-driven loop, in its order, on the same buffers: at every
+    ``control_every``-th sample the sensor's stages (:func:`plant_measure`, where on), the
     controller's sample (:func:`~robosmc.controller.controller_sample` and
-    :func:`~robosmc.controller.controller_torque`, what :meth:`Controller.step` calls) at
-    every ``control_every``-th sample, ``qfrc_applied = tau + tau_ext``, ``mj_forward``,
-    :func:`mujoco_sample`, the integrator; MuJoCo's functions called by address
+    :func:`~robosmc.controller.controller_torque`, what :meth:`Controller.step` calls);
+    then :func:`plant_torque` (the actuator's stages, ``qfrc_applied = tau + tau_ext -
+    tau_f``), ``mj_forward``, :func:`mujoco_sample`, the integrator; MuJoCo's functions
+    called by address through the trampolines that catch its engine errors
     (:func:`mj_call`).
 
     Parameters
@@ -399,8 +502,9 @@ def mujoco_run(
     mj : int64 array (MJ_WIDTH + len(PYTHON_API),)
         The structs' and the functions' addresses, ``MJ_RK4`` (the integrator takes the
         stage count 4), the clock (address 0: none), ``MJ_NOMINAL``, the callback of
-        ``NOMINAL_OUTSIDE`` (0: none) and from ``MJ_PYTHON`` on the CPython functions that
-        :func:`py_call` calls it with.
+        ``NOMINAL_OUTSIDE`` (0: none), the trampolines ``MJ_GUARD``, ``MJ_GUARD_INT``
+        (:mod:`robosmc.sim.mujoco_guard`) and from ``MJ_PYTHON`` on the CPython functions
+        that :func:`py_call` calls the callback with.
     plant_io : tuple of 4 arrays (n,)
         The plant's ``qpos``, ``qvel``, ``qacc`` and ``qfrc_applied`` (views of its mjData).
     nominal_io : tuple of 4 arrays (n,)
@@ -419,7 +523,12 @@ def mujoco_run(
         on return ``L_STATUS`` and ``L_K_NEXT`` (as :class:`~robosmc.sim.drive.LoopOutput`),
         ``L_NS`` the nanoseconds inside MuJoCo's calls (with a clock); ``L_HAS_S``,
         ``L_HAS_D_HAT``: whether the law has s and d_hat; ``L_FAILED``: set by the
-        callback where the inverse dynamics raised.
+        callback where the inverse dynamics raised; ``L_SENSE``, ``L_ACTUATE``,
+        ``L_FRICTION``: whether the sensor's stages, the actuator's and the friction act.
+    stages : tuple
+        ``(sensor, actuator, friction, plant_rng, hw)``: the sensor's and the actuator's
+        records (:class:`~robosmc.controller.StageSplit`), the friction table (5, n), the
+        noise generator (:mod:`robosmc.rng`) and the stages' buffer (HW_ROWS, n).
 
     Returns
     -------
@@ -432,10 +541,13 @@ def mujoco_run(
     """
     qpos, qvel, qacc, qfrc = plant_io
     nom_q, nom_dq, nom_ddq, nom_tau = nominal_io
+    sensor, actuator, friction, plant_rng, hw = stages
     # q and dq as the controller's kernels are compiled for them (any strides), so that
     # this kernel calls the very versions Controller.step calls, compiled once.
     q_a = qpos[::1]
     dq_a = qvel[::1]
+    q_s = hw[H_QM][::1]
+    dq_s = hw[H_DQM][::1]
     n = qpos.shape[0]
     _, aux, rows, _, _, _ = state_views(state, n)
     tau = rows[C_TAU]
@@ -444,7 +556,7 @@ def mujoco_run(
     ddq_cmd = rows[C_DDQ_CMD]
     s = aux[:, 0] if loop[L_HAS_S] != 0 else zero[:, 0]
     d_hat = aux[:, 1] if loop[L_HAS_D_HAT] != 0 else zero[:, 1]
-    ctrl = (tau, rows[C_Q_REF], rows[C_DQ_REF], rows[C_DDQ_REF], rows[C_W], s, d_hat)
+    ctrl = (hw[H_TAU], rows[C_Q_REF], rows[C_DQ_REF], rows[C_DDQ_REF], rows[C_W], s, d_hat)
     tau_ext = vec[V_TAU_EXT]
     m = mj[MJ_PLANT_M]
     d = mj[MJ_PLANT_D]
@@ -455,28 +567,41 @@ def mujoco_run(
     clock_id = mj[MJ_CLOCK_ID]
     nominal = mj[MJ_NOMINAL]
     callback = mj[MJ_CALLBACK]
+    guard = mj[MJ_GUARD]
+    guard_int = mj[MJ_GUARD_INT]
     python = mj[MJ_PYTHON:]
+    sense = loop[L_SENSE] != 0
+    act_on = loop[L_ACTUATE] != 0
+    fric = loop[L_FRICTION] != 0
     # The whole control sample with the inverse dynamics compiled in, or up to ddq_cmd
     # (a variable, not a literal: one compiled version of the controller's kernel).
     mode = MODE_STEP if nominal == NOMINAL_COMPILED else MODE_LAW
     n_steps = grid.n_steps
     control_every = grid.control_every
+    t_control = dt * control_every
     k = loop[L_K]
     phase = loop[L_PHASE]
     spent = 0
     t0 = 0
     status = STATUS_OK
     while True:
+        control = False
         if loop[L_PENDING] != 0:
             loop[L_PENDING] = 0
             controller_torque_jit(tau_nom, consts, state, n_gains, n_terms)
+            control = True
         elif phase == 0:
             if k > 0:
                 status = check_state(qpos, qvel, bound)
                 if status != STATUS_OK:
                     break
+            if sense:
+                plant_measure(sensor, k == 0, t_control, qpos, qvel, plant_rng, hw)
+                q_in, dq_in = q_s, dq_s
+            else:
+                q_in, dq_in = q_a, dq_a
             controller_sample_jit(
-                mode, k * dt, q_a, dq_a, law, ref_kind, n_gains, n_terms, consts, state, rng
+                mode, k * dt, q_in, dq_in, law, ref_kind, n_gains, n_terms, consts, state, rng
             )
             if nominal == NOMINAL_OUTSIDE:
                 # The callback computes the inverse dynamics into tau_nom; without one, or
@@ -493,20 +618,27 @@ def mujoco_run(
                     nom_q[i] = qm[i]
                     nom_dq[i] = dqm[i]
                     nom_ddq[i] = ddq_cmd[i]
-                mj_call(mj[MJ_INVERSE], mj[MJ_NOMINAL_M], mj[MJ_NOMINAL_D])
+                if mj_call(guard, mj[MJ_INVERSE], mj[MJ_NOMINAL_M], mj[MJ_NOMINAL_D]) != 0:
+                    status = STATUS_ENGINE
+                    break
                 for i in range(n):
                     tau_nom[i] = nom_tau[i]
                 controller_torque_jit(tau_nom, consts, state, n_gains, n_terms)
+            control = True
         phase += 1
         if phase == control_every:
             phase = 0
-        for i in range(n):
-            qfrc[i] = tau[i] + tau_ext[i]
+        plant_torque(
+            actuator, control, k == 0, act_on, tau, hw, tau_ext, friction, fric, qvel, qfrc
+        )
         if clock != 0:
             t0 = clock_ns(clock, clock_id)
-        mj_call(forward, m, d)
+        failed = mj_call(guard, forward, m, d)
         if clock != 0:
             spent += clock_ns(clock, clock_id) - t0
+        if failed != 0:
+            status = STATUS_ENGINE
+            break
         scored = k >= grid.first_scored
         status = mujoco_sample(
             k, qpos, qvel, qacc, ctrl, vec, dist_terms, dt, scored, grid, bound, acc, rec, every
@@ -516,12 +648,15 @@ def mujoco_run(
         if clock != 0:
             t0 = clock_ns(clock, clock_id)
         if rk4:
-            mj_call_int(integrate, m, d, 4)
+            failed = mj_call_int(guard_int, integrate, m, d, 4)
         else:
-            mj_call(integrate, m, d)
+            failed = mj_call(guard, integrate, m, d)
         if clock != 0:
             spent += clock_ns(clock, clock_id) - t0
         k += 1
+        if failed != 0:  # the state of sample k was not reached
+            status = STATUS_ENGINE
+            break
     loop[L_K] = k
     loop[L_PHASE] = phase
     loop[L_STATUS] = status
@@ -534,24 +669,36 @@ mujoco_run_jit = compile_kernel(mujoco_run)
 
 
 @functools.cache
-def mujoco_functions() -> dict[str, int] | None:
-    """Addresses of the MuJoCo functions the compiled loop calls, and of the clock.
-
-    From the ``libmujoco`` shipped in the ``mujoco`` package's folder (the library its
-    bindings load), if its version is the bindings'; ``None`` otherwise, and the loop is
-    driven from Python. ``"clock_gettime"`` is 0 where the C library has none.
-    """
-    mujoco = mujoco_module()
-    folder = Path(mujoco.__file__).resolve().parent
+def mujoco_library() -> str | None:
+    """The path of the ``libmujoco`` shipped in the ``mujoco`` package's folder (the
+    library its bindings load), or ``None``."""
+    folder = Path(mujoco_module().__file__).resolve().parent
     found = [
         path
         for pattern in ("libmujoco.so*", "libmujoco*.dylib", "mujoco.dll")
         for path in sorted(folder.glob(pattern))
     ]
-    if not found:
+    return str(found[0]) if found else None
+
+
+@functools.cache
+def mujoco_functions() -> dict[str, int] | None:
+    """Addresses of the MuJoCo functions the compiled loop calls, of the trampolines that
+    catch MuJoCo's engine errors, and of the clock.
+
+    From :func:`mujoco_library`, if its version is the bindings' and the trampolines can be
+    built (:func:`robosmc.sim.mujoco_guard.engine_guard`); ``None`` otherwise, and the loop
+    is driven from Python. ``"clock_gettime"`` is 0 where the C library has none.
+    """
+    mujoco = mujoco_module()
+    library = mujoco_library()
+    if library is None:
+        return None
+    guard = mujoco_guard.engine_guard(library)
+    if guard is None:
         return None
     try:
-        lib = ctypes.CDLL(str(found[0]))
+        lib = ctypes.CDLL(library)
         lib.mj_versionString.restype = ctypes.c_char_p
         if lib.mj_versionString().decode() != mujoco.mj_versionString():
             return None
@@ -560,6 +707,7 @@ def mujoco_functions() -> dict[str, int] | None:
         out["mj_inverse"] = ctypes.cast(lib.mj_inverse, ctypes.c_void_p).value
     except (OSError, AttributeError):
         return None
+    out["guard"], out["guard_int"] = guard.call, guard.call_int
     out["clock_gettime"] = 0
     if hasattr(time, "CLOCK_MONOTONIC"):
         try:
@@ -597,28 +745,90 @@ def _integrator_address(mujoco: Any, model: Any, functions: dict[str, int]) -> t
     return functions["mj_step"], 0
 
 
-def check_mujoco_scenario(scenario: Scenario) -> None:
-    """Refuse what the MuJoCo loop does not simulate (yet), naming the field.
+class ReorderedNominal:
+    """A nominal model whose joints are the plant's in another order, seen in the plant's.
+
+    ``inverse_dynamics_into`` takes q, dq, ddq in the plant's order, hands them to
+    ``nominal`` in its own and returns its torque in the plant's (a Python robot: the
+    loops call it between the controller's kernels).
+
+    Parameters
+    ----------
+    nominal : robot
+        A robot with ``n``, ``joint_names`` and ``inverse_dynamics_into``.
+    joint_names : sequence of str
+        The plant's joints, the same names in the plant's order.
+    """
+
+    def __init__(self, nominal: Any, joint_names: tuple[str, ...]) -> None:
+        own = tuple(nominal.joint_names)
+        self.nominal = nominal
+        self.n = int(nominal.n)
+        self.joint_names = tuple(joint_names)
+        # Joint i of the nominal model is joint order[i] of the plant.
+        self._order = np.array([self.joint_names.index(name) for name in own], dtype=np.int64)
+        self._buffers = np.zeros((4, self.n))
+
+    def inverse_dynamics_into(self, q: Any, dq: Any, ddq: Any, out: Any) -> None:
+        """``out`` (plant order) = the nominal model's inverse dynamics of q, dq, ddq."""
+        order = self._order
+        q_n, dq_n, ddq_n, tau_n = self._buffers
+        np.take(q, order, out=q_n)
+        np.take(dq, order, out=dq_n)
+        np.take(ddq, order, out=ddq_n)
+        self.nominal.inverse_dynamics_into(q_n, dq_n, ddq_n, tau_n)
+        out[order] = tau_n
+
+    def __repr__(self) -> str:
+        return f"ReorderedNominal({self.nominal!r})"
+
+
+def match_nominal(plant: MujocoModel, nominal: Any) -> Any:
+    """``nominal`` with its joints in the plant's order (:class:`ReorderedNominal` where its
+    order differs); a nominal model without ``joint_names`` is taken as it is.
 
     Raises
     ------
     ConfigError
-        For measurement noise, or a hardware section (``friction``, ``sensing``,
-        ``actuation``) that differs from its default.
+        Naming ``robot``: the two models name different joints (both lists given).
     """
-    for field in ("q_std", "dq_std"):
-        if getattr(scenario.noise, field) != 0.0:
-            raise ConfigError(
-                f"noise.{field}", "measurement noise is not simulated with a MuJoCo plant"
-            )
-    for section in ("friction", "sensing", "actuation"):
-        value = getattr(scenario, section, None)
-        if value is not None and value != type(value)():
-            raise ConfigError(
-                section,
-                f"[{section}] is not simulated with a MuJoCo plant (MuJoCo's own joint "
-                "damping and frictionloss are)",
-            )
+    names = getattr(nominal, "joint_names", None)
+    if names is None:
+        return nominal
+    own, theirs = tuple(plant.joint_names), tuple(names)
+    if own == theirs:
+        return nominal
+    if sorted(own) == sorted(theirs) and len(set(own)) == len(own):
+        return ReorderedNominal(nominal, own)
+    missing = [j for j in own if j not in theirs]
+    extra = [j for j in theirs if j not in own]
+    raise ConfigError(
+        "robot",
+        f"the nominal model's joints {list(theirs)} are not the MuJoCo plant's {list(own)} "
+        f"(not in the nominal model: {missing}; not in the plant: {extra})",
+    )
+
+
+def mujoco_warnings(data: Any) -> str:
+    """The warnings MuJoCo counted in ``data`` (``mjData.warning``), in its words, or ""."""
+    mujoco = mujoco_module()
+    texts = []
+    for i in range(int(mujoco.mjtWarning.mjNWARNING)):
+        stat = data.warning[i]
+        if stat.number > 0:
+            text = " ".join(mujoco.mju_warningText(i, int(stat.lastinfo)).split())
+            texts.append(f"{text} ({int(stat.number)} times)" if stat.number > 1 else text)
+    return "; ".join(texts)
+
+
+def _stop_reason(status: int, bound: float, engine_error: str, data: Any) -> str:
+    """Why a MuJoCo run stopped: MuJoCo's error, or the loop's reason, with MuJoCo's
+    warnings of the run."""
+    if status == STATUS_OK:
+        return ""
+    reason = f"MuJoCo: {engine_error}" if status == STATUS_ENGINE else stop_reason(status, bound)
+    warned = mujoco_warnings(data)
+    return f"{reason}; MuJoCo warned: {warned}" if warned else reason
 
 
 def _integrator(mujoco: Any, model: Any) -> Any:
@@ -658,12 +868,13 @@ def run_loop_mujoco(
     Parameters
     ----------
     scenario : Scenario
-        The run: initial state, disturbance, time grid, divergence bound.
+        The run: initial state, disturbance, hardware stages, time grid, divergence bound.
     plant : MujocoModel
         The plant; a copy with the run's step and integrator is advanced
         (:func:`plant_for_run`).
     controller : Controller
-        The control side, of the same scenario; it is reset at ``t = 0``.
+        The control side, of the same scenario; it is reset at ``t = 0``. Its nominal
+        model's joints, where it names them, are the plant's in the plant's order.
     record_every : int
         Keep every ``record_every``-th sample (0: keep none, metrics only).
     timings : MujocoTimings, optional
@@ -675,19 +886,33 @@ def run_loop_mujoco(
         the same numbers bit for bit. Default: the compiled loop where MuJoCo's library is
         found (:func:`mujoco_functions`), else the Python-driven one.
 
+    Returns
+    -------
+    LoopOutput
+        What the run left; a run stopped by MuJoCo's engine error has ``STATUS_ENGINE``
+        and MuJoCo's message in its ``reason``.
+
     Raises
     ------
     RuntimeError
         ``compiled=True`` where MuJoCo's library is not found.
+    ValueError
+        A controller of another size, or whose nominal model names other joints, or the
+        plant's in another order (:func:`simulate_mujoco` maps those).
     """
     mujoco = mujoco_module()
-    check_mujoco_scenario(scenario)
     inp = pack(scenario, robots=(plant, controller.nominal))
     run = plant_for_run(plant, scenario)
     m, d = run.model, run.data
     n, n_steps = inp.n, inp.grid.n_steps
     if controller.n != n:
         raise ValueError(f"controller has n = {controller.n} joints, the plant has {n}")
+    names = getattr(controller.nominal, "joint_names", None)
+    if names is not None and tuple(names) != plant.joint_names:
+        raise ValueError(
+            f"the controller's nominal model has the joints {list(names)}, the plant "
+            f"{list(plant.joint_names)}: build it on simulate_mujoco's match_nominal"
+        )
     functions = mujoco_functions() if compiled is not False else None
     if compiled and functions is None:
         raise RuntimeError("the compiled MuJoCo loop needs MuJoCo's library, not found")
@@ -708,11 +933,14 @@ def run_loop_mujoco(
     sinusoid_sum_into(inp.signals.dist_terms, 0.0, vec[V_TAU_EXT])
     controller.reset(0.0, inp.plant.q0, inp.plant.dq0)
     books = (vec, acc, rec, every)
+    stages = _stages(inp, controller)
     if functions is None:
-        status, k_next, loop_s, mujoco_s = _python_loop(mujoco, inp, run, controller, books, timed)
+        status, k_next, loop_s, mujoco_s, error = _python_loop(
+            mujoco, inp, run, controller, books, stages, timed
+        )
     else:
-        status, k_next, loop_s, mujoco_s = _compiled_loop(
-            mujoco, functions, inp, run, controller, books, timed
+        status, k_next, loop_s, mujoco_s, error = _compiled_loop(
+            mujoco, functions, inp, run, controller, books, stages, timed
         )
     if timings is not None:
         timings.loop_s += loop_s
@@ -721,7 +949,27 @@ def run_loop_mujoco(
     work = np.zeros((WORK_ROWS, n))
     work[W_Q] = qpos
     work[W_DQ] = qvel
-    return LoopOutput(int(status), int(k_next), rec, acc, work, every)
+    reason = _stop_reason(status, inp.plant.bound, error, d)
+    return LoopOutput(int(status), int(k_next), rec, acc, work, every, reason)
+
+
+def _stages(inp: Any, controller: Controller) -> tuple:
+    """The hardware stages around the controller: ``(sensor, actuator, friction, rng, hw,
+    sense, act_on, fric)`` (:func:`plant_measure`, :func:`plant_torque`).
+
+    ``sense``: the sensor changes the measurement (noise, encoder or delay); ``act_on``: the
+    actuator changes the torque (delay, lag or rate limit: its saturation is the
+    controller's own torque limit again); ``fric``: the plant has joint friction.
+    """
+    split = controller.stages
+    sensor, actuator = split.sensor, split.actuator
+    sense = bool(sensor.on or np.any(sensor.noise_std != 0.0))
+    act_on = bool(actuator.on or actuator.filter_alpha > 0.0)
+    hw = np.zeros((HW_ROWS, inp.n))
+    rng = rng_state(inp.seed)
+    friction = np.ascontiguousarray(inp.plant.friction, dtype=float)
+    fric = bool(inp.plant.has_friction)
+    return (sensor, actuator, friction, rng, hw, sense, act_on, fric)
 
 
 def _python_loop(
@@ -730,13 +978,17 @@ def _python_loop(
     run: MujocoModel,
     controller: Controller,
     books: tuple,
+    stages: tuple,
     timed: bool,
-) -> tuple[int, int, float, float]:
-    """The loop driven from Python: ``(status, k_next, loop_s, mujoco_s)``."""
+) -> tuple[int, int, float, float, str]:
+    """The loop driven from Python: ``(status, k_next, loop_s, mujoco_s, engine_error)``."""
     vec, acc, rec, every = books
+    sensor, actuator, friction, plant_rng, hw, sense, act_on, fric = stages
+    hardware = sense or act_on or fric
     m, d = run.model, run.data
     n, dt, n_steps = inp.n, inp.grid.dt, inp.grid.n_steps
     control_every, first_scored = inp.grid.control_every, inp.grid.first_scored
+    t_control = dt * control_every
     qpos, qvel, qacc, qfrc = d.qpos, d.qvel, d.qacc, d.qfrc_applied
     dist = inp.signals.dist_terms
     tau_ext = vec[V_TAU_EXT]
@@ -757,64 +1009,91 @@ def _python_loop(
     t_mj = 0.0
 
     tau = controller.tau
-    ctrl = (tau, controller.q_ref, controller.dq_ref, controller.ddq_ref, controller.w)
-    ctrl += (s_view, d_hat)
+    applied = hw[H_TAU].view()  # the torque applied, typed as the controller's (read-only)
+    applied.flags.writeable = False
+    ctrl = (applied if hardware else tau, controller.q_ref, controller.dq_ref)
+    ctrl += (controller.ddq_ref, controller.w, s_view, d_hat)
     args = (0, qpos, qvel, qacc, ctrl, vec, dist, dt, False, grid, bound, acc, rec, every)
     mujoco_sample_jit(*args)  # compile (or load) once, then skip numba's type dispatch
     acc[:] = 0.0  # what that call booked is undone: the sums, and tau_ext back at t = 0
     sinusoid_sum_into(dist, 0.0, tau_ext)
     sample = _entry_point(mujoco_sample_jit, args)
+    q_in, dq_in = (hw[H_QM], hw[H_DQM]) if sense else (qpos, qvel)
+    measure_args = (sensor, True, t_control, qpos, qvel, plant_rng, hw)
+    torque_args = (actuator, True, True, act_on, tau, hw, tau_ext, friction, fric, qvel, qfrc)
+    sense_call = torque_call = None
+    with kernel_codegen():  # compile (or load) the stages' kernels, not run them
+        if sense:
+            plant_measure_jit.compile(tuple(typeof(a) for a in measure_args))
+            sense_call = _entry_point(plant_measure_jit, measure_args)
+        if hardware:
+            plant_torque_jit.compile(tuple(typeof(a) for a in torque_args))
+            torque_call = _entry_point(plant_torque_jit, torque_args)
     tic = perf()
 
-    status, k_next = STATUS_OK, n_steps + 1
+    status, k_next, error = STATUS_OK, n_steps + 1, ""
     phase = 0
-    for k in range(n_steps + 1):
-        if phase == 0:
-            try:
-                step_ctrl(k * dt, qpos, qvel)
-            except ValueError:  # a non-finite state: the divergence the check below reports
-                if k == 0 or check_state(qpos, qvel, bound) == STATUS_OK:
-                    raise
-                status, k_next = check_state(qpos, qvel, bound), k
+    reached = 0  # the first sample not reached, should MuJoCo fail now
+    try:
+        for k in range(n_steps + 1):
+            reached = k
+            control = phase == 0
+            if control:
+                if sense:
+                    sense_call(sensor, k == 0, t_control, qpos, qvel, plant_rng, hw)
+                try:
+                    step_ctrl(k * dt, q_in, dq_in)
+                except ValueError:  # a non-finite state: the divergence the check reports
+                    if k == 0 or check_state(qpos, qvel, bound) == STATUS_OK:
+                        raise
+                    status, k_next = check_state(qpos, qvel, bound), k
+                    break
+            phase += 1
+            if phase == control_every:
+                phase = 0
+            if hardware:
+                torque_call(
+                    actuator, control, k == 0, act_on, tau, hw, tau_ext, friction, fric, qvel, qfrc
+                )
+            else:
+                add(tau, tau_ext, out=qfrc)
+            if not timed:
+                forward(m, d)
+            else:
+                t0 = perf()
+                forward(m, d)
+                t_mj += perf() - t0
+            status = sample(
+                k,
+                qpos,
+                qvel,
+                qacc,
+                ctrl,
+                vec,
+                dist,
+                dt,
+                k >= first_scored,
+                grid,
+                bound,
+                acc,
+                rec,
+                every,
+            )
+            if status != STATUS_OK:
+                k_next = k
                 break
-        phase += 1
-        if phase == control_every:
-            phase = 0
-        add(tau, tau_ext, out=qfrc)
-        if not timed:
-            forward(m, d)
-        else:
-            t0 = perf()
-            forward(m, d)
-            t_mj += perf() - t0
-        status = sample(
-            k,
-            qpos,
-            qvel,
-            qacc,
-            ctrl,
-            vec,
-            dist,
-            dt,
-            k >= first_scored,
-            grid,
-            bound,
-            acc,
-            rec,
-            every,
-        )
-        if status != STATUS_OK:
-            k_next = k
-            break
-        if k == n_steps:
-            break
-        if not timed:
-            integrate(m, d)
-        else:
-            t0 = perf()
-            integrate(m, d)
-            t_mj += perf() - t0
-    return status, k_next, perf() - tic, t_mj
+            if k == n_steps:
+                break
+            reached = k + 1
+            if not timed:
+                integrate(m, d)
+            else:
+                t0 = perf()
+                integrate(m, d)
+                t_mj += perf() - t0
+    except mujoco.FatalError as exc:  # MuJoCo's engine error, raised by the bindings
+        status, k_next, error = STATUS_ENGINE, reached, " ".join(str(exc).split())
+    return status, k_next, perf() - tic, t_mj, error
 
 
 def _compiled_loop(
@@ -824,18 +1103,22 @@ def _compiled_loop(
     run: MujocoModel,
     controller: Controller,
     books: tuple,
+    stages: tuple,
     timed: bool,
-) -> tuple[int, int, float, float]:
-    """The compiled loop (:func:`mujoco_run`): ``(status, k_next, loop_s, mujoco_s)``.
+) -> tuple[int, int, float, float, str]:
+    """The compiled loop (:func:`mujoco_run`): ``(status, k_next, loop_s, mujoco_s,
+    engine_error)``.
 
     For a nominal model whose inverse dynamics are not compiled (Pinocchio's ``rnea``, a
     Python robot), the kernel calls them back (:func:`py_call`) at each control sample, as
     :meth:`Controller.step` calls them between its two kernels. What they raise is kept
     by the callback and raised from here once the kernel has returned; where the CPython
     API is not found, the kernel returns at each control sample and they are called from
-    here.
+    here. MuJoCo's engine errors are caught by the trampolines of
+    :mod:`robosmc.sim.mujoco_guard`, whose handler is installed for the run.
     """
     vec, acc, rec, every = books
+    sensor, actuator, friction, plant_rng, hw, sense, act_on, fric = stages
     m, d = run.model, run.data
     n = inp.n
     nominal = controller.nominal
@@ -885,6 +1168,7 @@ def _compiled_loop(
     mj[MJ_NOMINAL_M], mj[MJ_NOMINAL_D] = nominal_m, nominal_d
     mj[MJ_FORWARD], mj[MJ_INTEGRATOR], mj[MJ_RK4] = functions["mj_forward"], integrator, rk4
     mj[MJ_INVERSE] = functions["mj_inverse"]
+    mj[MJ_GUARD], mj[MJ_GUARD_INT] = functions["guard"], functions["guard_int"]
     mj[MJ_CLOCK], mj[MJ_CLOCK_ID], mj[MJ_NOMINAL] = (
         clock,
         getattr(time, "CLOCK_MONOTONIC", 0),
@@ -892,25 +1176,32 @@ def _compiled_loop(
     )
     loop[L_HAS_S] = controller.s is not None
     loop[L_HAS_D_HAT] = controller.d_hat is not None
+    loop[L_SENSE], loop[L_ACTUATE], loop[L_FRICTION] = sense, act_on, fric
     plant_io = (d.qpos, d.qvel, d.qacc, d.qfrc_applied)
     grid = inp.grid
     args = (mj, plant_io, nominal_io, *fixed, tau_nom, np.zeros((n, 2)), vec)
     args += (inp.signals.dist_terms, grid.dt, grid, inp.plant.bound, acc, rec, every, loop)
+    args += ((sensor, actuator, friction, plant_rng, hw),)
+    guard = mujoco_guard.engine_guard(mujoco_library())
     perf = time.perf_counter
-    tic = perf()
-    # The first call compiles the kernel (or loads it) under the loop kernels' LLVM options;
-    # later ones skip setting them (about a millisecond).
-    with kernel_codegen() if not mujoco_run_jit.overloads else contextlib.nullcontext():
-        code = mujoco_run_jit(*args)
-    if code == RUN_INVERSE:
-        entry = _entry_point(mujoco_run_jit, args)
-        while code == RUN_INVERSE:
-            if failure:
-                raise failure[0]
-            outside()
-            code = entry(*args)
-    loop_s = perf() - tic
-    return int(loop[L_STATUS]), int(loop[L_K_NEXT]), loop_s, float(loop[L_NS]) * 1e-9
+    error = ""
+    with mujoco_guard.installed(guard):
+        tic = perf()
+        # The first call compiles the kernel (or loads it) under the loop kernels' LLVM
+        # options; later ones skip setting them (about a millisecond).
+        with kernel_codegen() if not mujoco_run_jit.overloads else contextlib.nullcontext():
+            code = mujoco_run_jit(*args)
+        if code == RUN_INVERSE:
+            entry = _entry_point(mujoco_run_jit, args)
+            while code == RUN_INVERSE:
+                if failure:
+                    raise failure[0]
+                outside()
+                code = entry(*args)
+        loop_s = perf() - tic
+        if loop[L_STATUS] == STATUS_ENGINE:
+            error = mujoco_guard.last_message(guard)
+    return int(loop[L_STATUS]), int(loop[L_K_NEXT]), loop_s, float(loop[L_NS]) * 1e-9, error
 
 
 def simulate_mujoco(
@@ -931,30 +1222,38 @@ def simulate_mujoco(
     Parameters
     ----------
     scenario : Scenario
-        Law, reference, disturbance, initial state and timing, all of size n.
+        Law, reference, disturbance, hardware stages, initial state and timing, all of
+        size n.
     plant : MujocoModel, optional
         The plant. Default: built from ``scenario.robot``.
     nominal : robot, optional
         The controller's model. Default: the scenario's
-        (:func:`~robosmc.robots.mujoco_robot.build_mujoco_robots`).
+        (:func:`~robosmc.robots.mujoco_robot.build_mujoco_robots`). Where it names its
+        joints, they are mapped to the plant's by name (:func:`match_nominal`).
     record_every : int
         Keep every ``record_every``-th sample (0: metrics only).
     on_divergence : {"return", "raise"}
-        A run that stops early: a value on the result, or raised.
+        A run that stops early (its state not finite, beyond the bound, or MuJoCo's engine
+        error): a value on the result, or raised.
     timings : MujocoTimings, optional
         Filled with the loop's and MuJoCo's time.
     compiled : bool, optional
         The compiled loop or the Python-driven one (:func:`run_loop_mujoco`); the same
         numbers either way.
+
+    Raises
+    ------
+    ConfigError
+        Naming ``robot``: a nominal model whose joints are not the plant's.
     """
     from robosmc.robots.build import build_robots
 
     check_choice("on_divergence", on_divergence, ON_DIVERGENCE)
-    check_mujoco_scenario(scenario)
     if plant is None or nominal is None:
         built_plant, built_nominal = build_robots(scenario.robot)
         plant = built_plant if plant is None else plant
         nominal = built_nominal if nominal is None else nominal
+    nominal = match_nominal(plant, nominal)
     controller = Controller(scenario, nominal=nominal)
     inp = pack(scenario, robots=(plant, nominal))
     out = run_loop_mujoco(
