@@ -172,13 +172,6 @@ def test_bad_mujoco_sections_name_the_field(overrides, field):
     assert "\n" not in str(err.value)
 
 
-def test_what_the_mujoco_loop_does_not_simulate_is_refused():
-    s = robosmc.paper_scenario().replace(**{"robot.kind": "mujoco", "noise.q_std": 1e-3})
-    with pytest.raises(ConfigError) as err:
-        robosmc.simulate(s)
-    assert err.value.field == "noise.q_std"
-
-
 def test_without_mujoco_one_line_says_what_to_install(monkeypatch):
     monkeypatch.setitem(sys.modules, "mujoco", None)  # import mujoco then fails
     with pytest.raises(MissingDependencyError) as err:

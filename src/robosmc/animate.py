@@ -15,7 +15,9 @@ Two kinds of drawing (docs/model.md §1 for the plant):
   kinematics, elbow ``l1 (cos q1, sin q1)`` and tip ``elbow + l2 (cos(q1+q2), sin(q1+q2))``,
   with the link lengths of the scenario's robot section (:func:`two_link_points`);
 - a URDF robot: a 3-D stick figure whose vertices are the joints' origins from Pinocchio's
-  forward kinematics, with one more vertex per leaf body, its tip (:func:`urdf_skeleton`).
+  forward kinematics, with one more vertex per leaf body, its tip (:func:`urdf_skeleton`);
+- a MuJoCo plant (``kind = "mujoco"``): the same figure from MuJoCo's own kinematics
+  (``mj_kinematics``): the joints' anchors, and a tip per leaf joint (:func:`mujoco_skeleton`).
 
 Long runs are decimated to a file small enough to embed in a report: at most
 ``max_frames`` frames, one every ``1 / fps`` s of the run when that fits, else evenly spread
@@ -30,6 +32,7 @@ from __future__ import annotations
 import importlib
 import importlib.util
 import math
+import os
 import shutil
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -54,8 +57,10 @@ __all__ = [
     "AnimationOptions",
     "Skeleton",
     "animate_run",
+    "check_rerun_path",
     "frame_indices",
     "mp4_available",
+    "mujoco_skeleton",
     "record_rerun",
     "report_lines",
     "require_rerun",
@@ -261,16 +266,113 @@ def urdf_skeleton(robot: Any) -> Skeleton:
     return Skeleton(tuple(parents + [j for j, _ in tips]), tip_of.get(last, last), 3, points)
 
 
+def mujoco_skeleton(plant: Any) -> Skeleton:
+    """A MuJoCo model's 3-D stick figure from MuJoCo's own kinematics (``mj_kinematics``).
+
+    Vertex 0 is the world origin and vertex ``1 + j`` the anchor of joint ``j``
+    (``mjData.xanchor``), joined to the joint that moves its body's parent (the previous
+    joint of the same body, where a body has several; the origin for a joint on a body
+    welded to the world). Each leaf joint (no other joint below it) gets a tip: of the
+    points carried by its body and the bodies welded to it (their origins, centres of mass,
+    geoms and sites), the farthest from the joint's anchor at the model's reference pose
+    ``qpos0`` (the point mass at ``l2`` of the paper's arm, the Panda's hand). The end
+    effector is the tip of the last joint.
+
+    Parameters
+    ----------
+    plant : MujocoModel
+        The model (:mod:`robosmc.robots.mujoco_robot`); a copy with its own ``MjData`` is
+        used, the plant's own data is not touched.
+    """
+    from robosmc.robots.mujoco_robot import mujoco_module
+
+    mujoco = mujoco_module()
+    model = plant.model
+    data = mujoco.MjData(model)
+    nj, nb = int(model.njnt), int(model.nbody)
+    body_parent = np.asarray(model.body_parentid, dtype=np.int64)
+    weld = np.asarray(model.body_weldid, dtype=np.int64)
+    joint_body = np.asarray(model.jnt_bodyid, dtype=np.int64)
+    last_joint = np.full(nb, -1, dtype=np.int64)  # the last joint of each body (-1: none)
+    parents = [-1]
+    for j in range(nj):
+        b = int(joint_body[j])
+        parent = int(last_joint[b])
+        up = int(body_parent[b])
+        while parent < 0 and up > 0:
+            parent = int(last_joint[up])
+            up = int(body_parent[up])
+        parents.append(parent + 1)  # the origin (0) where no joint moves the parent
+        last_joint[b] = j
+    has_child = {parents[1 + j] - 1 for j in range(nj)}
+    leaves = [j for j in range(nj) if j not in has_child]
+    mujoco.mj_kinematics(model, data)
+
+    def carried(b: int) -> list[tuple[int, Array]]:
+        # (body, point in that body's frame) of every point welded to body b.
+        out: list[tuple[int, Array]] = []
+        for c in range(nb):
+            if weld[c] == weld[b]:
+                out.append((c, np.zeros(3)))
+                out.append((c, np.array(model.body_ipos[c], dtype=float)))
+        for g in range(int(model.ngeom)):
+            c = int(model.geom_bodyid[g])
+            if weld[c] == weld[b]:
+                out.append((c, np.array(model.geom_pos[g], dtype=float)))
+        for k in range(int(model.nsite)):
+            c = int(model.site_bodyid[k])
+            if weld[c] == weld[b]:
+                out.append((c, np.array(model.site_pos[k], dtype=float)))
+        return out
+
+    def world(c: int, local: Array) -> Array:
+        return data.xpos[c] + data.xmat[c].reshape(3, 3) @ local
+
+    tips: list[tuple[int, int, Array]] = []  # (joint, body, point in the body's frame)
+    for j in leaves:
+        anchor = np.array(data.xanchor[j])
+        points = carried(int(joint_body[j]))
+        c, local = max(points, key=lambda pt: float(np.linalg.norm(world(*pt) - anchor)))
+        if np.linalg.norm(world(c, local) - anchor) > 0.0:
+            tips.append((j, c, local))
+    tip_of = {j: 1 + nj + m for m, (j, _, _) in enumerate(tips)}
+    last = max(leaves)
+
+    def points(q: Array) -> Array:
+        out = np.empty((q.shape[0], 1 + nj + len(tips), 3))
+        for k in range(q.shape[0]):
+            data.qpos[:] = q[k]
+            mujoco.mj_kinematics(model, data)
+            out[k, 0] = 0.0
+            out[k, 1 : 1 + nj] = data.xanchor
+            for m, (_, c, local) in enumerate(tips):
+                out[k, 1 + nj + m] = world(c, local)
+        return out
+
+    vertex_parents = tuple(parents + [1 + j for j, _, _ in tips])
+    return Skeleton(vertex_parents, tip_of.get(last, 1 + last), 3, points)
+
+
 def skeleton_of(robot_cfg: Any) -> Skeleton:
     """The stick figure of a scenario's ``[robot]`` section (its true robot).
 
     The two-link arm draws with the link lengths of the section
-    (:class:`~robosmc.robots.two_link.TwoLinkParams`), a URDF robot through Pinocchio.
+    (:class:`~robosmc.robots.two_link.TwoLinkParams`), a URDF robot through Pinocchio, a
+    MuJoCo plant through MuJoCo (:func:`mujoco_skeleton`).
+
+    Raises
+    ------
+    ConfigError
+        Naming the ``robot`` field whose model does not load.
     """
     from robosmc.robots.build import build_robots, load_true_robot
 
     if robot_cfg.kind == "two_link":
         return two_link_skeleton(build_robots(robot_cfg)[0].params)
+    if robot_cfg.kind == "mujoco":
+        from robosmc.robots.mujoco_robot import load_plant
+
+        return mujoco_skeleton(load_plant(robot_cfg))
     return urdf_skeleton(load_true_robot(robot_cfg))
 
 
@@ -363,6 +465,8 @@ def animate_run(
     results: SimResult | Sequence[SimResult],
     path: str | Path,
     options: AnimationOptions | None = None,
+    *,
+    skeleton: Skeleton | None = None,
 ) -> Animation:
     """Write the animation of one run, or of several laws on one scenario, overlaid.
 
@@ -375,6 +479,9 @@ def animate_run(
         The file to write (its parent must exist).
     options : AnimationOptions, optional
         Frame rate, frame count, format and size; default :class:`AnimationOptions`.
+    skeleton : Skeleton, optional
+        The robot's stick figure, if already built (default: :func:`skeleton_of` the runs'
+        robot section).
 
     Returns
     -------
@@ -389,7 +496,7 @@ def animate_run(
     runs = _shared_runs(results)
     opts = options if options is not None else AnimationOptions()
     first = runs[0]
-    sk = skeleton_of(first.scenario.robot)
+    sk = skeleton if skeleton is not None else skeleton_of(first.scenario.robot)
     t = first.t
     idx = frame_indices(t, opts.fps, opts.max_frames)
     path_idx = np.unique(np.rint(np.linspace(0, t.shape[0] - 1, PATH_POINTS)).astype(int))
@@ -574,6 +681,28 @@ def require_rerun() -> None:
         raise ConfigError("rerun", f"a Rerun recording needs rerun-sdk; {RERUN_HINT}")
 
 
+def check_rerun_path(path: str | Path) -> Path:
+    """``path`` as a Rerun recording can be written to it, checked before any run.
+
+    Raises
+    ------
+    ConfigError
+        Naming ``rerun``: not a ``.rrd`` file, a folder, or in a folder that does not exist
+        or cannot be written.
+    """
+    path = Path(path)
+    if path.suffix != ".rrd":
+        raise ConfigError("rerun", f"a Rerun recording is a .rrd file, got {str(path)!r}")
+    if path.is_dir():
+        raise ConfigError("rerun", f"{path} is a folder, not a file")
+    folder = path.parent
+    if not folder.is_dir():
+        raise ConfigError("rerun", f"folder {folder} does not exist (for {path.name})")
+    if not os.access(folder, os.W_OK) or (path.exists() and not os.access(path, os.W_OK)):
+        raise ConfigError("rerun", f"{path} cannot be written")
+    return path
+
+
 def _rerun() -> Any:
     require_rerun()
     return importlib.import_module("rerun")
@@ -585,6 +714,7 @@ def record_rerun(
     *,
     fps: float = RERUN_FPS,
     max_samples: int = RERUN_MAX_SAMPLES,
+    skeleton: Skeleton | None = None,
 ) -> Path:
     """Write a Rerun recording (``.rrd``) of runs, for the Rerun viewer (``rerun FILE.rrd``).
 
@@ -608,6 +738,8 @@ def record_rerun(
         Robot poses per second of the run.
     max_samples : int
         Most samples of each signal.
+    skeleton : Skeleton, optional
+        The robot's stick figure, if already built (default: :func:`skeleton_of`).
 
     Returns
     -------
@@ -622,7 +754,7 @@ def record_rerun(
     rr = _rerun()
     runs = _shared_runs(results)
     first = runs[0]
-    sk = skeleton_of(first.scenario.robot)
+    sk = skeleton if skeleton is not None else skeleton_of(first.scenario.robot)
     t = first.t
     path = Path(path)
     rec = rr.RecordingStream("robosmc")

@@ -33,9 +33,11 @@ from robosmc._version import package_version
 from robosmc.animate import (
     AnimationOptions,
     animate_run,
+    check_rerun_path,
     record_rerun,
     report_lines,
     require_rerun,
+    skeleton_of,
 )
 from robosmc.config import dump_toml, load_run_file, with_controller
 from robosmc.metrics import ALL_METRICS, ESTIMATE_SETTLE_TIME, UNITS, summary
@@ -214,7 +216,10 @@ def run_scenario_file(
         (``animation.gif``, :mod:`robosmc.animate`) and embed it in ``report.md``.
     rerun : str or Path, optional
         Also write a Rerun recording of the runs to this ``.rrd`` file, after the output
-        folder (:func:`robosmc.animate.record_rerun`; needs the optional rerun-sdk).
+        folder (:func:`robosmc.animate.record_rerun`; needs the optional rerun-sdk). The
+        path (:func:`robosmc.animate.check_rerun_path`) and the robot's figure
+        (:func:`robosmc.animate.skeleton_of`, also for ``animate``) are checked before any
+        run.
 
     Returns
     -------
@@ -234,9 +239,15 @@ def run_scenario_file(
     run_file = load_run_file(path)
     if rerun is not None:
         require_rerun()  # before any run: say what to install
+        rerun = check_rerun_path(rerun)
     job = input_job("run", path)
     check_before(out, job)  # another job's folder, or the input inside it: before any run
     scenario = run_file.scenario
+    skeleton = None
+    if animate is not None or rerun is not None:
+        # The robot's figure before any run: a robot that cannot be drawn fails here.
+        skeleton = skeleton_of(scenario.robot)
+        skeleton.positions(np.array(scenario.initial.q0, dtype=float))
     laws = run_file.compare or {scenario.controller.name: scenario.controller.gains}
     sim = scenario.sim
     results, seconds = {}, {}
@@ -270,7 +281,9 @@ def run_scenario_file(
             figure_files.append(f"{name}.png")
         animation: tuple[str, ...] = ()
         if animate is not None:
-            anim = animate_run(list(results.values()), stage / animate.filename, animate)
+            anim = animate_run(
+                list(results.values()), stage / animate.filename, animate, skeleton=skeleton
+            )
             animation = ("## Animation", "", *report_lines(anim))
         n_samples = int(next(iter(results.values())).t.shape[0])
         if single:
@@ -315,7 +328,7 @@ def run_scenario_file(
     )
     paths = {name: out / name for name in written}
     if rerun is not None:
-        paths["rerun"] = record_rerun(list(results.values()), rerun)
+        paths["rerun"] = record_rerun(list(results.values()), rerun, skeleton=skeleton)
     for law, m in per_law.items():
         print(_by_metric(m).to_text(f"{scenario.name} ({law})"), end="", flush=True)
     return {

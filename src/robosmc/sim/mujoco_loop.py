@@ -99,10 +99,7 @@ from robosmc._jit import compile_kernel, jitable, kernel_codegen
 from robosmc.config import Scenario
 from robosmc.controller import (
     C_DDQ_CMD,
-    C_DDQ_REF,
-    C_DQ_REF,
     C_DQM,
-    C_Q_REF,
     C_QM,
     C_TAU,
     C_W,
@@ -117,6 +114,7 @@ from robosmc.controller import (
 from robosmc.disturbances import sinusoid_sum_into
 from robosmc.errors import ConfigError
 from robosmc.metrics import ACC_WIDTH, is_control_sample, metrics_update
+from robosmc.references import reference_into
 from robosmc.rng import rng_state
 from robosmc.robots.mujoco_robot import INTEGRATORS, MujocoModel, mujoco_module
 from robosmc.sim import mujoco_guard
@@ -158,8 +156,8 @@ from robosmc.sim.stages import (
 )
 
 # Rows of the sample kernel's vectors (size n each).
-V_TAU_EXT, V_E, V_EST = range(3)
-N_VECTORS = 3
+V_TAU_EXT, V_E, V_EST, V_Q_REF, V_DQ_REF, V_DDQ_REF = range(6)
+N_VECTORS = 6
 # Rows of the hardware stages' buffer ``hw`` (HW_ROWS, n): what the sensor gives the
 # controller, the torque applied to the plant, then the sensor's and the actuator's state.
 H_QM, H_DQM, H_TAU = range(3)
@@ -190,10 +188,10 @@ class MujocoTimings:
 
 @jitable
 def mujoco_sample(
-    k, qpos, qvel, qacc, ctrl, vec, dist_terms, dt, scored, grid, bound, acc, rec, every
+    k, qpos, qvel, qacc, ctrl, ref, vec, dist_terms, dt, scored, grid, bound, acc, rec, every
 ):
-    """Book sample ``k`` after ``mj_forward``: the state check, metrics, record, the next
-    external torque.
+    """Book sample ``k`` after ``mj_forward``: the state check, the reference at ``t_k``,
+    metrics, record, the next external torque.
 
     Parameters
     ----------
@@ -201,9 +199,13 @@ def mujoco_sample(
         The sample index (``t_k = k dt``).
     qpos, qvel, qacc : array (n,)
         MuJoCo's state at ``t_k`` and its acceleration there (after ``mj_forward``).
-    ctrl : tuple of 7 arrays (n,)
-        The controller's latest step (read-only views): the held torque, q_ref, dq_ref,
-        ddq_ref, w, s and d_hat (zeros for a law without s or d_hat).
+    ctrl : tuple of 4 arrays (n,)
+        The torque applied over the sample and the controller's latest step (read-only
+        views): w, s and d_hat (zeros for a law without s or d_hat).
+    ref : tuple
+        The reference (``ref_kind``, ``ref_offset``, ``ref_terms``: :mod:`robosmc.references`),
+        evaluated at ``t_k`` into ``vec[V_Q_REF:]``, at every sample as the loop does (the
+        controller's own is that of its latest step).
     vec : array (N_VECTORS, n)
         ``V_TAU_EXT`` receives ``tau_ext(t_k+1)``; the rest is scratch.
     dist_terms : array (n, K, 3)
@@ -225,12 +227,17 @@ def mujoco_sample(
         ``STATUS_OK``, or why the state at ``t_k`` (k > 0) ends the run: then nothing is
         booked, as the loop stops after the step that left it.
     """
-    tau, q_ref, dq_ref, ddq_ref, w, s, d_hat = ctrl
+    tau, w, s, d_hat = ctrl
+    ref_kind, ref_offset, ref_terms = ref
     if k > 0:
         status = check_state(qpos, qvel, bound)
         if status != STATUS_OK:
             return status
     n = qpos.shape[0]
+    q_ref = vec[V_Q_REF]
+    dq_ref = vec[V_DQ_REF]
+    ddq_ref = vec[V_DDQ_REF]
+    reference_into(ref_kind, ref_offset, ref_terms, k * dt, q_ref, dq_ref, ddq_ref)
     e = vec[V_E]
     est = vec[V_EST]
     for i in range(n):
@@ -485,6 +492,7 @@ def mujoco_run(
     every,
     loop,
     stages,
+    reference,
 ):
     """The MuJoCo loop of :func:`run_loop_mujoco`, compiled: every sample from ``loop[L_K]``.
 
@@ -529,6 +537,9 @@ def mujoco_run(
         ``(sensor, actuator, friction, plant_rng, hw)``: the sensor's and the actuator's
         records (:class:`~robosmc.controller.StageSplit`), the friction table (5, n), the
         noise generator (:mod:`robosmc.rng`) and the stages' buffer (HW_ROWS, n).
+    reference : tuple
+        ``(ref_offset, ref_terms)``: the reference of kind ``ref_kind``, which
+        :func:`mujoco_sample` evaluates at every sample.
 
     Returns
     -------
@@ -556,7 +567,8 @@ def mujoco_run(
     ddq_cmd = rows[C_DDQ_CMD]
     s = aux[:, 0] if loop[L_HAS_S] != 0 else zero[:, 0]
     d_hat = aux[:, 1] if loop[L_HAS_D_HAT] != 0 else zero[:, 1]
-    ctrl = (hw[H_TAU], rows[C_Q_REF], rows[C_DQ_REF], rows[C_DDQ_REF], rows[C_W], s, d_hat)
+    ctrl = (hw[H_TAU], rows[C_W], s, d_hat)
+    ref = (ref_kind, reference[0], reference[1])
     tau_ext = vec[V_TAU_EXT]
     m = mj[MJ_PLANT_M]
     d = mj[MJ_PLANT_D]
@@ -641,7 +653,21 @@ def mujoco_run(
             break
         scored = k >= grid.first_scored
         status = mujoco_sample(
-            k, qpos, qvel, qacc, ctrl, vec, dist_terms, dt, scored, grid, bound, acc, rec, every
+            k,
+            qpos,
+            qvel,
+            qacc,
+            ctrl,
+            ref,
+            vec,
+            dist_terms,
+            dt,
+            scored,
+            grid,
+            bound,
+            acc,
+            rec,
+            every,
         )
         if status != STATUS_OK or k == n_steps:
             break
@@ -1011,9 +1037,10 @@ def _python_loop(
     tau = controller.tau
     applied = hw[H_TAU].view()  # the torque applied, typed as the controller's (read-only)
     applied.flags.writeable = False
-    ctrl = (applied if hardware else tau, controller.q_ref, controller.dq_ref)
-    ctrl += (controller.ddq_ref, controller.w, s_view, d_hat)
-    args = (0, qpos, qvel, qacc, ctrl, vec, dist, dt, False, grid, bound, acc, rec, every)
+    ctrl = (applied if hardware else tau, controller.w, s_view, d_hat)
+    signals = inp.signals
+    ref = (int(signals.ref_kind), signals.ref_offset, signals.ref_terms)
+    args = (0, qpos, qvel, qacc, ctrl, ref, vec, dist, dt, False, grid, bound, acc, rec, every)
     mujoco_sample_jit(*args)  # compile (or load) once, then skip numba's type dispatch
     acc[:] = 0.0  # what that call booked is undone: the sums, and tau_ext back at t = 0
     sinusoid_sum_into(dist, 0.0, tau_ext)
@@ -1069,6 +1096,7 @@ def _python_loop(
                 qvel,
                 qacc,
                 ctrl,
+                ref,
                 vec,
                 dist,
                 dt,
@@ -1182,6 +1210,7 @@ def _compiled_loop(
     args = (mj, plant_io, nominal_io, *fixed, tau_nom, np.zeros((n, 2)), vec)
     args += (inp.signals.dist_terms, grid.dt, grid, inp.plant.bound, acc, rec, every, loop)
     args += ((sensor, actuator, friction, plant_rng, hw),)
+    args += ((inp.signals.ref_offset, inp.signals.ref_terms),)
     guard = mujoco_guard.engine_guard(mujoco_library())
     perf = time.perf_counter
     error = ""
