@@ -149,6 +149,29 @@ def test_an_engine_error_is_a_divergence_with_mujocos_message(tmp_path, compiled
     assert not ok.diverged
 
 
+class _FailingNominal:
+    """The nominal model, raising MuJoCo's engine error from its call ``fail_at`` on."""
+
+    def __init__(self, robot, fail_at: int):
+        self.n, self._robot, self._fail_at, self.calls = robot.n, robot, fail_at, 0
+
+    def inverse_dynamics_into(self, q, dq, ddq, out):
+        self.calls += 1
+        if self.calls >= self._fail_at:
+            raise mujoco.FatalError("mj_inverse: a nominal model's engine error")
+        self._robot.inverse_dynamics_into(q, dq, ddq, out)
+
+
+def test_a_nominal_models_engine_error_is_a_divergence_too():
+    s = _on_mujoco(_arm(**{"sim.t_final": 0.01}))
+    plant, nominal = build_robots(s.robot)
+    runs = [simulate_mujoco(s, plant, _FailingNominal(nominal, 8), compiled=c) for c in (1, 0)]
+    for res in runs:
+        assert res.diverged and res.status == STATUS_ENGINE and res.t_stop > 0.0
+        assert "MuJoCo: mj_inverse: a nominal model's engine error" in res.divergence.reason
+    assert runs[0].t_stop == runs[1].t_stop and np.array_equal(runs[0].q, runs[1].q)
+
+
 def test_robosmc_run_of_an_engine_error_exits_with_the_divergence(tmp_path, capsys):
     s = _starved_arm(tmp_path)
     path = tmp_path / "s.toml"
@@ -230,12 +253,12 @@ def no_figures(monkeypatch):
 def test_run_the_mujoco_example_with_animate_and_rerun(tmp_path, no_figures):
     pytest.importorskip("pinocchio")
     pytest.importorskip("rerun")
-    scenario = _example_copy(tmp_path, 0.002)
+    scenario = _example_copy(tmp_path, 0.02)
     out, rrd = tmp_path / "out", tmp_path / "run.rrd"
-    args = ["run", str(scenario), "--out", str(out), "--quiet", "--animate-fps", "500"]
+    args = ["run", str(scenario), "--out", str(out), "--quiet", "--animate-fps", "50"]
     assert main([*args, "--rerun", str(rrd)]) == 0
     with Image.open(out / "animation.gif") as im:
-        assert im.n_frames == math.floor(0.002 * 500 + 1e-9) + 1
+        assert im.n_frames == math.floor(0.02 * 50 + 1e-9) + 1  # 0 and 0.02 s
     section = (out / "report.md").read_text(encoding="utf-8").split("## Animation", 1)[1]
     assert "(animation.gif)" in section
     assert rrd.is_file() and rrd.stat().st_size > 0

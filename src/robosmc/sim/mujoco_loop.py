@@ -1223,12 +1223,17 @@ def _compiled_loop(
         if code == RUN_INVERSE:
             entry = _entry_point(mujoco_run_jit, args)
             while code == RUN_INVERSE:
-                if failure:
-                    raise failure[0]
-                outside()
+                try:
+                    if failure:
+                        raise failure[0]
+                    outside()
+                except mujoco.FatalError as exc:  # a MuJoCo nominal's engine error
+                    loop[L_STATUS], loop[L_K_NEXT] = STATUS_ENGINE, loop[L_K]
+                    error = " ".join(str(exc).split())
+                    break
                 code = entry(*args)
         loop_s = perf() - tic
-        if loop[L_STATUS] == STATUS_ENGINE:
+        if loop[L_STATUS] == STATUS_ENGINE and not error:
             error = mujoco_guard.last_message(guard)
     return int(loop[L_STATUS]), int(loop[L_K_NEXT]), loop_s, float(loop[L_NS]) * 1e-9, error
 
