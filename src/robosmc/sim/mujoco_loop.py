@@ -99,7 +99,10 @@ from robosmc._jit import compile_kernel, jitable, kernel_codegen
 from robosmc.config import Scenario
 from robosmc.controller import (
     C_DDQ_CMD,
+    C_DDQ_REF,
+    C_DQ_REF,
     C_DQM,
+    C_Q_REF,
     C_QM,
     C_TAU,
     C_W,
@@ -199,13 +202,15 @@ def mujoco_sample(
         The sample index (``t_k = k dt``).
     qpos, qvel, qacc : array (n,)
         MuJoCo's state at ``t_k`` and its acceleration there (after ``mj_forward``).
-    ctrl : tuple of 4 arrays (n,)
+    ctrl : tuple of 7 arrays (n,)
         The torque applied over the sample and the controller's latest step (read-only
-        views): w, s and d_hat (zeros for a law without s or d_hat).
+        views): q_ref, dq_ref, ddq_ref, w, s and d_hat (zeros for a law without s or
+        d_hat).
     ref : tuple
-        The reference (``ref_kind``, ``ref_offset``, ``ref_terms``: :mod:`robosmc.references`),
-        evaluated at ``t_k`` into ``vec[V_Q_REF:]``, at every sample as the loop does (the
-        controller's own is that of its latest step).
+        The reference (``ref_kind``, ``ref_offset``, ``ref_terms``: :mod:`robosmc.references`):
+        the loop records and scores it at every sample, so between control samples (where
+        the controller's is that of its latest step) it is evaluated at ``t_k`` into
+        ``vec[V_Q_REF:]``; at a control sample the controller's is that of ``t_k``.
     vec : array (N_VECTORS, n)
         ``V_TAU_EXT`` receives ``tau_ext(t_k+1)``; the rest is scratch.
     dist_terms : array (n, K, 3)
@@ -227,7 +232,7 @@ def mujoco_sample(
         ``STATUS_OK``, or why the state at ``t_k`` (k > 0) ends the run: then nothing is
         booked, as the loop stops after the step that left it.
     """
-    tau, w, s, d_hat = ctrl
+    tau, q_ref_c, dq_ref_c, ddq_ref_c, w, s, d_hat = ctrl
     ref_kind, ref_offset, ref_terms = ref
     if k > 0:
         status = check_state(qpos, qvel, bound)
@@ -237,13 +242,20 @@ def mujoco_sample(
     q_ref = vec[V_Q_REF]
     dq_ref = vec[V_DQ_REF]
     ddq_ref = vec[V_DDQ_REF]
-    reference_into(ref_kind, ref_offset, ref_terms, k * dt, q_ref, dq_ref, ddq_ref)
+    at_control = is_control_sample(k, grid)
+    if at_control:
+        for i in range(n):
+            q_ref[i] = q_ref_c[i]
+            dq_ref[i] = dq_ref_c[i]
+            ddq_ref[i] = ddq_ref_c[i]
+    else:
+        reference_into(ref_kind, ref_offset, ref_terms, k * dt, q_ref, dq_ref, ddq_ref)
     e = vec[V_E]
     est = vec[V_EST]
     for i in range(n):
         e[i] = qpos[i] - q_ref[i]
         est[i] = d_hat[i] - (qacc[i] - ddq_ref[i] - w[i])
-    metrics_update(acc, k, e, tau, est, scored, k == 0, is_control_sample(k, grid), grid)
+    metrics_update(acc, k, e, tau, est, scored, k == 0, at_control, grid)
     if rec.shape[0] > 0 and k % every == 0:
         r = k // every
         for i in range(n):
@@ -567,7 +579,7 @@ def mujoco_run(
     ddq_cmd = rows[C_DDQ_CMD]
     s = aux[:, 0] if loop[L_HAS_S] != 0 else zero[:, 0]
     d_hat = aux[:, 1] if loop[L_HAS_D_HAT] != 0 else zero[:, 1]
-    ctrl = (hw[H_TAU], rows[C_W], s, d_hat)
+    ctrl = (hw[H_TAU], rows[C_Q_REF], rows[C_DQ_REF], rows[C_DDQ_REF], rows[C_W], s, d_hat)
     ref = (ref_kind, reference[0], reference[1])
     tau_ext = vec[V_TAU_EXT]
     m = mj[MJ_PLANT_M]
@@ -1037,7 +1049,8 @@ def _python_loop(
     tau = controller.tau
     applied = hw[H_TAU].view()  # the torque applied, typed as the controller's (read-only)
     applied.flags.writeable = False
-    ctrl = (applied if hardware else tau, controller.w, s_view, d_hat)
+    ctrl = (applied if hardware else tau, controller.q_ref, controller.dq_ref)
+    ctrl += (controller.ddq_ref, controller.w, s_view, d_hat)
     signals = inp.signals
     ref = (int(signals.ref_kind), signals.ref_offset, signals.ref_terms)
     args = (0, qpos, qvel, qacc, ctrl, ref, vec, dist, dt, False, grid, bound, acc, rec, every)
