@@ -182,6 +182,34 @@ def test_robosmc_run_of_an_engine_error_exits_with_the_divergence(tmp_path, caps
     assert code != 0 and "mj_stackAlloc" in err and not out.exists()
 
 
+def test_a_divergence_gives_the_warnings_mujoco_counted():
+    """MuJoCo's warnings of the run (``mjData.warning``), in its words, after the reason."""
+    from robosmc.sim.mujoco_loop import _stop_reason, mujoco_warnings
+
+    plant = build_robots(_on_mujoco(_arm()).robot)[0]
+    data = mujoco.MjData(plant.model)
+    assert mujoco_warnings(data) == ""
+    stat = data.warning[int(mujoco.mjtWarning.mjWARN_BADQACC)]
+    stat.number, stat.lastinfo = 3, 1
+    reason = _stop_reason(1, 1e3, "", data)
+    assert reason.startswith("state became non-finite; MuJoCo warned: ")
+    assert "QACC at DOF 1" in reason and "(3 times)" in reason
+
+
+def test_compiled_runs_in_threads_give_the_serial_numbers():
+    """The compiled loop's engine guard is one per process: runs from several threads
+    take turns and give the numbers of the same runs one after another."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    s = _on_mujoco(_arm(**{"sim.t_final": 0.005}))
+    scenarios = [s.replace(**{"initial.q0": [1.0 + 0.1 * i, 1.5]}) for i in range(4)]
+    serial = [simulate_mujoco(sc, compiled=True) for sc in scenarios]
+    with ThreadPoolExecutor(2) as pool:
+        threaded = list(pool.map(lambda sc: simulate_mujoco(sc, compiled=True), scenarios))
+    for a, b in zip(serial, threaded, strict=True):
+        assert np.array_equal(a.q, b.q) and np.array_equal(a.tau, b.tau)
+
+
 # --------------------------------------------------------------------------- joints by name
 
 
