@@ -318,6 +318,15 @@ def test_a_bad_rerun_path_fails_before_the_run(tmp_path, capsys, monkeypatch, re
     assert not out.exists() and not (tmp_path / "missing").exists()
 
 
+def test_a_recording_may_go_into_the_output_folder_before_it_exists(tmp_path):
+    from robosmc.animate import check_rerun_path
+
+    out = tmp_path / "out"
+    assert check_rerun_path(out / "run.rrd", out) == out / "run.rrd"
+    with pytest.raises(ConfigError, match="does not exist"):
+        check_rerun_path(out / "run.rrd")
+
+
 def test_a_robot_that_cannot_be_drawn_fails_before_the_run(tmp_path, capsys, monkeypatch):
     import robosmc.experiments.single as single
 

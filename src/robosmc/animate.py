@@ -681,8 +681,16 @@ def require_rerun() -> None:
         raise ConfigError("rerun", f"a Rerun recording needs rerun-sdk; {RERUN_HINT}")
 
 
-def check_rerun_path(path: str | Path) -> Path:
+def check_rerun_path(path: str | Path, out: str | Path | None = None) -> Path:
     """``path`` as a Rerun recording can be written to it, checked before any run.
+
+    Parameters
+    ----------
+    path : str or Path
+        The recording's file.
+    out : str or Path, optional
+        The command's output folder, written before the recording: the recording may go
+        into it before it exists.
 
     Raises
     ------
@@ -696,6 +704,8 @@ def check_rerun_path(path: str | Path) -> Path:
     if path.is_dir():
         raise ConfigError("rerun", f"{path} is a folder, not a file")
     folder = path.parent
+    if out is not None and folder.resolve() == Path(out).resolve():
+        return path  # the output folder: made (or refused) before the recording is written
     if not folder.is_dir():
         raise ConfigError("rerun", f"folder {folder} does not exist (for {path.name})")
     if not os.access(folder, os.W_OK) or (path.exists() and not os.access(path, os.W_OK)):

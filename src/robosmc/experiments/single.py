@@ -239,7 +239,7 @@ def run_scenario_file(
     run_file = load_run_file(path)
     if rerun is not None:
         require_rerun()  # before any run: say what to install
-        rerun = check_rerun_path(rerun)
+        rerun = check_rerun_path(rerun, out)
     job = input_job("run", path)
     check_before(out, job)  # another job's folder, or the input inside it: before any run
     scenario = run_file.scenario
