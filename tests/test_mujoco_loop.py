@@ -116,17 +116,55 @@ def test_compiled_and_python_driven_loops_agree_with_every_stage():
 # --------------------------------------------------------------------------- engine errors
 
 
-def _starved_arm(tmp_path) -> robosmc.Scenario:
-    """The paper's arm with a wall to collide with and 2 KB of MuJoCo memory: collision
-    detection needs more, so mj_forward raises MuJoCo's engine error (mj_stackAlloc)."""
-    xml = two_link_mjcf().replace("<compiler", '<size memory="2K"/>\n  <compiler')
+def _walled_arm_xml(memory: str) -> str:
+    """The paper's arm beside a wall to collide with, with ``memory`` for MuJoCo's stack."""
+    xml = two_link_mjcf().replace("<compiler", f'<size memory="{memory}"/>\n  <compiler')
     wall = '    <geom name="wall" type="box" pos="0.64 0 0.81" size="0.005 0.2 0.1"/>\n'
-    xml = xml.replace("  <worldbody>\n", "  <worldbody>\n" + wall)
+    return xml.replace("  <worldbody>\n", "  <worldbody>\n" + wall)
+
+
+def _starved_arm(tmp_path, memory: str = "2K") -> robosmc.Scenario:
+    """That arm with 2 KB of MuJoCo memory: collision detection needs more, so mj_forward
+    raises MuJoCo's engine error (mj_stackAlloc)."""
     path = tmp_path / "starved.xml"
-    path.write_text(xml, encoding="utf-8")
+    path.write_text(_walled_arm_xml(memory), encoding="utf-8")
     return robosmc.paper_scenario("stismc").replace(
         **{"robot.kind": "mujoco", "robot.mjcf": str(path), "sim.t_final": 0.01}
     )
+
+
+def _memory_for_forward_not_rk4(q0) -> int | None:
+    """Bytes of memory with which mj_forward runs at q0 and MuJoCo's RK4 step then fails."""
+    for memory in range(15_000, 25_001, 100):
+        m = mujoco.MjModel.from_xml_string(_walled_arm_xml(str(memory)))
+        d = mujoco.MjData(m)
+        d.qpos[:] = q0
+        try:
+            mujoco.mj_forward(m, d)
+        except mujoco.FatalError:
+            continue
+        try:
+            mujoco.mj_RungeKutta(m, d, 4)
+        except mujoco.FatalError:
+            return memory
+        return None
+    return None
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_an_engine_error_in_the_step_keeps_the_sample_before(tmp_path, compiled):
+    """MuJoCo fails in the integrator from t_0: the run stops at t_1, sample 0 recorded."""
+    q0 = robosmc.paper_scenario().initial.q0
+    memory = _memory_for_forward_not_rk4(q0)
+    if memory is None:
+        pytest.skip("no memory size with which this MuJoCo fails in RK4 alone")
+    if compiled and mujoco_functions() is None:
+        pytest.skip("no libmujoco of the bindings' version: no compiled loop")
+    s = _starved_arm(tmp_path, str(memory)).replace(**{"robot.integrator": "RK4"})
+    res = simulate_mujoco(s, compiled=compiled)
+    assert res.status == STATUS_ENGINE and res.t_stop == pytest.approx(s.sim.dt)
+    assert res.q.shape == (1, 2) and np.array_equal(res.q[0], q0)
+    assert "mj_stackAlloc" in res.divergence.reason
 
 
 @pytest.mark.parametrize("compiled", [True, False])
