@@ -297,6 +297,25 @@ def test_a_nominal_model_with_other_joints_is_refused_naming_them():
     assert err.value.field == "robot" and "shoulder" in message and "joint1" in message
 
 
+def test_a_scenarios_nominal_urdf_with_other_joints_is_refused_naming_them(tmp_path):
+    from robosmc.robots.pinocchio_robot import two_link_urdf_path
+
+    text = two_link_urdf_path().read_text(encoding="utf-8").replace('"joint1"', '"shoulder"')
+    urdf = tmp_path / "renamed.urdf"
+    urdf.write_text(text, encoding="utf-8")
+    s = robosmc.paper_scenario().replace(
+        **{
+            "robot.kind": "mujoco",
+            "robot.mjcf": str(two_link_mjcf_path()),
+            "robot.nominal_urdf": str(urdf),
+        }
+    )
+    with pytest.raises(ConfigError) as err:
+        robosmc.simulate(s)
+    assert err.value.field == "robot.nominal_urdf"
+    assert "shoulder" in str(err.value) and "joint1" in str(err.value)
+
+
 # --------------------------------------------------------------------------- run --animate
 
 
