@@ -25,7 +25,8 @@ loop's (:mod:`robosmc.sim.loop`):
   (``mj_RungeKutta``, ``mj_Euler`` or ``mj_implicit``: together the very computation
   ``mj_step`` makes, without its automatic reset of a bad state, which the loop reports as
   a divergence instead); the metrics' running sums (:func:`robosmc.metrics.metrics_update`)
-  and the record every ``record_every`` samples (:func:`mujoco_sample`).
+  and the record every ``record_every`` samples (:func:`mujoco_sample`), against the
+  reference at ``t_k`` (between control samples evaluated again, as the loop does).
 
 Two drivers of one loop
 -----------------------
@@ -43,8 +44,10 @@ on the controller's buffers, called through the CPython API with the GIL taken a
 call (:func:`py_call`), as a C extension calls a Python callback.
 The loop driven from Python (``compiled=False``) makes the same calls one by one: one
 ``Controller.step`` per control sample, ``mj_forward`` and the integrator through the
-bindings, :func:`mujoco_sample`; it is the shape of a user's own MuJoCo loop. The two give
-the same numbers bit for bit (``tests/test_mujoco.py``).
+bindings, :func:`mujoco_sample` (and, where a scenario sets them, the stages'
+:func:`plant_measure` and :func:`plant_torque`, compiled); it is the shape of a user's own
+MuJoCo loop. The two give the same numbers bit for bit (``tests/test_mujoco.py``,
+``tests/test_mujoco_loop.py``).
 
 A state that is not finite stops both as a divergence (the Python loop learns it from
 ``Controller.step``'s refusal), its reason followed by the warnings MuJoCo counted during
