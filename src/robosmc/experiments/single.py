@@ -43,9 +43,11 @@ from robosmc._version import dependency_versions, package_version
 from robosmc.animate import (
     AnimationOptions,
     animate_run,
+    check_rerun_path,
     record_rerun,
     report_lines,
     require_rerun,
+    skeleton_of,
 )
 from robosmc.config import (
     RunFile,
@@ -443,7 +445,10 @@ def run_scenario_file(
         (``animation.gif``, :mod:`robosmc.animate`) and embed it in ``report.md``.
     rerun : str or Path, optional
         Also write a Rerun recording of the runs to this ``.rrd`` file, after the output
-        folder (:func:`robosmc.animate.record_rerun`; needs the optional rerun-sdk).
+        folder (:func:`robosmc.animate.record_rerun`; needs the optional rerun-sdk). The
+        path (:func:`robosmc.animate.check_rerun_path`) and the robot's figure
+        (:func:`robosmc.animate.skeleton_of`, also for ``animate``) are checked before any
+        run.
     overrides : Mapping, optional
         Dotted path -> value applied to the file before anything runs
         (:func:`apply_overrides`, ``--set``); ``scenario.toml`` holds the result.
@@ -475,6 +480,7 @@ def run_scenario_file(
     run_file = apply_overrides(load_run_file(path), overrides or {})
     if rerun is not None:
         require_rerun()  # before any run: say what to install
+        rerun = check_rerun_path(rerun, out)
     if trajectories:
         if isinstance(record_every, bool) or not isinstance(record_every, int) or record_every < 1:
             raise ConfigError("record_every", f"must be a whole number >= 1, got {record_every!r}")
@@ -482,6 +488,11 @@ def run_scenario_file(
     job = input_job("run", path)
     check_before(out, job)  # another job's folder, or the input inside it: before any run
     scenario = run_file.scenario
+    skeleton = None
+    if animate is not None or rerun is not None:
+        # The robot's figure before any run: a robot that cannot be drawn fails here.
+        skeleton = skeleton_of(scenario.robot)
+        skeleton.positions(np.array(scenario.initial.q0, dtype=float))
     laws = run_file.compare or {scenario.controller.name: scenario.controller.gains}
     sim = scenario.sim
     results, seconds = {}, {}
@@ -516,7 +527,9 @@ def run_scenario_file(
             figure_files.append(f"{name}.png")
         animation: tuple[str, ...] = ()
         if animate is not None:
-            anim = animate_run(list(results.values()), stage / animate.filename, animate)
+            anim = animate_run(
+                list(results.values()), stage / animate.filename, animate, skeleton=skeleton
+            )
             animation = ("## Animation", "", *report_lines(anim))
         n_samples = int(next(iter(results.values())).t.shape[0])
         if single:
@@ -574,7 +587,7 @@ def run_scenario_file(
     out = Path(out)
     paths = {name: out / name for name in written}
     if rerun is not None:
-        paths["rerun"] = record_rerun(list(results.values()), rerun)
+        paths["rerun"] = record_rerun(list(results.values()), rerun, skeleton=skeleton)
     elapsed = time.perf_counter() - started
     Progress("robosmc run", enabled=progress).say(
         f"done in {elapsed:.2f} s (simulation {sum(seconds.values()):.2f} s); wrote {out}"
