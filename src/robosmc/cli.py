@@ -203,7 +203,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_bench)
 
     p = sub.add_parser("schema", help="print the JSON Schema of scenario or study files")
-    p.add_argument("kind", nargs="?", choices=("scenario", "study"), default="scenario")
+    p.add_argument(
+        "kind",
+        nargs="?",
+        choices=("scenario", "study"),
+        default="scenario",
+        help="scenario: files for robosmc run ([compare.<law>] included) and the scenario "
+        "files robosmc writes; study: files for sweep, tune and hardware (default: scenario)",
+    )
     p.set_defaults(func=_cmd_schema)
 
     p = sub.add_parser(

@@ -371,13 +371,56 @@ def field_paths(s: Scenario) -> list[str]:
     ]
 
 
+JSON_SCHEMA_DIALECT = "https://json-schema.org/draft/2020-12/schema"  # msgspec's prefixItems
+
+
 def scenario_json_schema() -> dict[str, Any]:
-    """The JSON Schema of a scenario file (what ``robosmc schema scenario`` prints)."""
-    return json_schema(ScenarioFile, DEFAULT_TAGS.values())
+    """The JSON Schema of a scenario file (what ``robosmc schema scenario`` prints).
+
+    It accepts every file ``robosmc run`` reads, ``[compare.<law>]`` gain tables included
+    (:func:`load_run_file`), and the scenarios robosmc writes (``scenario.toml``,
+    ``tuned.toml``, a study's ``samples/<row>.toml``). Types, names and tags only: the
+    domain rules of :func:`validate` (masses > 0, sizes against the robot) are the loader's.
+    """
+    schema = json_schema(
+        ScenarioFile,
+        DEFAULT_TAGS.values(),
+        title="robosmc scenario file",
+        description="A scenario TOML file of robosmc (robosmc run); every section optional.",
+    )
+    defs = schema["$defs"]
+    compare = {}
+    for law, table in LAW_TABLES.items():  # [compare.<law>]: the law's gains, no tag
+        gains = json.loads(json.dumps(defs[table.__name__]))
+        gains["title"] = f"{law}_gains"
+        del gains["properties"]["name"]
+        gains["required"] = [k for k in gains.get("required", ()) if k != "name"]
+        if not gains["required"]:
+            del gains["required"]
+        defs[gains["title"]] = gains
+        compare[law] = {"$ref": f"#/$defs/{gains['title']}"}
+    defs[ScenarioFile.__name__]["properties"]["compare"] = {
+        "description": "[compare.<law>]: run the scenario under each law with these gains",
+        "type": "object",
+        "properties": compare,
+        "additionalProperties": False,
+        "minProperties": 1,
+    }
+    return schema
 
 
-def json_schema(typ: Any, optional_tags: Iterable[tuple[str, str]] = ()) -> dict[str, Any]:
-    """The JSON Schema of ``typ``; the tags in ``optional_tags`` (field, tag) may be omitted."""
+def json_schema(
+    typ: Any,
+    optional_tags: Iterable[tuple[str, str]] = (),
+    *,
+    title: str | None = None,
+    description: str | None = None,
+) -> dict[str, Any]:
+    """The JSON Schema (draft 2020-12) of ``typ``; tags in ``optional_tags`` may be omitted.
+
+    ``optional_tags`` holds (field, tag) pairs: the union member tagged ``tag`` alone may
+    leave out ``field``, as the loader fills it in (:data:`DEFAULT_TAGS`).
+    """
     schema = msgspec.json.schema(typ)
     for prop in schema["$defs"][typ.__name__]["properties"].values():
         if "default" in prop and prop["default"] is None:  # an omitted section
@@ -387,7 +430,10 @@ def json_schema(typ: Any, optional_tags: Iterable[tuple[str, str]] = ()) -> dict
             prop = definition.get("properties", {}).get(field_name, {})
             if prop.get("enum") == [tag] and field_name in definition.get("required", ()):
                 definition["required"].remove(field_name)
-    return schema
+    head: dict[str, Any] = {"$schema": JSON_SCHEMA_DIALECT}
+    head |= {"title": title} if title else {}
+    head |= {"description": description} if description else {}
+    return head | schema
 
 
 # --------------------------------------------------------------------------- validation

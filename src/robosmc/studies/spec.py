@@ -629,8 +629,17 @@ class StudyFile(_Table, frozen=True, kw_only=True):
 
 
 def study_json_schema() -> dict[str, Any]:
-    """The JSON Schema of a study file (what ``robosmc schema study`` prints)."""
-    schema = json_schema(StudyFile)
+    """The JSON Schema of a study file (what ``robosmc schema study`` prints).
+
+    It accepts every file ``robosmc sweep``, ``robosmc tune`` (a ``[tune]`` table) and
+    ``robosmc hardware`` read; the loader's rules beyond types (paths that exist, sizes)
+    are :func:`validate_study`'s.
+    """
+    schema = json_schema(
+        StudyFile,
+        title="robosmc study file",
+        description="A study TOML file of robosmc (robosmc sweep, tune, hardware).",
+    )
     (dist,), defs = msgspec.json.schema_components([DistributionTable])
     schema["$defs"].update(defs)
     schema["$defs"]["StudyFile"]["properties"]["random"] = {
@@ -706,7 +715,7 @@ def _base_scenario(ref: str, base_table: Mapping[str, Any], root: Path | None) -
             raise _unknown("base", section, list(data))
         table = _table(f"base.{section}", table)
         tag = DEFAULT_TAGS.get(section, ("",))[0]
-        if tag in table and table[tag] != data[section][tag]:  # a new law or robot kind
+        if tag and tag in table and table[tag] != data[section][tag]:  # a new law or robot kind
             data[section] = {}
         data[section].update(table)
     try:
