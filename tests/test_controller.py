@@ -349,3 +349,167 @@ def test_any_nominal_with_inverse_dynamics_into():
         )
     with pytest.raises(TypeError, match=r"^nominal must be"):
         Controller.from_scenario(sc, nominal=object())
+
+
+# --------------------------------------------------------------------------- the guard
+
+OVERFLOWS = [
+    (np.full(2, 1e200), np.full(2, 1e200)),  # finite, but e² and dq² overflow: NaN
+    (np.array([1e100, 1.5]), np.zeros(2)),  # finite, but a torque of -inf
+]
+
+
+def _started(sc: Scenario, steps: int = 5) -> tuple[Controller, np.ndarray, np.ndarray]:
+    ctrl = Controller.from_scenario(sc)
+    q, dq = np.array(sc.initial.q0), np.zeros(len(sc.initial.q0))
+    ctrl.reset(0.0, q, dq)
+    for k in range(steps):
+        ctrl.step(k * ctrl.control_period, q, dq)
+    return ctrl, q, dq
+
+
+@pytest.mark.parametrize("law", LAW_NAMES)
+@pytest.mark.parametrize("tau_max", [None, [60.0, 40.0]], ids=["free", "clipped"])
+def test_an_overflow_inside_the_law_is_refused_and_undone(law, tau_max):
+    from robosmc.errors import NonFiniteTorque
+
+    sc = robosmc.paper_scenario(law).replace(**{"sim.tau_max": tau_max})
+    ctrl, q, dq = _started(sc)
+    twin, _, _ = _started(sc)
+    before, tau, t = ctrl.state, ctrl.tau.copy(), 5 * ctrl.control_period
+    for q_bad, dq_bad in OVERFLOWS:
+        with pytest.raises(NonFiniteTorque) as info:
+            ctrl.step(t, q_bad, dq_bad)
+        err = info.value
+        assert not np.all(np.isfinite(err.value)), err  # names what is not finite
+        assert str(err).startswith(f"{err.quantity} = [") and "\n" not in str(err)
+        assert f"q = {q_bad.tolist()}" in str(err) and f"t = {t!r}" in str(err)
+        # Clipped to tau_max an infinite torque is finite: the command before the limit is not.
+        assert err.quantity in (("tau",) if tau_max is None else ("tau", "tau_cmd"))
+        np.testing.assert_array_equal(ctrl.state, before)  # undone: nothing changed
+        np.testing.assert_array_equal(ctrl.tau, tau)  # the torque is the previous step's
+    # The same time again, and the continuation of a controller never asked.
+    for k in range(5, 10):
+        t = k * ctrl.control_period
+        np.testing.assert_array_equal(ctrl.step(t, q, dq), twin.step(t, q, dq))
+
+
+def test_an_overflow_in_the_nominal_model_is_refused_and_undone():
+    """Outside the kernel (Pinocchio's rnea, any inverse_dynamics_into): the second kernel
+    checks the torque, and the sample is undone as in the first."""
+    from robosmc.errors import NonFiniteTorque
+
+    exact = {"sensing.dq_estimator": "exact", "sensing.delay": 0}  # dq as it is given
+    sc = panda_scenario("stismc").replace(**exact)
+    ctrl, q, dq = _started(sc)
+    assert ctrl._rnea is not None
+    before, t = ctrl.state, 5 * ctrl.control_period
+    # dq = 1e160: the law's command is finite, rnea's dq² is not.
+    for q_bad, dq_bad in ((q, np.full(7, 1e160)), (np.full(7, 1e200), np.full(7, 1e200))):
+        with pytest.raises(NonFiniteTorque, match=r"^tau = \[nan, ") as info:
+            ctrl.step(t, q_bad, dq_bad)
+        assert info.value.quantity == "tau"
+        np.testing.assert_array_equal(ctrl.state, before)
+    assert np.all(np.isfinite(ctrl.step(t, q, dq)))
+
+
+class _BadArm(_DuckArm):
+    """A nominal model that answers NaN, or raises, where told to."""
+
+    mode = "ok"
+
+    def inverse_dynamics_into(self, q, dq, ddq, out):
+        if self.mode == "raise":
+            raise ZeroDivisionError("the model's own failure")
+        super().inverse_dynamics_into(q, dq, ddq, out)
+        if self.mode == "nan":
+            out[0] = np.nan
+
+
+def test_a_nominal_model_that_fails_changes_nothing():
+    from robosmc.errors import NonFiniteTorque
+
+    sc = two_link("smc")
+    arm = _BadArm(Controller.from_scenario(sc).nominal)
+    ctrl = Controller.from_scenario(sc, nominal=arm)
+    q, dq = np.array(sc.initial.q0), np.zeros(2)
+    ctrl.reset(0.0, q, dq)
+    ctrl.step(0.0, q, dq)
+    before, t = ctrl.state, ctrl.control_period
+    arm.mode = "nan"
+    with pytest.raises(NonFiniteTorque, match=r"^tau = \[nan, "):
+        ctrl.step(t, q, dq)
+    np.testing.assert_array_equal(ctrl.state, before)
+    arm.mode = "raise"
+    with pytest.raises(ZeroDivisionError):
+        ctrl.step(t, q, dq)
+    np.testing.assert_array_equal(ctrl.state, before)
+    arm.mode = "ok"
+    assert np.all(np.isfinite(ctrl.step(t, q, dq)))
+
+
+def test_a_snapshot_is_checked_before_it_is_restored():
+    from robosmc.controller import state_size
+
+    sc = two_link("stismc")
+    ctrl, q, dq = _started(sc)
+    good = ctrl.state
+    other_law, _, _ = _started(two_link("smc"))
+    assert other_law.state.shape == good.shape  # the same size: only its tag tells
+    nan_entry = good.copy()
+    nan_entry[3] = np.nan
+    counters = good.copy()
+    counters[-5] = 0.5  # the "reset done" flag
+    bad = [
+        (np.full_like(good, np.nan), r"^state must be finite, got nan at index 0"),
+        (nan_entry, r"^state must be finite, got nan at index 3 \(1 of "),
+        (other_law.state, r"^state must be a snapshot of a 'stismc' controller.*'smc'"),
+        (np.zeros_like(good), r"^state must be a snapshot of a 'stismc' controller.*tag 0.0"),
+        (counters, r"^state must be a snapshot from Controller.state, got the counters"),
+        (np.zeros(state_size(7)), r"^state must be .*\(a controller of n = 7\)"),
+        (good.astype(np.float32), r"^state must be a float64 array"),
+        (good[None], r"^state must be a float64 array"),
+    ]
+    t = 5 * ctrl.control_period
+    expected = _started(sc)[0].step(t, q, dq).copy()
+    for snapshot, message in bad:
+        with pytest.raises(ValueError, match=message):
+            ctrl.set_state(snapshot)
+        np.testing.assert_array_equal(ctrl.state, good)
+    np.testing.assert_array_equal(ctrl.step(t, q, dq), expected)
+    # A snapshot taken before any reset restores a controller that must be reset.
+    fresh = Controller.from_scenario(sc)
+    fresh.set_state(Controller.from_scenario(sc).state)
+    with pytest.raises(RuntimeError, match="reset"):
+        fresh.step(0.0, q, dq)
+
+
+@pytest.mark.parametrize(
+    ("call", "error", "message"),
+    [
+        (lambda c, q, dq: c.step(1e-4, [True, False], dq), TypeError, r"^q must hold real"),
+        (lambda c, q, dq: c.step(1e-4, np.array([1, 0], bool), dq), TypeError, r"^q must hold"),
+        (lambda c, q, dq: c.step(1e-4, [True, 1.5], dq), TypeError, r"^q must hold real"),
+        (lambda c, q, dq: c.step(1e-4, q + 0j, dq), TypeError, r"^q must hold real.*complex"),
+        (lambda c, q, dq: c.step(1e-4, q, ["0", "0"]), TypeError, r"^dq must hold real"),
+        (lambda c, q, dq: c.step(1e-4, [1.0, [1.5]], dq), ValueError, r"^q must be a vector"),
+        (lambda c, q, dq: c.step("0.0005", q, dq), TypeError, r"^t must be a real.*'0.0005'"),
+        (lambda c, q, dq: c.step(None, q, dq), TypeError, r"^t must be a real number.*None"),
+        (lambda c, q, dq: c.step(1e-4 + 0j, q, dq), TypeError, r"^t must be a real"),
+        (lambda c, q, dq: c.step(np.nan, q, dq), ValueError, r"^t must be finite, got nan"),
+        (lambda c, q, dq: c.step(1e-4, [np.nan, 1.0], dq), ValueError, r"^q must be .*\[nan, "),
+        (lambda c, q, dq: c.reset(True, q, dq), TypeError, r"^t must be a real number.*True"),
+        (lambda c, q, dq: c.reset(np.True_, q, dq), TypeError, r"^t must be a real number"),
+        (lambda c, q, dq: c.reset(0.0, q.astype(complex), dq), TypeError, r"^q must hold"),
+        (lambda c, q, dq: c.reset(0.0, q, [np.inf, 0]), ValueError, r"^dq must be .*\[inf, "),
+    ],
+)
+def test_arguments_that_are_not_real_numbers_are_named(call, error, message):
+    ctrl, q, dq = _started(two_link("stismc"), steps=1)
+    before = ctrl.state
+    with pytest.raises(error, match=message):
+        call(ctrl, q, dq)
+    np.testing.assert_array_equal(ctrl.state, before)
+    # Real numbers of any numeric type are taken.
+    ctrl.step(np.float32(2e-4), [1, 2], np.zeros(2, np.float32))
+    ctrl.reset(0, q.astype(np.float32), (0, 0))

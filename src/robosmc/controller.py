@@ -36,6 +36,7 @@ controller to its command (docs/controller.md).
 
 from __future__ import annotations
 
+import numbers
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -45,6 +46,7 @@ from numba import typeof
 from robosmc._jit import compile_kernel, jitable, kernel_codegen
 from robosmc.config import DQ_ESTIMATORS, Scenario, load_scenario
 from robosmc.control.laws import LAWS, STATE_WIDTH, law_sample
+from robosmc.errors import NonFiniteTorque
 from robosmc.references import reference_into
 from robosmc.rng import RNG_STATE_SIZE
 from robosmc.robots.base import Array
@@ -62,10 +64,18 @@ from robosmc.sim.kernel_io import (
 from robosmc.sim.loop import STATUS_OK, check_state
 from robosmc.sim.stages import ACTUATOR_ROWS, SENSOR_ROWS, SLOTS, actuate, measure
 
-# What one call of the kernel does.
-MODE_STEP, MODE_LAW = 0, 1
+# What one call of the kernel does; MODE_GUARD (a bit added to either): check the
+# sample's output and undo the sample where it is not finite (Controller.step).
+MODE_STEP, MODE_LAW, MODE_GUARD = 0, 1, 2
 # Why a call was refused (nothing of the state is changed then).
-CALL_OK, CALL_NONFINITE, CALL_NOT_RESET, CALL_T_NONFINITE, CALL_T_NOT_AFTER = range(5)
+(
+    CALL_OK,
+    CALL_NONFINITE,
+    CALL_NOT_RESET,
+    CALL_T_NONFINITE,
+    CALL_T_NOT_AFTER,
+    CALL_OUTPUT_NONFINITE,
+) = range(6)
 # Rows of the controller's vectors (size n each).
 (
     C_QM,
@@ -81,9 +91,10 @@ CALL_OK, CALL_NONFINITE, CALL_NOT_RESET, CALL_T_NONFINITE, CALL_T_NOT_AFTER = ra
     C_TAU,
 ) = range(11)
 N_ROWS = 11
-# Scalars of the state: reset done, control samples since, the time of the last call.
-S_READY, S_COUNT, S_T = range(3)
-N_SCALARS = 3
+# Scalars of the state: reset done, control samples since, the time of the last call, the
+# law's tag (1 + its id: whose snapshot it is), whether the sample under way is guarded.
+S_READY, S_COUNT, S_T, S_LAW, S_GUARD = range(5)
+N_SCALARS = 5
 # The head of the constants: the control period [s]; the dq estimator: on, the "filtered"
 # low-pass gain, Levant's gains (3), its one-hot weights over DQ_ESTIMATORS.
 K_T_CONTROL, K_ESTIMATOR_ON, K_LOWPASS, K_LEVANT = range(4)
@@ -211,9 +222,34 @@ def state_views(state, n):
     return z, aux, rows, sens, act, state[o : o + N_SCALARS]
 
 
+@jitable
 def state_size(n: int) -> int:
-    """Entries of the buffer of :func:`state_views`."""
+    """Entries of the buffer of :func:`state_views` (a snapshot's size).
+
+    The buffer a kernel is handed may be longer: a guarded call (``MODE_GUARD``) keeps the
+    state it started from in the next ``state_size(n)`` entries.
+    """
     return 2 * n * STATE_WIDTH + 2 * n + (N_ROWS + SENSOR_ROWS + ACTUATOR_ROWS) * n + N_SCALARS
+
+
+@jitable
+def all_finite(x, size):
+    """Whether ``x[:size]`` is finite: one sum of ``x[i] * 0`` (NaN for inf or NaN), no
+    branch per entry."""
+    acc = 0.0
+    for i in range(size):
+        acc += x[i] * 0.0
+    return acc == 0.0
+
+
+@jitable
+def swap_back(state, size):
+    """Undo a guarded sample: the state it started from (``state[size:2 size]``) back in
+    place, and what the sample made of it kept there (for the error message)."""
+    for i in range(size):
+        x = state[i]
+        state[i] = state[size + i]
+        state[size + i] = x
 
 
 def controller_sample(
@@ -244,7 +280,11 @@ def controller_sample(
     mode : int
         ``MODE_STEP``: the whole sample, the analytic arm ``robot_nom`` compiled in;
         ``MODE_LAW``: up to ``ddq_cmd``; the caller then computes the inverse dynamics and
-        ends the sample with :func:`controller_torque`.
+        ends the sample with :func:`controller_torque`. Plus ``MODE_GUARD``: the state is
+        kept in ``state[size:2 size]`` first (``size = state_size(n)``), and a sample that
+        leaves any entry of it non-finite (the torque, ``w``, the law's states; with
+        ``MODE_LAW``: up to ``ddq_cmd``) is undone: ``CALL_OUTPUT_NONFINITE``, the state
+        as before the call, what the sample made of it in ``state[size:2 size]``.
     t : float
         Time of the measurement [s].
     q, dq : array (n,)
@@ -265,7 +305,8 @@ def controller_sample(
     Returns
     -------
     int
-        ``CALL_OK``, or why the call was refused, before anything was written.
+        ``CALL_OK``, or why the call was refused, before anything was written (or, for
+        ``CALL_OUTPUT_NONFINITE``, with everything undone).
     """
     n = q.shape[0]
     views = constant_views(consts, n, n_gains, n_terms)
@@ -295,6 +336,12 @@ def controller_sample(
     c = int(scalars[S_COUNT])
     if t < scalars[S_T] or (t == scalars[S_T] and c > 0):
         return CALL_T_NOT_AFTER
+    size = state_size(n)
+    guard = mode >= MODE_GUARD
+    if guard:
+        for i in range(size):
+            state[size + i] = state[i]
+    scalars[S_GUARD] = 1.0 if guard else 0.0
     scalars[S_T] = t
     scalars[S_COUNT] = c + 1
     measure(sensing, c == 0, t_control, q, dq, rng, sens, qm, dqm)
@@ -303,17 +350,24 @@ def controller_sample(
         law, P, c == 0, t_control, qm, dqm, q_ref, dq_ref, ddq_ref, e, de, w, z_now, z_next, aux,
         ddq_cmd,
     )  # fmt: skip
-    if mode == MODE_LAW:
-        return CALL_OK
-    robot_inverse_dynamics(robot_nom, qm, dqm, ddq_cmd, tau_cmd)
-    actuate(actuation, c == 0, tau_cmd, act, tau)
+    if (mode & MODE_LAW) == 0:
+        robot_inverse_dynamics(robot_nom, qm, dqm, ddq_cmd, tau_cmd)
+        actuate(actuation, c == 0, tau_cmd, act, tau)
+    if guard and not all_finite(state, size):
+        swap_back(state, size)
+        return CALL_OUTPUT_NONFINITE
     return CALL_OK
 
 
 def controller_torque(tau_nom, consts, state, n_gains, n_terms):
     """End a control sample begun by ``controller_sample(MODE_LAW, …)``: the torque limit
     (:func:`~robosmc.sim.stages.actuate`) of the inverse dynamics ``tau_nom`` (n,) that
-    the caller computed from the sample's ``q_m``, ``dq_m`` and ``ddq_cmd``."""
+    the caller computed from the sample's ``q_m``, ``dq_m`` and ``ddq_cmd``.
+
+    Returns ``CALL_OK``; for a sample begun with ``MODE_GUARD`` whose torque (or state) is
+    not finite, ``CALL_OUTPUT_NONFINITE`` with the whole sample undone, as
+    :func:`controller_sample` does.
+    """
     n = tau_nom.shape[0]
     actuation = constant_views(consts, n, n_gains, n_terms)[1]
     _, _, rows, _, act, scalars = state_views(state, n)
@@ -321,16 +375,35 @@ def controller_torque(tau_nom, consts, state, n_gains, n_terms):
     for i in range(n):
         tau_cmd[i] = tau_nom[i]
     actuate(actuation, scalars[S_COUNT] == 1.0, tau_cmd, act, rows[C_TAU])
+    size = state_size(n)
+    if scalars[S_GUARD] != 0.0 and not all_finite(state, size):
+        swap_back(state, size)
+        return CALL_OUTPUT_NONFINITE
+    return CALL_OK
 
 
 controller_sample_jit = compile_kernel(controller_sample)
 controller_torque_jit = compile_kernel(controller_torque)
 
 _F8 = np.dtype(np.float64)
-_REFUSALS = {
-    CALL_NOT_RESET: (RuntimeError, "step before reset: call reset(t, q, dq) first"),
-    CALL_T_NONFINITE: (ValueError, "t must be finite"),
-}
+_GUARDED_STEP = MODE_STEP | MODE_GUARD
+_GUARDED_LAW = MODE_LAW | MODE_GUARD
+_LAW_OF_TAG = {1.0 + law.id: name for name, law in LAWS.items()}
+
+
+def _time(t: Any) -> float:
+    """``t`` as a float; a bool, a string, None or a complex number is refused."""
+    if type(t) is float:
+        return t
+    if isinstance(t, np.ndarray) and t.ndim == 0 and t.dtype.kind in "fiu":
+        return float(t)
+    if isinstance(t, bool | np.bool_) or not isinstance(t, numbers.Real):
+        raise TypeError(f"t must be a real number [s], got {t!r}")
+    return float(t)
+
+
+def _values(x: Any) -> list[float]:
+    return [float(v) for v in np.ravel(x)]
 
 
 def _entry_point(dispatcher: Any, args: tuple) -> Any:
@@ -396,9 +469,14 @@ class Controller:
         self._shape = (n,)
         self._nominal = nominal
         self._split = split
-        # One buffer holds every piece of state, so that a snapshot is one copy.
-        self._buffer = np.zeros(state_size(n))
+        # One buffer holds every piece of state, so that a snapshot is one copy; the
+        # kernel keeps the state a step starts from after it (MODE_GUARD).
+        self._size = state_size(n)
+        self._buffer = np.zeros(2 * self._size)
+        self._live = self._buffer[: self._size]
+        self._tag = 1.0 + self._law.id
         self._z, self._aux, rows, _, _, self._scalars = state_views(self._buffer, n)
+        self._scalars[S_LAW] = self._tag
         self._rows = rows
         view = self._read_only
         self._tau = view(rows[C_TAU])
@@ -557,46 +635,108 @@ class Controller:
     @property
     def state(self) -> Array:
         """A snapshot of everything the controller carries (a copy; see :meth:`set_state`)."""
-        return self._buffer.copy()
+        return self._live.copy()
 
     def set_state(self, state: Array) -> None:
         """Restore a snapshot taken by :attr:`state` (of a controller of the same scenario).
 
-        Restoring a snapshot and stepping on reproduces the continuation exactly.
+        Restoring a snapshot and stepping on reproduces the continuation exactly. The
+        snapshot is checked first, and nothing changes if it is refused.
 
         Raises
         ------
         ValueError
-            Naming ``state``: not a float64 array of the snapshot's shape.
+            Naming ``state``: not a float64 vector of this controller's snapshot size (one
+            of a controller of another number of joints), an entry not finite, a snapshot
+            of another law's controller, or one whose counters no controller writes.
         """
         state = np.asarray(state)
-        if state.shape != self._buffer.shape or state.dtype != _F8:
+        size = self._size
+        if state.dtype != _F8 or state.shape != (size,):
+            per_joint = state_size(2) - state_size(1)
+            other = (state.size - N_SCALARS) / per_joint if state.ndim == 1 else 0
+            of = f" (a controller of n = {other:.0f})" if other >= 1 and other.is_integer() else ""
             raise ValueError(
-                f"state must be a float64 array of shape {self._buffer.shape} "
-                f"(from Controller.state), got {state.dtype} {state.shape}"
+                f"state must be a float64 array of shape ({size},) (from Controller.state "
+                f"of a controller of n = {self._n}), got {state.dtype} {state.shape}{of}"
             )
-        self._buffer[:] = state
+        bad = np.flatnonzero(~np.isfinite(state))
+        if bad.size:
+            raise ValueError(
+                f"state must be finite, got {state[bad[0]]} at index {bad[0]} "
+                f"({bad.size} of {size} entries not finite)"
+            )
+        scalars = state[size - N_SCALARS :]
+        tag = float(scalars[S_LAW])
+        if tag != self._tag:
+            other = _LAW_OF_TAG.get(tag)
+            got = f"one of a {other!r} controller" if other else f"law tag {tag!r}"
+            raise ValueError(
+                f"state must be a snapshot of a {self.law!r} controller (Controller.state), "
+                f"got {got}"
+            )
+        ready, count = float(scalars[S_READY]), float(scalars[S_COUNT])
+        if ready not in (0.0, 1.0) or count < 0.0 or not count.is_integer():
+            raise ValueError(
+                f"state must be a snapshot from Controller.state, got the counters "
+                f"ready = {ready!r}, steps = {count!r}"
+            )
+        self._live[:] = state
 
     # ------------------------------------------------------------------ the loop
 
     def _vector(self, name: str, x: Any) -> Array:
-        """``x`` as a float64 vector of size n (itself, where it is one: any strides)."""
+        """``x`` as a float64 vector of size n (itself, where it is one: any strides).
+
+        Real numbers only: a bool, complex, string or object entry is refused (numpy
+        would read True as 1.0 and drop an imaginary part).
+        """
         if type(x) is np.ndarray and x.dtype is _F8 and x.shape == self._shape:
             return x
-        arr = np.asarray(x, dtype=float)
+        try:
+            arr = np.asarray(x)
+        except ValueError:  # a ragged list
+            raise ValueError(f"{name} must be a vector of size {self._n}, got {x!r}") from None
+        listed = isinstance(x, list | tuple) and arr.ndim == 1
+        items = x if listed else arr.ravel() if arr.dtype == object else ()
+        if (arr.dtype.kind not in "fiuO") or any(
+            isinstance(v, bool | np.bool_) or not isinstance(v, numbers.Real) for v in items
+        ):
+            raise TypeError(f"{name} must hold real numbers, got {arr.dtype} {x!r}")
         if arr.shape != self._shape:
             raise ValueError(f"{name} must have size {self._n}, got shape {arr.shape}")
-        return arr
+        return np.asarray(arr, dtype=float)
 
     def _refuse(self, code: int, t: float, q: Array, dq: Array) -> None:
         if code == CALL_NONFINITE:
             name, x = ("q", q) if not np.all(np.isfinite(q)) else ("dq", dq)
-            raise ValueError(f"{name} must be finite, got {x}")
+            raise ValueError(f"{name} must be finite, got {_values(x)}")
         if code == CALL_T_NOT_AFTER:
             last = self._scalars[S_T]
             raise ValueError(f"t must increase from one step to the next: got {t} after {last}")
-        kind, message = _REFUSALS[code]
-        raise kind(message)
+        if code == CALL_T_NONFINITE:
+            raise ValueError(f"t must be finite, got {t}")
+        if code == CALL_OUTPUT_NONFINITE:
+            raise self._overflow(t, q, dq)
+        raise RuntimeError("step before reset: call reset(t, q, dq) first")
+
+    def _overflow(self, t: float, q: Array, dq: Array) -> NonFiniteTorque:
+        """The error of a refused sample, from what it made of the state (kept by the
+        kernel after the state it restored)."""
+        z, aux, rows, _, _, _ = state_views(self._buffer[self._size :], self._n)
+        candidates = [("tau", rows[C_TAU]), ("tau_cmd", rows[C_TAU_CMD])]
+        candidates += [("ddq_cmd", rows[C_DDQ_CMD]), ("w", rows[C_W])]
+        candidates += [("s", aux[:, 0]), ("d_hat", aux[:, 1]), ("the law's state", z)]
+        candidates += [("dq_measured", rows[C_DQM]), ("the state", self._buffer[self._size :])]
+        name, value = next(c for c in candidates if not np.all(np.isfinite(c[1])))
+        return NonFiniteTorque(t, q.copy(), dq.copy(), name, value.copy())
+
+    def _clear(self, t: float) -> None:
+        """Every state zero, ready to start at ``t``."""
+        self._live[:] = 0.0
+        self._scalars[S_LAW] = self._tag
+        self._scalars[S_READY] = 1.0
+        self._scalars[S_T] = t
 
     def reset(self, t: float, q: Array, dq: Array) -> None:
         """Start over at time ``t`` [s], the robot at the measurement (q, dq).
@@ -609,22 +749,22 @@ class Controller:
 
         Raises
         ------
+        TypeError
+            Naming ``q``, ``dq`` or ``t``: not real numbers (a bool, a string, complex).
         ValueError
             Naming ``q``, ``dq`` or ``t``: a vector not of size n, or not finite.
         """
-        t = t if type(t) is float else float(t)
+        t = _time(t)
         q = self._vector("q", q)
         dq = self._vector("dq", dq)
         if not np.isfinite(t):
             raise ValueError(f"t must be finite, got {t}")
         for name, x in (("q", q), ("dq", dq)):
             if not np.all(np.isfinite(x)):
-                raise ValueError(f"{name} must be finite, got {x}")
+                raise ValueError(f"{name} must be finite, got {_values(x)}")
         if not self._fast:
             self._warm_up(t, q, dq)
-        self._buffer[:] = 0.0
-        self._scalars[S_READY] = 1.0
-        self._scalars[S_T] = t
+        self._clear(t)
 
     def _warm_up(self, t: float, q: Array, dq: Array) -> None:
         """Compile (or load) the kernel and run a step and a refusal on a scratch state.
@@ -645,10 +785,11 @@ class Controller:
             if not self._compiled_in:
                 self._torque = _entry_point(controller_torque_jit, self._torque_args)
             self._fast = True
-            self._buffer[:] = 0.0
-            self._scalars[S_READY] = 1.0
-            self._scalars[S_T] = t
-            self.step(t, strided[0], strided[1])
+            self._clear(t)
+            try:
+                self.step(t, strided[0], strided[1])
+            except NonFiniteTorque:  # a measurement that overflows: refused at the real step
+                pass
         finally:
             self._buffer[:] = saved
 
@@ -668,14 +809,22 @@ class Controller:
 
         Raises
         ------
+        TypeError
+            Naming ``q``, ``dq`` or ``t``: not real numbers (a bool, a string, None,
+            complex). Nothing changes then.
         ValueError
             Naming ``q``, ``dq`` or ``t``: a vector not of size n, a non-finite entry, a
             ``t`` before the previous step's (or equal to it). Nothing changes then.
+        NonFiniteTorque
+            For finite measurements whose torque (or any state of the law) would not be
+            finite (``q = 1e200``: an overflow inside the law or the nominal model),
+            naming the quantity and its value. The sample is undone: nothing changes, the
+            torque stays the previous step's.
         RuntimeError
             A step before :meth:`reset`.
         """
         if type(t) is not float:
-            t = float(t)
+            t = _time(t)
         shape = self._shape
         if type(q) is not np.ndarray or q.dtype is not _F8 or q.shape != shape:
             q = self._vector("q", q)
@@ -687,16 +836,20 @@ class Controller:
             self._warm_up(t, q, dq)
         kernel = self._kernel
         if self._compiled_in:
-            code = kernel(MODE_STEP, t, q, dq, *self._fixed)
+            code = kernel(_GUARDED_STEP, t, q, dq, *self._fixed)
         else:
-            code = kernel(MODE_LAW, t, q, dq, *self._fixed)
+            code = kernel(_GUARDED_LAW, t, q, dq, *self._fixed)
             if code == CALL_OK:
-                if self._rnea is not None:
-                    rnea, model, data = self._rnea
-                    rnea(model, data, self._qm, self._dqm, self._ddq_cmd)
-                else:
-                    self._inverse(self._qm, self._dqm, self._ddq_cmd, self._tau_nom)
-                self._torque(*self._torque_args)
+                try:
+                    if self._rnea is not None:
+                        rnea, model, data = self._rnea
+                        rnea(model, data, self._qm, self._dqm, self._ddq_cmd)
+                    else:
+                        self._inverse(self._qm, self._dqm, self._ddq_cmd, self._tau_nom)
+                except BaseException:  # the nominal model raised: undo the sample
+                    swap_back(self._buffer, self._size)
+                    raise
+                code = self._torque(*self._torque_args)
         if code != CALL_OK:
             self._refuse(code, t, q, dq)
         return self._tau

@@ -38,3 +38,28 @@ class SimulationDiverged(RobosmcError, RuntimeError):
 
     def __reduce__(self) -> tuple:
         return (type(self), (self.controller, self.t, self.q, self.dq, self.reason))
+
+
+class NonFiniteTorque(RobosmcError, FloatingPointError):
+    """A control sample of :class:`robosmc.Controller` whose torque would not be finite.
+
+    Finite measurements can overflow inside a law (``q = 1e200``); the sample is refused
+    and undone, so the controller's state is the one before the call. ``quantity`` names
+    the first non-finite result (``"tau"``, ``"ddq_cmd"``, ``"w"``, …) and ``value`` holds
+    it.
+    """
+
+    def __init__(self, t: float, q: Any, dq: Any, quantity: str, value: Any):
+        self.t = t
+        self.q = q
+        self.dq = dq
+        self.quantity = quantity
+        self.value = value
+        super().__init__(
+            f"{quantity} = {list(map(float, value))} is not finite at t = {t!r} for "
+            f"q = {list(map(float, q))}, dq = {list(map(float, dq))}: the step is refused "
+            "and the controller's state is unchanged"
+        )
+
+    def __reduce__(self) -> tuple:
+        return (type(self), (self.t, self.q, self.dq, self.quantity, self.value))
