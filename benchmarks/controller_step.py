@@ -8,7 +8,9 @@ Panda of ``examples/panda.toml`` (Pinocchio's ``rnea`` between two kernels), pri
 1. ``ctrl.step(t, q, dq)`` called from a Python loop, per call (best of ``--repeat`` loops of
    ``--steps`` calls, on the states of a recorded run so that the law sees realistic
    errors); targets: ≤ 5 µs for the two-link arm, ≤ 10 µs for the Panda;
-2. the same control samples by the kernel's entry point alone (no argument checks);
+2. the same control samples by the kernel's entry point alone (no argument checks), with
+   the guard ``step`` runs (the state kept, the output checked, docs/controller.md) and
+   without it (``MODE_STEP`` / ``MODE_LAW`` alone, as the MuJoCo loop calls it);
 3. ``robosmc.simulate`` of the same scenario, per sample (warm, best of ``--repeat``):
    what one sample of the compiled loop costs, plant and metrics included;
 4. the floor of any compiled call from Python: a numba no-op taking one array, per call.
@@ -26,7 +28,7 @@ import numpy as np
 
 import robosmc
 from robosmc.config import load_run_file
-from robosmc.controller import MODE_LAW, MODE_STEP, Controller
+from robosmc.controller import MODE_GUARD, MODE_LAW, MODE_STEP, Controller
 
 PANDA = Path(__file__).resolve().parent.parent / "examples" / "panda.toml"
 TARGET_US = {"two-link": 5.0, "panda": 10.0}
@@ -81,23 +83,27 @@ def measure(name: str, scenario, steps: int, repeat: int) -> dict[str, float]:
     torque, torque_args = ctrl._torque, ctrl._torque_args
     rnea = ctrl._rnea
 
-    def run_kernel() -> None:
+    def run_kernel(guard: int) -> None:
         ctrl.reset(0.0, q[0], dq[0])
         if rnea is None:
+            mode = MODE_STEP | guard
             for k in range(steps):
-                kernel(MODE_STEP, times[k], q[k], dq[k], *fixed)
+                kernel(mode, times[k], q[k], dq[k], *fixed)
         else:
             fn, model, data = rnea
             qm, dqm, ddq = ctrl._qm, ctrl._dqm, ctrl._ddq_cmd
+            mode = MODE_LAW | guard
             for k in range(steps):
-                kernel(MODE_LAW, times[k], q[k], dq[k], *fixed)
+                kernel(mode, times[k], q[k], dq[k], *fixed)
                 fn(model, data, qm, dqm, ddq)
                 torque(*torque_args)
 
-    kernel_s = _best(run_kernel, repeat)
+    kernel_s = _best(lambda: run_kernel(MODE_GUARD), repeat)
+    unguarded_s = _best(lambda: run_kernel(0), repeat)
     return {
         "step_us": step_s / steps * 1e6,
         "kernel_us": kernel_s / steps * 1e6,
+        "unguarded_us": unguarded_s / steps * 1e6,
         "simulate_sample_us": loop_s / n_samples * 1e6,
         "target_us": TARGET_US[name],
     }
@@ -117,17 +123,19 @@ def main(argv: list[str] | None = None) -> int:
         print("panda: skipped (needs the [robots] extra: Pinocchio, example-robot-data)")
     else:
         cases["panda"] = load_run_file(PANDA).scenario.replace(**horizon)
-    print(f"{'robot':<10} {'step':>9} {'kernel':>9} {'simulate':>10} {'target':>8}")
-    print(f"{'':<10} {'µs/call':>9} {'µs/call':>9} {'µs/sample':>10} {'µs':>8}")
+    head = f"{'robot':<10} {'step':>9} {'kernel':>9} {'unguarded':>10} {'simulate':>10}"
+    print(f"{head} {'target':>8}")
+    print(f"{'':<10} {'µs/call':>9} {'µs/call':>9} {'µs/call':>10} {'µs/sample':>10} {'µs':>8}")
     for name, scenario in cases.items():
         r = measure(name, scenario, args.steps, args.repeat)
         flag = "ok" if r["step_us"] <= r["target_us"] else "over"
         print(
-            f"{name:<10} {r['step_us']:>9.2f} {r['kernel_us']:>9.2f} "
+            f"{name:<10} {r['step_us']:>9.2f} {r['kernel_us']:>9.2f} {r['unguarded_us']:>10.2f} "
             f"{r['simulate_sample_us']:>10.2f} {r['target_us']:>8.1f}  {flag}"
         )
     floor = call_floor_us(args.steps, args.repeat)
     print("step: ctrl.step from a Python loop; kernel: its compiled calls alone;")
+    print("unguarded: the same calls without the guard (state kept, output checked);")
     print("simulate: one sample of the compiled loop (plant, RK4 and metrics included);")
     print(f"floor: a compiled no-op called from Python with one array, {floor:.2f} µs/call")
     return 0

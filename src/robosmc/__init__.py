@@ -13,7 +13,7 @@ from robosmc import metrics
 from robosmc._version import package_version
 from robosmc.config import Scenario, load_scenario, with_overrides
 from robosmc.controller import Controller
-from robosmc.errors import ConfigError, RobosmcError, SimulationDiverged
+from robosmc.errors import ConfigError, NonFiniteTorque, RobosmcError, SimulationDiverged
 from robosmc.experiments.paper import paper_scenario
 from robosmc.robots import RobotModel, TwoLinkArm, TwoLinkParams
 from robosmc.sim.batch import BatchResult
@@ -26,6 +26,7 @@ __all__ = [
     "BatchResult",
     "ConfigError",
     "Controller",
+    "NonFiniteTorque",
     "RobosmcError",
     "RobotModel",
     "Scenario",

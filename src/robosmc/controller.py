@@ -234,12 +234,13 @@ def state_size(n: int) -> int:
 
 @jitable
 def all_finite(x, size):
-    """Whether ``x[:size]`` is finite: one sum of ``x[i] * 0`` (NaN for inf or NaN), no
-    branch per entry."""
-    acc = 0.0
+    """Whether ``x[:size]`` is finite: ``x[i] * 0`` is NaN for an infinite or NaN entry,
+    and an or over the entries vectorizes (a sum would be one long chain of additions)."""
+    bad = False
     for i in range(size):
-        acc += x[i] * 0.0
-    return acc == 0.0
+        y = x[i] * 0.0
+        bad = bad | (y != y)
+    return not bad
 
 
 @jitable
@@ -282,9 +283,10 @@ def controller_sample(
         ``MODE_LAW``: up to ``ddq_cmd``; the caller then computes the inverse dynamics and
         ends the sample with :func:`controller_torque`. Plus ``MODE_GUARD``: the state is
         kept in ``state[size:2 size]`` first (``size = state_size(n)``), and a sample that
-        leaves any entry of it non-finite (the torque, ``w``, the law's states; with
-        ``MODE_LAW``: up to ``ddq_cmd``) is undone: ``CALL_OUTPUT_NONFINITE``, the state
-        as before the call, what the sample made of it in ``state[size:2 size]``.
+        leaves any entry of it non-finite (the torque, ``w``, the law's states) is undone:
+        ``CALL_OUTPUT_NONFINITE``, the state as before the call, what the sample made of
+        it in ``state[size:2 size]`` (with ``MODE_LAW``, :func:`controller_torque`
+        checks and undoes the whole sample).
     t : float
         Time of the measurement [s].
     q, dq : array (n,)
@@ -350,9 +352,10 @@ def controller_sample(
         law, P, c == 0, t_control, qm, dqm, q_ref, dq_ref, ddq_ref, e, de, w, z_now, z_next, aux,
         ddq_cmd,
     )  # fmt: skip
-    if (mode & MODE_LAW) == 0:
-        robot_inverse_dynamics(robot_nom, qm, dqm, ddq_cmd, tau_cmd)
-        actuate(actuation, c == 0, tau_cmd, act, tau)
+    if (mode & MODE_LAW) != 0:
+        return CALL_OK  # guarded, controller_torque checks the whole sample
+    robot_inverse_dynamics(robot_nom, qm, dqm, ddq_cmd, tau_cmd)
+    actuate(actuation, c == 0, tau_cmd, act, tau)
     if guard and not all_finite(state, size):
         swap_back(state, size)
         return CALL_OUTPUT_NONFINITE
@@ -441,6 +444,10 @@ class Controller:
 
     Notes
     -----
+    ``step`` never returns a torque that is not finite: finite measurements that overflow
+    inside the law or the nominal model raise :class:`~robosmc.errors.NonFiniteTorque`
+    and the sample is undone (docs/controller.md, "The guard").
+
     ``step`` allocates nothing for float64 vectors of size n (any strides) and returns the
     same read-only array every call: the torque of the latest step, overwritten by the
     next (copy it to keep it). The first :meth:`reset` compiles the kernel, or loads it
