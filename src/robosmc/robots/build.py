@@ -19,6 +19,7 @@ from typing import Any
 
 from robosmc.errors import ConfigError
 from robosmc.robots.two_link import TwoLinkArm, TwoLinkParams
+from robosmc.robots.uncertainty import nominal_model
 
 _ROBOT_CACHE: dict[tuple, Any] = {}
 
@@ -99,16 +100,3 @@ def build_robots(cfg: Any) -> tuple[Any, Any]:
         return build_mujoco_robots(cfg)
     true = load_true_robot(cfg)
     return true, nominal_model(true, cfg)
-
-
-def nominal_model(true: Any, cfg: Any) -> Any:
-    """The controller's model of a Pinocchio robot ``true`` by ``cfg.nominal`` (see above)."""
-    from robosmc.robots.uncertainty import random_perturbation, scale_inertia
-
-    if cfg.nominal == "scale":
-        return scale_inertia(true, cfg.mass_scale_nominal)
-    if cfg.nominal == "random":
-        return random_perturbation(
-            true, cfg.perturbation_low, cfg.perturbation_high, seed=cfg.perturbation_seed
-        )
-    return true.__copy__()

@@ -1031,8 +1031,7 @@ def build_mujoco_robots(cfg: Any) -> tuple[MujocoModel, Any]:
     ConfigError
         For a model that does not load, or a URDF whose joints differ from the plant's.
     """
-    from robosmc.robots.build import nominal_model
-    from robosmc.robots.uncertainty import draw_factors
+    from robosmc.robots.uncertainty import draw_factors, nominal_model
 
     plant = load_plant(cfg)
     twin = _pinocchio_true(cfg)

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import replace
-from typing import TypeVar
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -154,3 +154,19 @@ def random_perturbation(
     """
     n_bodies = robot.n  # type: ignore[attr-defined]  # one moving body per joint
     return scale_inertia(robot, draw_factors(n_bodies, low, high, rng=rng, seed=seed))
+
+
+def nominal_model(true: Any, cfg: Any) -> Any:
+    """The controller's model of a Pinocchio robot ``true`` by a robot section's ``nominal``.
+
+    ``"scale"``: :func:`scale_inertia` by ``mass_scale_nominal``; ``"random"``:
+    :func:`random_perturbation` within ``perturbation_low``/``perturbation_high``, seeded by
+    ``perturbation_seed``; ``"same"``: a copy of ``true``.
+    """
+    if cfg.nominal == "scale":
+        return scale_inertia(true, cfg.mass_scale_nominal)
+    if cfg.nominal == "random":
+        return random_perturbation(
+            true, cfg.perturbation_low, cfg.perturbation_high, seed=cfg.perturbation_seed
+        )
+    return true.__copy__()
