@@ -367,6 +367,8 @@ def test_run_folder_is_marked_and_rerun_allowed(run_folder):
     # A rerun of the same file is the same job (a refresh): allowed, before and at the end.
     assert check_before(out, input_job("run", scenario)) == out.resolve()
     with atomic_output_dir(out, input_job("run", scenario)) as stage:
+        for name in held["files"]:  # a refresh writes the job's files again
+            (stage / name).write_bytes((out / name).read_bytes())
         (stage / "report.md").write_text("refreshed", encoding="utf-8")
     assert (out / "report.md").read_text(encoding="utf-8") == "refreshed"
     assert read_manifest(out)["created"] == held["created"]

@@ -20,8 +20,10 @@ Writes into the output folder (atomically: on failure nothing is written):
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
+import os
 import time
 from pathlib import Path
 from typing import Any
@@ -39,7 +41,13 @@ from robosmc.animate import (
 )
 from robosmc.config import dump_toml, load_run_file, with_controller
 from robosmc.metrics import ALL_METRICS, ESTIMATE_SETTLE_TIME, UNITS, summary
-from robosmc.outdir import check_before, input_job
+from robosmc.outdir import (
+    check_before,
+    check_output_file,
+    input_job,
+    scenario_inputs,
+    temp_file,
+)
 from robosmc.progress import Progress
 from robosmc.robots.build import robot_dof
 from robosmc.sim.simulate import simulate
@@ -48,6 +56,7 @@ from robosmc.tables import Column, Table
 __all__ = ["UNITS", "run_scenario_file"]
 
 DIGITS = 5  # significant digits of the report's and the terminal's numbers
+RERUN_MAGIC = b"RRF"  # how a Rerun recording starts: only such a file is replaced
 
 
 def _columns(metrics: dict[str, list[float | None]]) -> list[str]:
@@ -187,6 +196,30 @@ def _plain_metrics(result) -> dict[str, list[float | None]]:
     }
 
 
+def _output_names() -> tuple[str, ...]:
+    """Every name a run may write into its folder (the figures of any law included)."""
+    names = ["metrics.json", "metrics.csv", "scenario.toml", "report.md"]
+    names += ["tracking.png", "errors.png", "torque.png", "estimate.png"]
+    from robosmc.animate import FORMATS
+
+    names += [f"animation.{fmt}" for fmt in FORMATS]
+    return tuple(names)
+
+
+def _record_beside(results: list, target: Path) -> Path:
+    """Record the runs into a new temporary file beside ``target``; returns its path (the
+    caller renames it over ``target``, which is never opened)."""
+    fd, tmp = temp_file(target)
+    os.close(fd)
+    try:
+        record_rerun(results, tmp)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
+        raise
+    return tmp
+
+
 def run_scenario_file(
     path: str | Path,
     out: str | Path,
@@ -234,8 +267,20 @@ def run_scenario_file(
     run_file = load_run_file(path)
     if rerun is not None:
         require_rerun()  # before any run: say what to install
-    job = input_job("run", path)
-    check_before(out, job)  # another job's folder, or the input inside it: before any run
+    job = input_job("run", path, also=scenario_inputs(run_file.scenario))
+    check_before(out, job)  # another job's folder, or an input inside it: before any run
+    own_names = _output_names()
+    rerun_path = None
+    if rerun is not None:  # the recording's path: the same checks, before any run
+        rerun_path = check_output_file(
+            rerun,
+            "--rerun",
+            inputs=job.inputs,
+            out=out,
+            taken=own_names,
+            magic=RERUN_MAGIC,
+        )
+        in_folder = rerun_path.parent == Path(out).resolve()
     scenario = run_file.scenario
     laws = run_file.compare or {scenario.controller.name: scenario.controller.gains}
     sim = scenario.sim
@@ -263,59 +308,76 @@ def run_scenario_file(
             law: {k: list(v) if isinstance(v, tuple) else v for k, v in g.as_dict().items()}
             for law, g in laws.items()
         }
-    with atomic_output_dir(out, job) as stage:
-        figure_files = []
-        for name, fig in plot_run(list(results.values())).items():
-            save_figure(fig, stage / f"{name}.png")
-            figure_files.append(f"{name}.png")
-        animation: tuple[str, ...] = ()
-        if animate is not None:
-            anim = animate_run(list(results.values()), stage / animate.filename, animate)
-            animation = ("## Animation", "", *report_lines(anim))
-        n_samples = int(next(iter(results.values())).t.shape[0])
-        if single:
-            data = {
-                "package": "robosmc",
-                "version": version,
-                "command": "robosmc run",
-                "controller": scenario.controller.name,
-                "n_samples": n_samples,
-                "units": {k: UNITS[k] for k in metrics},
-                "metrics": metrics,
-                "joints": {
-                    str(j + 1): {k: v[j] for k, v in metrics.items()}
-                    for j in range(len(metrics["rms"]))
-                },
-                "scenario": scenario_dict,
-            }
-            report = _report(scenario, metrics, figure_files, animation)
-        else:
-            data = {
-                "package": "robosmc",
-                "version": version,
-                "command": "robosmc run",
-                "controllers": list(laws),
-                "n_samples": n_samples,
-                "units": {k: UNITS[k] for k in UNITS},
-                "metrics": per_law,
-                "seconds": seconds,
-                "scenario": scenario_dict,
-            }
-            report = _compare_report(scenario, laws, per_law, seconds, figure_files, animation)
-        (stage / "metrics.json").write_text(json.dumps(data, indent=1) + "\n", encoding="utf-8")
-        (stage / "metrics.csv").write_text(metrics_table(per_law).to_csv(), encoding="utf-8")
-        (stage / "scenario.toml").write_text(dump_toml(scenario_dict), encoding="utf-8")
-        (stage / "report.md").write_text(report, encoding="utf-8")
-        written = ["metrics.json", "metrics.csv", "scenario.toml", "report.md", *figure_files]
-        if animate is not None:
-            written.append(animate.filename)
+    rerun_tmp = None
+    try:
+        with atomic_output_dir(out, job) as stage:
+            figure_files = []
+            for name, fig in plot_run(list(results.values())).items():
+                save_figure(fig, stage / f"{name}.png")
+                figure_files.append(f"{name}.png")
+            animation: tuple[str, ...] = ()
+            if animate is not None:
+                anim = animate_run(list(results.values()), stage / animate.filename, animate)
+                animation = ("## Animation", "", *report_lines(anim))
+            n_samples = int(next(iter(results.values())).t.shape[0])
+            if single:
+                data = {
+                    "package": "robosmc",
+                    "version": version,
+                    "command": "robosmc run",
+                    "controller": scenario.controller.name,
+                    "n_samples": n_samples,
+                    "units": {k: UNITS[k] for k in metrics},
+                    "metrics": metrics,
+                    "joints": {
+                        str(j + 1): {k: v[j] for k, v in metrics.items()}
+                        for j in range(len(metrics["rms"]))
+                    },
+                    "scenario": scenario_dict,
+                }
+                report = _report(scenario, metrics, figure_files, animation)
+            else:
+                data = {
+                    "package": "robosmc",
+                    "version": version,
+                    "command": "robosmc run",
+                    "controllers": list(laws),
+                    "n_samples": n_samples,
+                    "units": {k: UNITS[k] for k in UNITS},
+                    "metrics": per_law,
+                    "seconds": seconds,
+                    "scenario": scenario_dict,
+                }
+                report = _compare_report(scenario, laws, per_law, seconds, figure_files, animation)
+            (stage / "metrics.json").write_text(
+                json.dumps(data, indent=1) + "\n", encoding="utf-8"
+            )
+            (stage / "metrics.csv").write_text(metrics_table(per_law).to_csv(), encoding="utf-8")
+            (stage / "scenario.toml").write_text(dump_toml(scenario_dict), encoding="utf-8")
+            (stage / "report.md").write_text(report, encoding="utf-8")
+            written = ["metrics.json", "metrics.csv", "scenario.toml", "report.md", *figure_files]
+            if animate is not None:
+                written.append(animate.filename)
+            if rerun_path is not None:  # recorded before anything moves in: all or nothing
+                if in_folder:
+                    record_rerun(list(results.values()), stage / rerun_path.name)
+                    written.append(rerun_path.name)
+                else:
+                    rerun_tmp = _record_beside(list(results.values()), rerun_path)
+    except BaseException:
+        if rerun_tmp is not None:
+            with contextlib.suppress(FileNotFoundError):
+                rerun_tmp.unlink()
+        raise
     out = Path(out)
+    paths = {name: out / name for name in written}
+    if rerun_tmp is not None:
+        os.replace(rerun_tmp, rerun_path)
+    if rerun_path is not None:
+        paths["rerun"] = rerun_path
     Progress("robosmc run", enabled=progress).say(
         f"done in {sum(seconds.values()):.2f} s; wrote {out}"
     )
-    paths = {name: out / name for name in written}
-    if rerun is not None:
-        paths["rerun"] = record_rerun(list(results.values()), rerun)
     for law, m in per_law.items():
         print(_by_metric(m).to_text(f"{scenario.name} ({law})"), end="", flush=True)
     return {

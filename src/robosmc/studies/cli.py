@@ -25,6 +25,10 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
         for row in args.export_sample or ():
             spec.locate(row)
+        if args.export_sample:
+            from robosmc.studies.run import check_sample_paths
+
+            check_sample_paths(args.out, args.export_sample)
         # refused before anything in the folder is touched; locked while writing
         with open_study_folder(spec, args.out, create=bool(args.export_sample)):
             if args.export_sample:
@@ -143,14 +147,22 @@ def _seconds(text: str) -> float:
 def _cluster_settings(args: argparse.Namespace) -> Iterator[None]:
     """Check ``--scheduler`` (and that it answers) or ``--workers`` before anything is
     written; ``--worker-timeout`` set while the command runs."""
-    from robosmc.studies.run import check_local_workers, check_scheduler_address, probe_scheduler
+    from robosmc.studies.run import (
+        check_local_workers,
+        check_scheduler_address,
+        probe_scheduler,
+        worker_timeout_s,
+    )
 
     if args.scheduler is not None:
         check_scheduler_address(args.scheduler)
-        probe_scheduler(args.scheduler)  # before the output folder is made
     else:
         check_local_workers(args.workers)
     saved = os.environ.get(WORKER_TIMEOUT_ENV)
+    if args.worker_timeout is None:
+        worker_timeout_s()  # a bad ROBOSMC_WORKER_TIMEOUT: refused before any folder
+    if args.scheduler is not None:
+        probe_scheduler(args.scheduler)  # before the output folder is made
     if args.worker_timeout is not None:
         os.environ[WORKER_TIMEOUT_ENV] = repr(args.worker_timeout)
     try:

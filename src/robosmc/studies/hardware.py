@@ -44,6 +44,7 @@ from robosmc.control.laws import PROPOSED_LAW, label_of
 from robosmc.errors import ConfigError
 from robosmc.experiments.paper_report import Claim
 from robosmc.metrics import METRICS, UNITS
+from robosmc.outdir import Job
 from robosmc.robots.base import Array
 from robosmc.robots.build import robot_dof
 from robosmc.studies.spec import StudySpec, load_study
@@ -723,18 +724,43 @@ class HardwareResult:
     ideal_claims: tuple[Claim, ...]
 
 
-def check_out(out: str | Path) -> Path:
-    """Refuse an ``--out`` that holds anything this command did not write (names ``--out``)."""
-    from robosmc.outdir import check_path
+def hardware_job(study: str | Path | None = None) -> Job:
+    """The job of ``robosmc hardware`` in its folder (:mod:`robosmc.outdir`): one study
+    whatever its settings (its two sweeps refuse other rows), reading ``study``."""
+    inputs = (Path(study).resolve(),) if study is not None else ()
+    return Job("hardware", "hardware", inputs, "the hardware study")
 
-    out = check_path(out)
+
+def check_out(out: str | Path, study: str | Path | None = None) -> Path:
+    """Refuse an ``--out`` that holds anything this command did not write (names ``--out``).
+
+    The checks of every output folder (:func:`robosmc.outdir.check_before`: the path,
+    another job's folder, the study file inside it, the lock), then the folder's entries:
+    only :data:`OWN_FILES` (and the leftovers of a killed run, which the next one
+    removes), each of its kind. Writes nothing.
+    """
+    from robosmc.outdir import check_before, check_entries, is_leftover
+
+    job = hardware_job(study)
+    out = check_before(out, job)
     if out.is_dir():
-        foreign = sorted(p.name for p in out.iterdir() if p.name not in OWN_FILES)
+        foreign = sorted(
+            p.name
+            for p in out.iterdir()
+            if p.name not in OWN_FILES and not _bookkeeping(p.name) and not is_leftover(p)
+        )
         if foreign:
             raise ConfigError(
                 "--out", f"{out} holds files robosmc hardware did not write: {foreign[0]!r}"
             )
+        check_entries(out, ("report.md", "hardware.json"), ("figures", GRID_DIR, POINT_DIR))
     return out
+
+
+def _bookkeeping(name: str) -> bool:
+    from robosmc.outdir import LOCK, MANIFEST
+
+    return name in (LOCK, MANIFEST)
 
 
 def run_hardware(
@@ -773,17 +799,35 @@ def run_hardware(
     ConfigError
         For a bad input, naming the field, before anything is run or written.
     """
-    from robosmc.plots import save_figure
-    from robosmc.studies.run import run_study
-    from robosmc.studies.store import ChunkStore, check_study_folder
+    from robosmc.outdir import claim
+    from robosmc.studies.run import check_run_settings
+    from robosmc.studies.store import check_study_folder
 
     grid = load_hardware_study(study, samples=samples, t_final=t_final)
     point = point_study(grid, DEFAULT_POINT_SAMPLES if point_samples is None else point_samples)
-    out = check_out(out)
     if workers is not None and workers < 1:
         raise ConfigError("--workers", f"must be >= 1, got {workers}")
+    check_run_settings(None, workers)  # too many workers, a bad worker timeout: first
+    out = check_out(out, study)
     check_study_folder(grid, out / GRID_DIR)
     check_study_folder(point, out / POINT_DIR)
+    with claim(out, hardware_job(study), verify=lambda: check_out_locked(out)):
+        return _run_locked(out, grid, point, workers, progress)
+
+
+def check_out_locked(out: Path) -> None:
+    """:func:`check_out`'s entry checks, again under the folder's lock."""
+    from robosmc.outdir import check_entries
+
+    check_entries(out, ("report.md", "hardware.json"), ("figures", GRID_DIR, POINT_DIR))
+
+
+def _run_locked(out: Path, grid: StudySpec, point: StudySpec, workers, progress) -> HardwareResult:
+    """:func:`run_hardware`'s work, in its folder ``out``, whose lock it holds."""
+    from robosmc.plots import save_figure
+    from robosmc.studies.run import run_study
+    from robosmc.studies.store import ChunkStore
+
     n = robot_dof(grid.base.robot)
     tables = {}
     for spec, folder in ((grid, GRID_DIR), (point, POINT_DIR)):
@@ -804,7 +848,7 @@ def run_hardware(
         c: {m: cell_score(*_pair(at, c, m))[0] for m in REPORT_METRICS} for c in point.controllers
     }
     slice_ = rate_lines(grid, runs, HARDWARE_SLICE)
-    with atomic_output_dir(out / "figures") as stage:
+    with atomic_output_dir(out / "figures", prune=True) as stage:
         fig = rate_figure(
             rates,
             rate_lines(grid, runs, {}),

@@ -49,6 +49,7 @@ from robosmc.limits import (
     check_workers,
     cpu_count,
 )
+from robosmc.outdir import SAMPLES_DIR, check_entries, make_dirs
 from robosmc.progress import Progress
 from robosmc.studies.spec import StudySpec
 from robosmc.studies.store import open_study_folder
@@ -399,6 +400,20 @@ def _client(Client, LocalCluster, scheduler, workers, quiet) -> Iterator[Any]:
         _close(cluster, CONNECT_TIMEOUT_S)
 
 
+def check_run_settings(scheduler: str | None, workers: int | None) -> None:
+    """Every check of a sweep's cluster settings that needs no cluster; writes nothing.
+
+    The scheduler's address (:func:`check_scheduler_address`) or the LocalCluster's size
+    (:func:`check_local_workers`), and :data:`~robosmc.limits.WORKER_TIMEOUT_ENV`
+    (:func:`worker_timeout_s`): refused before any folder is made, not after.
+    """
+    if scheduler:
+        check_scheduler_address(scheduler)
+    else:
+        check_local_workers(workers)
+    worker_timeout_s()
+
+
 def worker_timeout_s() -> float:
     """How long a sweep waits with no worker before it stops [s]: the environment variable
     :data:`~robosmc.limits.WORKER_TIMEOUT_ENV` (``robosmc sweep --worker-timeout S`` sets
@@ -704,6 +719,7 @@ def run_study(
     StudyError
         If a task fails for good or the scheduler cannot be reached.
     """
+    check_run_settings(scheduler, workers)  # bad settings: refused before the folder is made
     with open_study_folder(spec, out) as store:  # checked, then locked for the whole run
         return _run_locked(
             spec,
@@ -812,6 +828,13 @@ def _run_locked(
     )
 
 
+def check_sample_paths(out: str | Path, rows: Sequence[int]) -> None:
+    """Refuse to export rows whose ``samples/<row>.toml`` is not a file robosmc may
+    replace (a folder, a link, a FIFO); reads only."""
+    check_entries(Path(out), (), (SAMPLES_DIR,))
+    check_entries(Path(out) / SAMPLES_DIR, [f"{row}.toml" for row in rows])
+
+
 def export_sample(spec: StudySpec, out: str | Path, row: int) -> Path:
     """Write the complete scenario of ``row`` to ``out/samples/<row>.toml``.
 
@@ -820,8 +843,8 @@ def export_sample(spec: StudySpec, out: str | Path, row: int) -> Path:
     """
     info = spec.row_info(row)
     scenario = spec.sample_scenario(row)
-    folder = Path(out) / "samples"
-    folder.mkdir(parents=True, exist_ok=True)
+    check_sample_paths(out, [row])
+    folder = make_dirs(Path(out) / SAMPLES_DIR)
     path = folder / f"{row}.toml"
     head = [
         f"# Row {row} of study {spec.name!r}: controller {info['controller']}, grid point "

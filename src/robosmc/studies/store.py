@@ -40,7 +40,7 @@ import json
 import math
 import os
 import re
-import tempfile
+import stat
 import time
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -52,7 +52,19 @@ import numpy as np
 from robosmc._io import atomic_write_text
 from robosmc.errors import RobosmcError
 from robosmc.metrics import ALL_METRICS
-from robosmc.outdir import Job, check_before, claim, input_job
+from robosmc.outdir import (
+    SAMPLES_DIR,
+    TMP_SUFFIX,
+    Job,
+    check_before,
+    check_entries,
+    claim,
+    entry_kind,
+    input_job,
+    make_dirs,
+    scenario_inputs,
+    temp_file,
+)
 from robosmc.robots.build import robot_dof
 from robosmc.studies.spec import NAMED_FACTORS, StudySpec
 
@@ -65,6 +77,9 @@ META_ROWS = b"robosmc.rows"
 META_SHA = b"robosmc.sha256"
 META_FORMAT = b"robosmc.format"
 STORE_FORMAT = "2"  # 2: the fingerprint keeps the controllers' order
+# What a sweep writes at the top of its folder: files, and folders (robosmc.outdir rules).
+FOLDER_FILES = ("study.json", "summary.csv", "summary.json", "report.md")
+FOLDER_DIRS = ("chunks", "quarantine", "figures", SAMPLES_DIR)
 
 
 class StoreError(RobosmcError):
@@ -77,10 +92,31 @@ def study_job(spec: StudySpec, kind: str = "sweep") -> Job:
     A sweep is the same job whenever its rows mean the same (the study's fingerprint); a
     tune, whenever it reads the same study file.
     """
+    also = study_inputs(spec)
     if kind == "tune" and spec.source is not None:
-        return input_job("tune", spec.source, label=f"study {spec.name!r}")
+        return input_job("tune", spec.source, label=f"study {spec.name!r}", also=also)
     inputs = (Path(spec.source).resolve(),) if spec.source is not None else ()
-    return Job(kind, spec.fingerprint, inputs, f"study {spec.name!r}, {spec.n_rows} rows")
+    label = f"study {spec.name!r}, {spec.n_rows} rows"
+    return Job(kind, spec.fingerprint, (*inputs, *also), label)
+
+
+def study_inputs(spec: StudySpec) -> tuple[Path, ...]:
+    """The files a study reads besides its own: ``[study] base`` (a scenario file) and the
+    base robot's URDF or MJCF (:func:`robosmc.outdir.scenario_inputs`)."""
+    files = list(scenario_inputs(spec.base))
+    if spec.source is not None:
+        from robosmc.config import read_toml
+
+        try:
+            ref = read_toml(spec.source).get("study", {}).get("base", "paper")
+        except Exception:  # the study was loaded from it: unreadable now, nothing to add
+            ref = "paper"
+        if isinstance(ref, str) and ref != "paper":
+            path = Path(ref).expanduser()
+            if not path.is_absolute():
+                path = Path(spec.source).parent / path
+            files.append(path.resolve())
+    return tuple(files)
 
 
 @contextlib.contextmanager
@@ -231,6 +267,7 @@ class ChunkStore:
             If ``root`` holds the results of a different study, or of an older store
             format, or (with ``required``) none.
         """
+        check_entries(self.root, FOLDER_FILES, FOLDER_DIRS)  # nothing to trip on after the work
         meta = self.root / "study.json"
         if not meta.is_file():
             if required:
@@ -271,10 +308,10 @@ class ChunkStore:
         """
         meta = self.root / "study.json"
         if self.check_held():
-            self.chunk_dir.mkdir(exist_ok=True)
+            make_dirs(self.chunk_dir)
             return
-        self.root.mkdir(parents=True, exist_ok=True)
-        self.chunk_dir.mkdir(exist_ok=True)
+        make_dirs(self.root)
+        make_dirs(self.chunk_dir)
         from robosmc._version import package_version
 
         data = {
@@ -361,7 +398,9 @@ class ChunkStore:
 
         table = self.chunk_table(start, stop, result, infos)
         target = self.chunk_dir / chunk_name(start, stop)
-        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=self.chunk_dir)
+        if entry_kind(target) not in (None, "file"):  # a folder, a FIFO, a link: keep it
+            self._quarantine(target)
+        fd, tmp = temp_file(target)  # new (O_EXCL), the umask's mode, ends in .robosmc-tmp
         try:
             with os.fdopen(fd, "wb") as fh:
                 pq.write_table(table, fh, compression="zstd", write_page_checksum=True)
@@ -402,6 +441,7 @@ class ChunkStore:
         StoreError
             With the reason, if the file is unreadable, partial, corrupt, or another study's.
         """
+        import pyarrow as pa
         import pyarrow.parquet as pq
 
         m = CHUNK_RE.match(path.name)
@@ -410,8 +450,9 @@ class ChunkStore:
         start, stop = int(m.group(1)), int(m.group(2))
         if not 0 <= start < stop <= self.spec.n_rows:
             raise StoreError(f"{path.name}: rows outside [0, {self.spec.n_rows})")
+        data = _read_regular(path)
         try:
-            pf = pq.ParquetFile(path, page_checksum_verification=True)
+            pf = pq.ParquetFile(pa.BufferReader(data), page_checksum_verification=True)
             table = pf.read()
         except Exception as exc:  # pyarrow raises ArrowInvalid, OSError, ...
             raise StoreError(f"{path.name}: unreadable Parquet ({exc})") from None
@@ -495,16 +536,20 @@ class ChunkStore:
         if not self.chunk_dir.is_dir():
             return ScanResult(done, ())
         for path in sorted(self.chunk_dir.iterdir()):
-            if path.is_dir():
-                continue
-            if path.name.startswith(".") and path.name.endswith(".tmp"):
+            kind = entry_kind(path)
+            temp = path.name.startswith(".") and path.name.endswith((".tmp", TMP_SUFFIX))
+            if temp and kind != "dir":
                 if quarantine:  # a writer's file in progress unless we hold the lock
                     with contextlib.suppress(FileNotFoundError):
                         path.unlink()
                 continue
-            if not path.name.endswith(".parquet"):
+            if not path.name.endswith(".parquet") or (
+                kind == "dir" and not CHUNK_RE.match(path.name)
+            ):
                 continue
             try:
+                if kind != "file":  # a folder, a link, a FIFO (reading it would block)
+                    raise StoreError(f"{path.name}: not a regular file")
                 start, stop = self.check_file(path)
                 if done[start:stop].any():
                     raise StoreError(f"{path.name}: overlaps another chunk file")
@@ -518,7 +563,7 @@ class ChunkStore:
         return ScanResult(done, tuple(chunks), tuple(bad))
 
     def _quarantine(self, path: Path) -> None:
-        self.quarantine_dir.mkdir(exist_ok=True)
+        make_dirs(self.quarantine_dir)
         stamp = time.strftime("%Y%m%dT%H%M%S")
         os.replace(path, self.quarantine_dir / f"{path.name}.{stamp}.{os.getpid()}")
 
@@ -543,12 +588,28 @@ class ChunkStore:
                 "missing; run the sweep again to finish it"
             )
         tables = [
-            pq.read_table(self.chunk_dir / chunk_name(a, b)).replace_schema_metadata(None)
+            pq.read_table(
+                pa.BufferReader(_read_regular(self.chunk_dir / chunk_name(a, b)))
+            ).replace_schema_metadata(None)
             for a, b in sorted(scan.chunks)
         ]
         if not tables:
             return pa.table({c: pa.array([], pa.float64()) for c in self.expected_columns()})
         return pa.concat_tables(tables)
+
+
+def _read_regular(path: Path) -> bytes:
+    """The bytes of a regular file, opened without following a link and without blocking
+    (a FIFO in its place is refused, not waited on)."""
+    flags = os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NONBLOCK", 0)
+    try:
+        fd = os.open(path, flags)
+    except OSError as exc:
+        raise StoreError(f"{path.name}: unreadable ({exc.strerror})") from None
+    with os.fdopen(fd, "rb") as fh:
+        if not stat.S_ISREG(os.fstat(fh.fileno()).st_mode):
+            raise StoreError(f"{path.name}: not a regular file")
+        return fh.read()
 
 
 def _column(values: list[Any]) -> pa.Array:
