@@ -12,6 +12,7 @@ from __future__ import annotations
 import functools
 import json
 import os
+import shutil
 import signal
 import stat
 import subprocess
@@ -254,6 +255,41 @@ def test_results_replace_links_rather_than_write_through_them(run_dir, tmp_path)
     link.symlink_to(elsewhere)
     atomic_write_text(link, "a,b\n")
     assert elsewhere.read_text() == "precious content" and not link.is_symlink()
+
+
+def test_a_staged_folder_replaces_a_link_or_a_file_of_its_name(run_dir, tmp_path):
+    scenario, out = run_dir
+    job = input_job("run", scenario)
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    (elsewhere / "mine.png").write_text("mine")
+    with atomic_output_dir(out, job) as stage:
+        (stage / "figures").mkdir()
+        (stage / "figures" / "a.png").write_text("a")
+    for planted in ("link", "file"):
+        shutil.rmtree(out / "figures")
+        if planted == "link":
+            (out / "figures").symlink_to(elsewhere)
+        else:
+            (out / "figures").write_text("x")
+        with atomic_output_dir(out, job) as stage:
+            (stage / "figures").mkdir()
+            (stage / "figures" / "b.png").write_text("b")
+        assert sorted(p.name for p in (out / "figures").iterdir()) == ["b.png"]
+        assert not (out / "figures").is_symlink()
+        assert sorted(p.name for p in elsewhere.iterdir()) == ["mine.png"]
+
+
+def test_a_claim_refused_under_the_lock_leaves_no_folder(tmp_path):
+    out = tmp_path / "new"
+
+    def refuse():
+        raise OutputDirError("another writer came first")
+
+    with pytest.raises(OutputDirError, match="first"):
+        with claim(out, Job("sweep", "x"), verify=refuse):
+            pass
+    assert not out.exists()
 
 
 # --------------------------------------------------------------------------- 12, 9. odd contents

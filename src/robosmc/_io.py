@@ -111,8 +111,11 @@ def _commit(stage: Path, out: Path, *, prune: bool = False, stale: Sequence[str]
     names = {item.name for item in items}
     for item in items:
         target = out / item.name
-        if entry_kind(target) == "dir":
+        kind = entry_kind(target)
+        if kind == "dir":
             shutil.rmtree(target)
+        elif kind is not None and entry_kind(item) == "dir":  # a file or a link in its place
+            target.unlink()
         os.replace(item, target)
     for entry in list(out.iterdir()):
         if entry.name in names or _ours(entry.name):

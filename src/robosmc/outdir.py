@@ -408,17 +408,19 @@ def nested_allowed(outer: str, rel: Path, kind: str, outer_dir: Path) -> bool:
     return False
 
 
-def _nested_check(resolved: Path, kind: str, what: str) -> None:
+def _nested_check(resolved: Path, kind: str, what: str, field: str = FIELD) -> None:
     for above in resolved.parents:
         if entry_kind(above / MANIFEST) == "file":
             outer = read_manifest(above) or {}
             rel = resolved.relative_to(above)
             if nested_allowed(str(outer.get("kind")), rel, kind, above):
                 continue
-            raise OutputDirError(
+            advice = "choose another --out" if field == FIELD else "choose another path"
+            message = (
                 f"{what} lies inside {above}, the results of a robosmc {outer.get('kind')} "
-                f"({outer.get('label') or '?'}); choose another --out"
+                f"({outer.get('label') or '?'}); {advice}"
             )
+            raise OutputDirError(message) if field == FIELD else ConfigError(field, message)
 
 
 def _check_bookkeeping(folder: Path) -> None:
@@ -582,13 +584,11 @@ def check_output_file(
                 )
         else:
             if entry_kind(parent) != "dir":
-                raise ConfigError(field, f"{path}: its folder {parent} does not exist")
+                why = "does not exist" if entry_kind(parent) is None else "is not a folder"
+                raise ConfigError(field, f"{path}: its folder {parent} {why}")
             if not os.access(parent, os.W_OK | os.X_OK):
                 raise ConfigError(field, f"{path} cannot be written: {parent} is not writable")
-            try:
-                _nested_check(resolved, "", str(path))
-            except OutputDirError as exc:
-                raise ConfigError(field, str(exc).removeprefix(f"{FIELD}: ")) from None
+            _nested_check(resolved, "", str(path), field)
         if kind == "file" and magic is not None and os.path.getsize(resolved):
             with open(resolved, "rb") as fh:
                 if fh.read(len(magic)) != magic:
@@ -865,14 +865,22 @@ def claim(out: str | Path, job: Job, verify: Callable[[], None] | None = None) -
         ``out`` resolved, locked for the block.
     """
     resolved = check_owner(out, job)
+    created = not resolved.exists()
     try:
         make_dirs(resolved)
     except OSError as exc:
         raise OutputDirError(f"{out} cannot be created ({exc.strerror})") from None
     with folder_lock(resolved):
-        check_owner(out, job)
-        if verify is not None:
-            verify()
+        try:
+            check_owner(out, job)
+            if verify is not None:
+                verify()
+        except BaseException:
+            if created:  # refused after all (another writer came first): leave no trace
+                with contextlib.suppress(OSError):
+                    (resolved / LOCK).unlink()
+                    resolved.rmdir()
+            raise
         clean_leftovers(resolved)  # a killed writer's, now that this process holds the lock
         write_manifest(resolved, job)
         yield resolved

@@ -724,14 +724,20 @@ class HardwareResult:
     ideal_claims: tuple[Claim, ...]
 
 
-def hardware_job(study: str | Path | None = None) -> Job:
+def hardware_job(study: str | Path | None = None, spec: StudySpec | None = None) -> Job:
     """The job of ``robosmc hardware`` in its folder (:mod:`robosmc.outdir`): one study
-    whatever its settings (its two sweeps refuse other rows), reading ``study``."""
+    whatever its settings (its two sweeps refuse other rows), reading ``study`` and the
+    files its study ``spec`` reads (a base scenario, a URDF)."""
+    from robosmc.studies.store import study_inputs
+
     inputs = (Path(study).resolve(),) if study is not None else ()
-    return Job("hardware", "hardware", inputs, "the hardware study")
+    also = study_inputs(spec) if spec is not None and study is not None else ()
+    return Job("hardware", "hardware", (*inputs, *also), "the hardware study")
 
 
-def check_out(out: str | Path, study: str | Path | None = None) -> Path:
+def check_out(
+    out: str | Path, study: str | Path | None = None, spec: StudySpec | None = None
+) -> Path:
     """Refuse an ``--out`` that holds anything this command did not write (names ``--out``).
 
     The checks of every output folder (:func:`robosmc.outdir.check_before`: the path,
@@ -741,7 +747,7 @@ def check_out(out: str | Path, study: str | Path | None = None) -> Path:
     """
     from robosmc.outdir import check_before, check_entries, is_leftover
 
-    job = hardware_job(study)
+    job = hardware_job(study, spec)
     out = check_before(out, job)
     if out.is_dir():
         foreign = sorted(
@@ -808,10 +814,10 @@ def run_hardware(
     if workers is not None and workers < 1:
         raise ConfigError("--workers", f"must be >= 1, got {workers}")
     check_run_settings(None, workers)  # too many workers, a bad worker timeout: first
-    out = check_out(out, study)
+    out = check_out(out, study, grid)
     check_study_folder(grid, out / GRID_DIR)
     check_study_folder(point, out / POINT_DIR)
-    with claim(out, hardware_job(study), verify=lambda: check_out_locked(out)):
+    with claim(out, hardware_job(study, grid), verify=lambda: check_out_locked(out)):
         return _run_locked(out, grid, point, workers, progress)
 
 

@@ -281,7 +281,7 @@ def write_report(
 
     figures: list[tuple[str, str, str]] = []  # (file, heading, note)
     worst = []
-    with atomic_output_dir(out / FIGURE_DIR) as stage:
+    with atomic_output_dir(out / FIGURE_DIR, prune=True) as stage:  # only the latest figures
         fig = distribution_figure(
             _distribution_data(spec, table, index),
             spec.summary.metrics,
