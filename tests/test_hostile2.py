@@ -579,6 +579,19 @@ def test_a_urdf_inside_the_run_folder_is_refused(tmp_path, capsys, no_simulation
     assert _tree(tmp_path) == before
 
 
+def test_the_hardware_study_file_inside_its_folder_is_refused(tmp_path, capsys):
+    from robosmc.studies.hardware import study_path
+
+    hw = tmp_path / "hw"
+    hw.mkdir()
+    study = hw / "study.toml"
+    study.write_bytes(study_path().read_bytes())
+    before = _tree(tmp_path)
+    argv = ["hardware", "--study", str(study), "--out", str(hw), "--quiet", "--workers", "1"]
+    _refused(argv, capsys, "--out", "input", "study.toml")
+    assert _tree(tmp_path) == before
+
+
 # --------------------------------------------------------------------------- 6. leftovers
 
 STAGER = """

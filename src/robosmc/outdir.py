@@ -828,7 +828,7 @@ def clean_leftovers(folder: str | Path) -> list[Path]:
         for entry in folder.iterdir():
             kind = entry_kind(entry)
             temp = entry.name.startswith(".") and entry.name.endswith(TMP_SUFFIX)
-            manifest_tmp = _ours(entry.name) and entry.name not in (LOCK, MANIFEST)
+            manifest_tmp = entry.name.startswith(f".{MANIFEST}.") and entry.name.endswith(".tmp")
             if kind in ("file", "link") and (temp or manifest_tmp):
                 with contextlib.suppress(OSError):
                     entry.unlink()

@@ -14,8 +14,9 @@ file either exists complete or not at all — whatever kills the process. On rea
 file is checked: it must parse (Parquet footer, page CRCs), carry this study's fingerprint
 and its own row range in its metadata, hold exactly those rows, the expected columns, a
 SHA-256 of its content that matches, and rows that say they are what the study says they
-are (controller, grid point, sample, seed: :meth:`ChunkStore.row_identity`). A file that
-fails is moved to ``quarantine/`` by the writer, which holds the folder's lock
+are (controller, grid point, sample, seed: :meth:`ChunkStore.row_identity`). An entry of a
+chunk file's name that is no regular file (a folder, a link, a FIFO) is never opened. A file
+that fails is moved to ``quarantine/`` by the writer, which holds the folder's lock
 (:func:`open_study_folder`), and its rows are computed again; a reader skips it and moves
 nothing.
 
