@@ -1,7 +1,7 @@
 """Output folders: each belongs to one job, marked by a manifest and guarded by a lock.
 
-Every command that writes results (``robosmc run``, ``paper``, ``sweep``, ``tune``) writes
-into an output folder ``--out``. Such a folder belongs to one *job*:
+Every command that writes results (``robosmc run``, ``paper``, ``sweep``, ``tune``,
+``hardware``) writes into an output folder ``--out``. Such a folder belongs to one *job*:
 
 - its kind (:data:`KINDS`) and identity are recorded in ``DIR/.robosmc.json``
   (:data:`MANIFEST`, with the robosmc version and the folder's creation time). The identity
@@ -29,7 +29,12 @@ into an output folder ``--out``. Such a folder belongs to one *job*:
   for it (:func:`nested_allowed`): a run inside a sweep's ``samples/``, the two sweeps
   ``grid/`` and ``point/`` of a hardware study;
 - files and folders are created with the modes the umask gives (0644 and 0755 under the
-  usual umask 022), staged results included.
+  usual umask 022), staged results included;
+- a staging folder (:func:`stage_dir`) holds a mark its process keeps locked, so that the
+  next command removes a killed process's (:func:`clean_stages`, :func:`clean_leftovers`)
+  and never a live one's;
+- an output file outside ``--out`` (``robosmc run --rerun FILE``) passes the same checks
+  before any work (:func:`check_output_file`).
 
 See ``docs/studies.md`` (Results and folders).
 """
