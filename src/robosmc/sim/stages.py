@@ -45,7 +45,9 @@ SHORT_ROWS = SHORT_DELAY + 1
 DQ_EXACT, DQ_DIFFERENCE, DQ_FILTERED, DQ_LEVANT = (
     DQ_ESTIMATORS.index(name) for name in ("exact", "difference", "filtered", "levant")
 )
-# Levant's second-order differentiator: lambda_0, lambda_1, lambda_2 (docs/model.md §7).
+# Levant's second-order differentiator: lambda_0, lambda_1, lambda_2 of his recursive form
+# (Levant 2003), the loop running the equivalent non-recursive form (levant_gains,
+# docs/model.md §7).
 LEVANT_LAMBDA = (1.1, 1.5, 2.0)
 # Rows of the sensor's state: the delay lines of q_m and dq_m, the previous (delayed) q_m,
 # the low-pass output, Levant's z0, z1, z2; then the estimates of the sample (scratch).
@@ -125,9 +127,26 @@ def lowpass_gain(t_control: float, cutoff: float) -> float:
 
 
 def levant_gains(lipschitz: float) -> np.ndarray:
-    """``[lambda_2 L^(1/3), lambda_1 L^(2/3), lambda_0 L]`` of Levant's differentiator."""
+    """The gains ``[k0, k1, k2]`` of Levant's differentiator in its non-recursive form.
+
+    ``k0 = lambda_2 L^(1/3)``, ``k1 = lambda_1 lambda_2^(1/2) L^(2/3)``, ``k2 = lambda_0 L``
+    (docs/model.md §7) with Levant's ``(lambda_0, lambda_1, lambda_2) = (1.1, 1.5, 2)``
+    (:data:`LEVANT_LAMBDA`), the gains of his recursive form (Levant 2003):
+    ``z0' = v0 = -lambda_2 L^(1/3) |sigma|^(2/3) sign sigma + z1``,
+    ``z1' = v1 = -lambda_1 L^(1/2) |z1 - v0|^(1/2) sign(z1 - v0) + z2``,
+    ``z2' = -lambda_0 L sign(z2 - v1)``. There ``z1 - v0 = lambda_2 L^(1/3) |sigma|^(2/3)
+    sign sigma``, whose square root is ``lambda_2^(1/2) L^(1/6) |sigma|^(1/3)`` with the sign
+    of sigma, and ``z2 - v1`` has that sign too: the two forms are one system, the
+    non-recursive one with the gains ``(2, 1.5 sqrt 2, 1.1) = (2, 2.12, 1.1)``.
+    """
     l0, l1, l2 = LEVANT_LAMBDA
-    return np.array([l2 * lipschitz ** (1.0 / 3.0), l1 * lipschitz ** (2.0 / 3.0), l0 * lipschitz])
+    return np.array(
+        [
+            l2 * lipschitz ** (1.0 / 3.0),
+            l1 * math.sqrt(l2) * lipschitz ** (2.0 / 3.0),
+            l0 * lipschitz,
+        ]
+    )
 
 
 @jitable
