@@ -84,3 +84,15 @@ def test_levant_is_exact_on_its_worst_case_signal():
     recursive = np.array([2.0, 1.5, 1.1]) * lipschitz ** (np.arange(1, 4) / 3)
     err, _ = _worst_case(sensing._replace(levant=recursive), t_control, lipschitz, w, n)
     assert np.all(np.abs(err[15 * n // 20 :]).max(axis=0) > 0.1)
+
+
+def test_the_proposed_law_tracks_with_levants_dq_at_500_hz():
+    """In the loop: the proposed law at 500 Hz with Levant's estimate (the default L), from
+    Table 2's start, keeps tracking past the 1.4 s where the loop with the former gains
+    (2, 1.5, 1.1) diverged, to some 1e-4 rad (the reference spans radians)."""
+    base = robosmc.paper_scenario("stismc").replace(
+        **{"sim.t_final": 3.0, "initial.q0": [0.2, 2.0], "sim.control_every": 20}
+    )
+    levant = robosmc.simulate(base.replace(**{"sensing.dq_estimator": "levant"}))
+    assert not levant.diverged
+    assert np.all(levant.loop_metrics["rms"] < 1e-3), levant.loop_metrics["rms"]
