@@ -13,9 +13,22 @@ The ceilings (``docs/studies.md``, *Limits*):
 - :data:`MAX_WORKERS_PER_CPU` LocalCluster worker processes per CPU core;
 - :data:`MEMORY_FRACTION` of the machine's RAM for the memory a command is estimated to
   hold at once (a run's record, a study's row descriptions and table, the workers);
-- :data:`NO_WORKER_TIMEOUT_S`: a sweep whose cluster has had no worker (or whose scheduler
-  has not answered) for this long stops, its stored results kept
-  (``--worker-timeout``, or :data:`WORKER_TIMEOUT_ENV`).
+- :data:`NO_WORKER_TIMEOUT_S`: a sweep whose cluster has had no live worker (none
+  connected, every one dead or stopped, none heard from) or whose scheduler has not
+  answered for this long stops, its stored results kept (``--worker-timeout``, or
+  :data:`WORKER_TIMEOUT_ENV`).
+
+Bounds of what a file or a call may hold, whatever ``--allow-large`` says (no real input
+comes near them; beyond them a parser recurses without end, a loader crashes in native
+code, or an integer no longer fits the compiled loop's 64 bits):
+
+- :data:`MAX_NESTING` levels of tables and arrays in a file (:func:`check_data`);
+- :data:`MAX_STRING_CHARS` characters of any string, a path included, and
+  :data:`MAX_NAME_CHARS` of a name, a label or a key (:func:`check_data`,
+  :func:`check_name`);
+- :data:`MAX_INT` for every integer field (:func:`check_int`);
+- :data:`MAX_MODEL_LINKS` links, bodies or joints of a URDF or MJCF model, counted in its
+  XML before any loader sees it (:func:`check_model_size`).
 
 ``--allow-large`` on the command line, or the environment variable
 :data:`ALLOW_LARGE_ENV` set to ``1``, lifts the count ceilings and lets the memory estimate
@@ -40,6 +53,11 @@ MEMORY_FRACTION = 0.5  # of the RAM, for what one command holds at once
 NO_WORKER_TIMEOUT_S = 60.0  # a sweep whose cluster has had no worker this long stops [s]
 WORKER_TIMEOUT_ENV = "ROBOSMC_WORKER_TIMEOUT"  # seconds, instead of NO_WORKER_TIMEOUT_S
 HINT = f"--allow-large or {ALLOW_LARGE_ENV}=1 lifts the limit"
+MAX_NESTING = 16  # levels of tables and arrays in a file (a scenario's deepest: 4)
+MAX_STRING_CHARS = 4096  # characters of a string value, a path included (Linux's PATH_MAX)
+MAX_NAME_CHARS = 255  # characters of a name, a label, a key (NAME_MAX)
+MAX_INT = 2**63 - 1  # every integer field: the compiled loop's int64
+MAX_MODEL_LINKS = 1000  # links, bodies or joints of a URDF or MJCF model
 
 
 def allow_large() -> bool:
@@ -154,3 +172,132 @@ def add_allow_large(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="accept runs and studies beyond the size limits (docs/studies.md, Limits)",
     )
+
+
+def _short(text: str, chars: int = 40) -> str:
+    """The head of a long string, for a message (``'xxxx…' (1000000 characters)``)."""
+    if len(text) <= chars:
+        return repr(text)
+    return f"{text[:chars]!r}… ({len(text)} characters)"
+
+
+def check_name(field: str, value: object, what: str = "a name") -> None:
+    """Refuse a name or label longer than :data:`MAX_NAME_CHARS` characters.
+
+    Raises
+    ------
+    ConfigError
+        Naming ``field`` and the length.
+    """
+    if isinstance(value, str) and len(value) > MAX_NAME_CHARS:
+        raise ConfigError(
+            field,
+            f"{what} of {len(value)} characters, more than {MAX_NAME_CHARS}: {_short(value)}",
+        )
+
+
+def check_data(data: object, prefix: str = "", nesting: int = MAX_NESTING) -> None:
+    """Refuse parsed input (a TOML file's tables, a dict of overrides) no real file holds.
+
+    Iterative, in one pass over the values: tables and arrays nested more than ``nesting``
+    levels, a string of more than :data:`MAX_STRING_CHARS` characters, a key of more than
+    :data:`MAX_NAME_CHARS`, an integer beyond :data:`MAX_INT` in magnitude.
+
+    Raises
+    ------
+    ConfigError
+        Naming the dotted path of the value (``prefix`` first).
+    """
+    stack: list[tuple[str, object, int]] = [(prefix, data, 0)]
+    while stack:
+        where, value, depth = stack.pop()
+        if isinstance(value, str):
+            if len(value) > MAX_STRING_CHARS:
+                raise ConfigError(
+                    where,
+                    f"a string of {len(value)} characters, more than {MAX_STRING_CHARS}: "
+                    f"{_short(value)}",
+                )
+            continue
+        if isinstance(value, int) and not isinstance(value, bool):
+            if abs(value) > MAX_INT:
+                raise ConfigError(where, f"the integer {count_text(value)} is beyond ±2**63 - 1")
+            continue
+        if isinstance(value, dict):
+            items = list(value.items())
+        elif isinstance(value, list | tuple):
+            items = list(enumerate(value))
+        else:
+            continue
+        if depth >= nesting and items:
+            raise ConfigError(where, f"tables and arrays nested more than {nesting} levels deep")
+        for key, item in items:
+            if isinstance(key, str):
+                if len(key) > MAX_NAME_CHARS:
+                    raise ConfigError(
+                        where,
+                        f"a key of {len(key)} characters, more than {MAX_NAME_CHARS}: "
+                        f"{_short(key)}",
+                    )
+                path = f"{where}.{key}" if where else key
+            else:
+                path = f"{where}[{key}]"
+            stack.append((path, item, depth + 1))
+
+
+def check_int(field: str, value: int, low: int = 0, high: int = MAX_INT) -> None:
+    """Refuse an integer field outside ``[low, high]`` (``high`` at most :data:`MAX_INT`).
+
+    Raises
+    ------
+    ConfigError
+        ``"<field>: must be an integer in [low, high], got <value>"``.
+    """
+    if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+        shown = count_text(value) if isinstance(value, int) else repr(value)
+        raise ConfigError(
+            field, f"must be an integer in [{low}, {count_text(high)}], got {shown}"
+        )
+
+
+_MODEL_TAGS = {"robot": ("link", "joint"), "mujoco": ("body", "joint", "freejoint")}
+
+
+def check_model_size(path: str | os.PathLike[str], field: str = "urdf") -> None:
+    """Refuse a URDF or MJCF file of more than :data:`MAX_MODEL_LINKS` links, bodies or
+    joints, counted in its XML before a loader sees it (Pinocchio's and MuJoCo's loaders
+    recurse along a chain and crash on a long one). The largest robots shipped by
+    example-robot-data have under 100 links.
+
+    The count streams the file (:func:`xml.etree.ElementTree.iterparse`); a file that is
+    not well-formed XML is left to the loader, which says why.
+
+    Raises
+    ------
+    ConfigError
+        Naming ``field``, the count and the limit.
+    """
+    import xml.etree.ElementTree as ET
+
+    counts: dict[str, int] = {}
+    tags: tuple[str, ...] = ()
+    try:
+        for event, element in ET.iterparse(os.fspath(path), events=("start", "end")):
+            if not tags:
+                tags = _MODEL_TAGS.get(element.tag, ())
+                if not tags:
+                    return  # neither a URDF nor an MJCF: the loader says what it is
+            if event == "end":
+                element.clear()  # a streamed count: no tree is kept
+                continue
+            if element.tag in tags:
+                counts[element.tag] = counts.get(element.tag, 0) + 1
+                if counts[element.tag] > MAX_MODEL_LINKS:
+                    raise ConfigError(
+                        field,
+                        f"{os.fspath(path)}: more than {MAX_MODEL_LINKS} <{element.tag}> "
+                        f"elements (at most {MAX_MODEL_LINKS} links, bodies or joints per "
+                        "model)",
+                    )
+    except (ET.ParseError, OSError, RecursionError):
+        return

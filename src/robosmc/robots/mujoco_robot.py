@@ -56,6 +56,7 @@ from typing import Any
 import numpy as np
 
 from robosmc.errors import ConfigError
+from robosmc.limits import check_model_size
 from robosmc.robots.base import Array
 from robosmc.robots.pinocchio_robot import MissingDependencyError
 from robosmc.robots.two_link import TwoLinkParams
@@ -242,6 +243,7 @@ def load_model(
     path = Path(path)
     if not path.is_file():
         raise ConfigError(field, f"file not found: {path}")
+    check_model_size(path, field)  # MuJoCo's compiler crashes on a chain of thousands
     try:
         head = path.read_text(encoding="utf-8", errors="replace")
         urdf = re.search(r"<\s*robot[\s>]", head) is not None and "<mujoco" not in head[:200]

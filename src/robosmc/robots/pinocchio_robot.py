@@ -53,6 +53,7 @@ from typing import Any
 import numpy as np
 
 from robosmc.errors import ConfigError, RobosmcError
+from robosmc.limits import check_model_size
 from robosmc.robots.base import Array
 
 INSTALL_HINT = "pip install 'robosmc[robots]'  (installs pin and example-robot-data)"
@@ -271,6 +272,7 @@ def _check_urdf_file(path: Path) -> None:
         raise ConfigError("urdf", f"cannot read {path}: {exc.strerror or exc}") from None
     if not found:
         raise ConfigError("urdf", f"URDF file not found: {path}")
+    check_model_size(path, "urdf")  # Pinocchio's loader crashes on a chain of thousands
     try:
         root = ET.parse(path).getroot()
     except ET.ParseError as exc:
