@@ -53,7 +53,7 @@ from robosmc.control.gains import Gains, GainValue
 from robosmc.control.laws import LAW_NAMES, gains_class
 from robosmc.disturbances import paper_disturbance_terms
 from robosmc.errors import ConfigError
-from robosmc.limits import check_steps
+from robosmc.limits import MAX_INT, check_data, check_int, check_name, check_steps
 from robosmc.metrics import DEFAULT_CHATTER_CUTOFF
 from robosmc.references import REFERENCE_KINDS, paper_reference
 from robosmc.robots.build import robot_dof
@@ -441,6 +441,7 @@ def validate(s: Scenario) -> None:
     The types, the choices (``robot.model``, ``reference.kind`` …) and the keys are the
     schema's; these are the rules beyond types.
     """
+    check_name("name", s.name)
     n = validate_robot(s.robot)
 
     c = s.controller
@@ -467,6 +468,7 @@ def validate(s: Scenario) -> None:
     _positive("noise.q_std", s.noise.q_std, strict=False)
     _positive("noise.dq_std", s.noise.dq_std, strict=False)
     _whole("noise.seed", s.noise.seed, 0)
+    check_int("noise.seed", s.noise.seed, 0)
 
     _shape("initial.q0", s.initial.q0, (n,))
     _shape("initial.dq0", s.initial.dq0, (n,))
@@ -479,6 +481,7 @@ def validate(s: Scenario) -> None:
     default = SimConfig()
     check_steps(sim.t_final, sim.dt, default.t_final, default.dt)
     _whole("sim.control_every", sim.control_every, 1)
+    check_int("sim.control_every", sim.control_every, 1, max(sim.n_steps, 1))  # <= the run
     if sim.tau_max is not None:
         arr = _shape("sim.tau_max", sim.tau_max, (n,))
         if np.any(arr <= 0.0):
@@ -535,6 +538,8 @@ def validate_hardware(s: Scenario, n: int) -> None:
     ):
         raise ConfigError("sensing.encoder_counts", f"must be integers, got {counts!r}")
     _per_joint("sensing.encoder_counts", counts, n, 0.0)
+    if max(np.ravel(counts).tolist(), default=0) > MAX_INT:
+        raise ConfigError("sensing.encoder_counts", f"must be at most 2**63 - 1, got {counts!r}")
     _delay("sensing.delay", m.delay)
     if m.dq_estimator not in DQ_ESTIMATORS:
         raise ConfigError("sensing.dq_estimator", choice_message(m.dq_estimator, DQ_ESTIMATORS))
@@ -590,6 +595,13 @@ def validate_robot(r: RobotConfig) -> int:
             f"must be <= perturbation_high = {r.perturbation_high}, got {r.perturbation_low}",
         )
     _whole("robot.perturbation_seed", r.perturbation_seed, 0)
+    check_int("robot.perturbation_seed", r.perturbation_seed, 0)
+    check_name("robot.example", getattr(r, "example", ""))
+    for key in ("mjcf", "urdf", "nominal_urdf"):
+        if getattr(r, key, ""):
+            check_urdf_path(getattr(r, key), f"robot.{key}")
+    for i, joint in enumerate(r.lock_joints):
+        check_name(f"robot.lock_joints[{i}]", joint, "a joint name")
     n = robot_dof(r)  # a missing or malformed URDF fails here, naming the field
     if r.armature:
         arr = _shape("robot.armature", r.armature, (n,))
@@ -743,6 +755,7 @@ def scenario_from_dict(data: Mapping[str, Any]) -> Scenario:
     """Build a :class:`Scenario` from a nested dict (as TOML parses it)."""
     if not isinstance(data, Mapping):
         raise ConfigError("", "a scenario must be a table")
+    check_data(data)
     f = convert(_with_tags(data), ScenarioFile)
     sections = {k: getattr(f, k) for k in SECTIONS if getattr(f, k) is not None}
     if "controller" in sections:
@@ -774,11 +787,15 @@ def read_toml(path: str | Path, what: str = "scenario") -> dict[str, Any]:
     if not path.is_file():
         raise ConfigError("", f"{what} file not found: {path}")
     try:
-        return tomllib.loads(path.read_text(encoding="utf-8"))
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError("", f"{path}: not valid TOML ({exc})") from None
     except UnicodeDecodeError:
         raise ConfigError("", f"{path}: not a UTF-8 text file") from None
+    except RecursionError:  # tables or arrays nested thousands deep
+        raise ConfigError("", f"{path}: tables and arrays nested too deep to parse") from None
+    check_data(data)
+    return data
 
 
 def _read_toml(path: str | Path) -> dict[str, Any]:
@@ -848,8 +865,17 @@ def with_controller(s: Scenario, name: str, gains: Gains) -> Scenario:
 
 
 def _plain(value: Any) -> Any:
+    """``value`` with numpy arrays and scalars (inside lists and tuples too) as Python's."""
     if isinstance(value, np.ndarray):
-        return value.tolist()
+        value = value.astype(float).tolist() if value.dtype == np.longdouble else value.tolist()
+    if isinstance(value, list | tuple):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.bool_):
+        return bool(value)
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, np.floating):  # longdouble too, whose item() stays a numpy scalar
+        return float(value)
     if isinstance(value, np.generic):
         return value.item()
     return value
@@ -863,7 +889,16 @@ def with_overrides(s: Scenario, overrides: Mapping[str, Any]) -> Scenario:
     """
     tables: dict[str, dict[str, Any]] = {}
     changes: dict[str, Any] = {}
+    if not isinstance(overrides, Mapping):
+        raise ConfigError(
+            "overrides",
+            f"must be a mapping of dotted paths to values, got {type(overrides).__name__}",
+        )
     for path, value in overrides.items():
+        if not isinstance(path, str):
+            raise ConfigError("overrides", f"a key must be a dotted path, got {path!r}")
+        value = _plain(value)
+        check_data({path: value})
         section, _, key = path.partition(".")
         if path == "name":
             changes["name"] = convert(_plain(value), str, "name")

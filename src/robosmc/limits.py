@@ -255,9 +255,7 @@ def check_int(field: str, value: int, low: int = 0, high: int = MAX_INT) -> None
     """
     if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
         shown = count_text(value) if isinstance(value, int) else repr(value)
-        raise ConfigError(
-            field, f"must be an integer in [{low}, {count_text(high)}], got {shown}"
-        )
+        raise ConfigError(field, f"must be an integer in [{low}, {count_text(high)}], got {shown}")
 
 
 _MODEL_TAGS = {"robot": ("link", "joint"), "mujoco": ("body", "joint", "freejoint")}

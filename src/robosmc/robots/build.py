@@ -23,6 +23,18 @@ from robosmc.robots.two_link import TwoLinkArm, TwoLinkParams
 _ROBOT_CACHE: dict[tuple, Any] = {}
 
 
+def file_stamp(path: Any) -> tuple:
+    """``(inode, size, mtime)`` of a file, for the keys of the model caches: an edited file
+    is loaded again, not served from the cache of a long-lived process (a Dask worker)."""
+    import os
+
+    try:
+        st = os.stat(path) if path else None
+    except (OSError, ValueError, TypeError):
+        return ()
+    return () if st is None else (st.st_ino, st.st_size, st.st_mtime_ns)
+
+
 def load_true_robot(cfg: Any) -> Any:
     """The true URDF robot of a robot section (loaded once per process).
 
@@ -35,7 +47,8 @@ def load_true_robot(cfg: Any) -> Any:
     from robosmc.robots.pinocchio_robot import PinocchioRobot
 
     source = cfg.example if cfg.kind == "example" else cfg.urdf
-    key = (cfg.kind, source, cfg.lock_joints, cfg.armature, cfg.g)
+    stamp = file_stamp(getattr(cfg, "urdf", ""))  # an edited URDF is loaded again
+    key = (cfg.kind, source, cfg.lock_joints, cfg.armature, cfg.g, stamp)
     if key not in _ROBOT_CACHE:
         kwargs: dict[str, Any] = {
             "lock_joints": cfg.lock_joints,

@@ -582,7 +582,11 @@ _PLANT_CACHE: dict[tuple, MujocoModel] = {}
 
 
 def _plant_key(cfg: Any) -> tuple:
-    return (cfg.mjcf, cfg.urdf, cfg.example, cfg.lock_joints, cfg.armature, cfg.g, cfg.disable)
+    from robosmc.robots.build import file_stamp  # an edited file is loaded again
+
+    stamps = (file_stamp(cfg.mjcf), file_stamp(cfg.urdf), file_stamp(cfg.nominal_urdf))
+    key = (cfg.mjcf, cfg.urdf, cfg.example, cfg.lock_joints, cfg.armature, cfg.g, cfg.disable)
+    return key + stamps
 
 
 def load_plant(cfg: Any) -> MujocoModel:

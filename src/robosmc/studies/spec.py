@@ -103,7 +103,9 @@ from robosmc.limits import (
     MAX_ROWS,
     MAX_STUDY_STEPS,
     check_count,
+    check_data,
     check_memory,
+    check_name,
     count_text,
 )
 from robosmc.metrics import ALL_METRICS
@@ -574,14 +576,23 @@ class StudySpec:
             "samples": self.samples,
             "random": [[f.name, f.to_dict()] for f in self.random],
             "seed": self.seed,
+            "inputs": self.input_digests,
         }
+
+    @functools.cached_property
+    def input_digests(self) -> dict[str, str]:
+        """SHA-256 of every file the rows read, by path (:func:`input_digests`)."""
+        return input_digests(self)
 
     @functools.cached_property
     def fingerprint(self) -> str:
         """SHA-256 of :meth:`to_dict` minus the name: equal studies give equal rows.
 
         Everything that decides what row ``k`` is enters in order: the controllers' order
-        (their rows' place), the grid's paths and values, the random factors, the seed.
+        (their rows' place), the grid's paths and values, the random factors, the seed, and
+        the contents of every file the robot is read from (:attr:`input_digests`: the
+        URDF, the MJCF with its includes and assets, their meshes), so that a study on an
+        edited robot file is another study.
         """
         data = self.to_dict()
         data.pop("name")
@@ -598,6 +609,117 @@ class StudySpec:
     def with_changes(self, **changes: Any) -> StudySpec:
         """A copy with fields replaced (re-validated)."""
         return validate_study(dataclasses.replace(self, **changes))
+
+
+# --------------------------------------------------------------------------- input files
+
+ROBOT_FILE_FIELDS = ("robot.urdf", "robot.mjcf", "robot.nominal_urdf")
+MAX_INPUT_FILES = 10_000  # files one study's robots may read (meshes included)
+_MJCF_FILE_ATTRS = ("file", "fileright", "fileleft", "fileup", "filedown", "filefront")
+_MJCF_FILE_ATTRS += ("fileback",)
+_MJCF_DIRS = ("meshdir", "texturedir", "assetdir")
+
+
+def _sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with path.open("rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def _referenced(path: Path, root: Path, dirs: dict[str, str]) -> tuple[list[Path], list[str]]:
+    """The files an MJCF or URDF file names (includes, meshes, textures, height fields),
+    resolved as MuJoCo resolves them; and the names that resolve to no file."""
+    import xml.etree.ElementTree as ET
+
+    try:
+        tree = ET.parse(path).getroot()
+    except (ET.ParseError, OSError, RecursionError):
+        return [], []  # the loader said why, or will
+    for compiler in tree.iter("compiler"):
+        dirs.update({k: compiler.get(k) for k in _MJCF_DIRS if compiler.get(k)})
+    found: list[Path] = []
+    missing: list[str] = []
+    for element in tree.iter():
+        names = [element.get(a) for a in ("filename", *_MJCF_FILE_ATTRS)]
+        for name in (n for n in names if n):
+            rest = name.removeprefix("file://")
+            if rest.startswith("package://"):  # a ROS package: look in the folders above
+                below = rest.removeprefix("package://").partition("/")[2]
+                bases = [folder for folder in path.parents]
+                rest = below
+            else:
+                bases = [root / dirs[d] for d in _MJCF_DIRS if d in dirs]
+                bases += [root, path.parent]
+            candidates = [Path(rest)] if Path(rest).is_absolute() else [b / rest for b in bases]
+            hit = next((c for c in candidates if c.is_file()), None)
+            if hit is None:
+                missing.append(name)
+            else:
+                found.append(hit.resolve())
+    return found, missing
+
+
+def robot_files(robot: Any) -> list[Path]:
+    """The files a robot section is read from: its URDF or MJCF and what they include."""
+    from robosmc.robots.pinocchio_robot import example_urdf_path
+
+    paths = [getattr(robot, k[6:], "") for k in ROBOT_FILE_FIELDS]
+    files = [Path(p) for p in paths if p]
+    if getattr(robot, "example", ""):
+        files.append(example_urdf_path(robot.example))
+    return files
+
+
+def input_digests(spec: StudySpec) -> dict[str, str]:
+    """SHA-256 of every file the rows of ``spec`` read, by absolute path.
+
+    The robot files of each controller's base and of each grid value of
+    :data:`ROBOT_FILE_FIELDS` or ``robot.example``, then, transitively, what they name:
+    an MJCF's ``<include>`` files and assets (meshes, textures, height fields, skins, under
+    its ``<compiler>`` folders), a URDF's meshes (``package://`` looked up in the folders
+    above it). A name that resolves to no file enters as ``"missing"``. The shipped
+    files (the paper's arm) are part of the package and do not enter.
+
+    Raises
+    ------
+    ConfigError
+        Naming ``robot``, for a study whose robots read more than :data:`MAX_INPUT_FILES`
+        files.
+    """
+    starts: list[Path] = []
+    for c in spec.controllers:
+        starts += robot_files(spec.controller_base(c).robot)
+    for path, values in spec.grid:
+        if path in (*ROBOT_FILE_FIELDS, "robot.example"):
+            for v in values:
+                if v:
+                    starts += robot_files(with_overrides(spec.base, {path: v}).robot)
+    out: dict[str, str] = {}
+    for start in starts:
+        start = start.resolve()
+        root, dirs = start.parent, {}
+        queue = [start]
+        while queue:
+            file = queue.pop()
+            if str(file) in out:
+                continue
+            if len(out) >= MAX_INPUT_FILES:
+                raise ConfigError(
+                    "robot", f"the robot files name more than {MAX_INPUT_FILES} files"
+                )
+            try:
+                out[str(file)] = _sha256(file)
+            except OSError:
+                out[str(file)] = "missing"
+                continue
+            if file.suffix.lower() in (".xml", ".mjcf", ".urdf", ".xacro"):
+                found, missing = _referenced(file, root, dirs)
+                queue += found
+                for name in missing:
+                    out.setdefault(f"{file}: {name}", "missing")
+    return dict(sorted(out.items()))
 
 
 # --------------------------------------------------------------------------- parsing
@@ -906,8 +1028,10 @@ def study_from_dict(data: Mapping[str, Any], root: str | Path | None = None) -> 
         path (with the closest valid one), an empty grid, bad bounds, a grid value or a
         sampled range the scenario rejects.
     """
-    f = convert(_table("", data), StudyFile)
+    check_data(_table("", data))
+    f = convert(data, StudyFile)
     study = f.study
+    check_name("study.name", study.name)
     root = Path(root) if root is not None else None
     base = _base_scenario(study.base, f.base, root)
     if not study.name:
