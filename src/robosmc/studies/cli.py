@@ -13,7 +13,13 @@ import os
 from collections.abc import Iterator
 from pathlib import Path
 
-from robosmc.limits import NO_WORKER_TIMEOUT_S, WORKER_TIMEOUT_ENV, add_allow_large
+from robosmc.limits import (
+    MAX_INT,
+    NO_WORKER_TIMEOUT_S,
+    WORKER_TIMEOUT_ENV,
+    add_allow_large,
+    check_int,
+)
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
@@ -68,9 +74,14 @@ def _cmd_tune(args: argparse.Namespace) -> int:
 
         if args.generations < 1:
             raise ConfigError("--generations", "must be >= 1")
-        spec = dataclasses.replace(
-            spec, tune=dataclasses.replace(spec.tune, generations=args.generations)
-        )
+        check_int("--generations", args.generations, 1)
+        tune = dataclasses.replace(spec.tune, generations=args.generations)
+        try:  # the limits of [tune] generations, named by the flag
+            spec = spec.with_changes(tune=tune)
+        except ConfigError as exc:
+            if exc.field != "tune.generations":
+                raise
+            raise ConfigError("--generations", str(exc).split(": ", 1)[1]) from None
     from robosmc.outdir import check_before
     from robosmc.studies.store import study_job
     from robosmc.studies.tune import run_tune
@@ -92,6 +103,8 @@ def _positive_int(text: str) -> int:
     value = int(text)
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    if value > MAX_INT:
+        raise argparse.ArgumentTypeError(f"must be at most 2**63 - 1, got {text}")
     return value
 
 
@@ -99,6 +112,8 @@ def _row(text: str) -> int:
     value = int(text)
     if value < 0:
         raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
+    if value > MAX_INT:
+        raise argparse.ArgumentTypeError(f"must be at most 2**63 - 1, got {text}")
     return value
 
 

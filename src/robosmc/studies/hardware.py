@@ -122,15 +122,23 @@ def load_hardware_study(
             f"must include {PROPOSED_LAW} and {', '.join(DISCONTINUOUS_LAWS)} (the claims)",
         )
     changes: dict[str, Any] = {}
+    flags: dict[str, str] = {}  # a file field's error, named by the flag that set it
     if samples is not None:
         if samples < 1:
             raise ConfigError("--samples", f"must be >= 1, got {samples}")
         changes["samples"] = samples
-    if t_final is not None:
-        if not (math.isfinite(t_final) and t_final > 0.0):
-            raise ConfigError("--t-final", f"must be > 0, got {t_final}")
-        changes["base"] = with_overrides(spec.base, {"sim.t_final": t_final})
-    return spec.with_changes(**changes) if changes else spec
+        flags["random.samples"] = "--samples"
+    try:
+        if t_final is not None:
+            if not (math.isfinite(t_final) and t_final > 0.0):
+                raise ConfigError("--t-final", f"must be > 0, got {t_final}")
+            flags["sim.t_final"] = "--t-final"
+            changes["base"] = with_overrides(spec.base, {"sim.t_final": t_final})
+        return spec.with_changes(**changes) if changes else spec
+    except ConfigError as exc:
+        if exc.field not in flags:
+            raise
+        raise ConfigError(flags[exc.field], str(exc).split(": ", 1)[1]) from None
 
 
 def point_study(spec: StudySpec, samples: int = DEFAULT_POINT_SAMPLES) -> StudySpec:
@@ -139,7 +147,12 @@ def point_study(spec: StudySpec, samples: int = DEFAULT_POINT_SAMPLES) -> StudyS
     if samples < 1:
         raise ConfigError("--point-samples", f"must be >= 1, got {samples}")
     grid = tuple((path, (value,)) for path, value in REALISTIC_POINT.items())
-    return spec.with_changes(name=f"{spec.name}-point", grid=grid, samples=samples)
+    try:
+        return spec.with_changes(name=f"{spec.name}-point", grid=grid, samples=samples)
+    except ConfigError as exc:  # the limits of random.samples, named by the flag
+        if exc.field != "random.samples":
+            raise
+        raise ConfigError("--point-samples", str(exc).split(": ", 1)[1]) from None
 
 
 # --------------------------------------------------------------------------- the rows

@@ -104,6 +104,7 @@ from robosmc.limits import (
     MAX_STUDY_STEPS,
     check_count,
     check_data,
+    check_int,
     check_memory,
     check_name,
     count_text,
@@ -840,6 +841,7 @@ def _base_scenario(ref: str, base_table: Mapping[str, Any], root: Path | None) -
 def _int(where: str, value: int, low: int = 0) -> int:
     if value < low:
         raise ConfigError(where, f"must be an integer >= {low}, got {value!r}")
+    check_int(where, value, low)
     return value
 
 
