@@ -29,8 +29,12 @@ from robosmc.errors import ConfigError
 from robosmc.experiments.paper import paper_scenario
 from robosmc.sim.simulate import simulate
 
+MAX_REPEAT = 10**6  # timed repetitions at most
+
 
 def _best_of(fn, repeat: int) -> float:
+    if isinstance(repeat, bool) or not isinstance(repeat, int) or repeat < 1:
+        raise ConfigError("repeat", f"must be an integer >= 1, got {repeat!r}")
     best = float("inf")
     for _ in range(repeat):
         t0 = time.perf_counter()
@@ -403,10 +407,46 @@ def format_batch(res: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def main(args: argparse.Namespace) -> int:
-    """CLI entry of ``robosmc bench``."""
+def check_args(args: argparse.Namespace) -> None:
+    """Refuse ``robosmc bench``'s flags before any work, each by its name.
+
+    ``--batch`` in ``[1, MAX_ROWS]`` (:data:`robosmc.limits.MAX_ROWS`, a study's rows),
+    ``--threads`` in ``[1, numba's thread count]``, ``--repeat`` in ``[1, MAX_REPEAT]``,
+    ``--t-final`` and ``--reference-t-final`` horizons a scenario accepts (finite, > 0,
+    within the step limit).
+
+    Raises
+    ------
+    ConfigError
+        Naming the flag.
+    """
+    import numba
+
+    from robosmc.limits import MAX_ROWS, check_count, check_int
+
     if getattr(args, "parts", False) and not getattr(args, "hardware", False):
         raise ConfigError("--parts", "times the hardware stages by part: give --hardware too")
+    batch = getattr(args, "batch", None)
+    if batch is not None:
+        check_int("--batch", batch, 1)
+        check_count("--batch", batch, MAX_ROWS, f"a batch of {batch} runs")
+    threads = getattr(args, "threads", None)
+    if threads is not None:
+        check_int("--threads", threads, 1, numba.config.NUMBA_NUM_THREADS)
+    check_int("--repeat", getattr(args, "repeat", 1), 1, MAX_REPEAT)
+    base = paper_scenario(PROPOSED_LAW)
+    for flag, t in (("--t-final", args.t_final), ("--reference-t-final", args.reference_t_final)):
+        if t is None:
+            continue
+        try:
+            base.replace(**{"sim.t_final": t})
+        except ConfigError as exc:
+            raise ConfigError(flag, str(exc).split(": ", 1)[-1]) from None
+
+
+def main(args: argparse.Namespace) -> int:
+    """CLI entry of ``robosmc bench``."""
+    check_args(args)
     if getattr(args, "hardware", False):
         res = bench_hardware(
             1024 if args.batch is None else args.batch,

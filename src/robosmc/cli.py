@@ -12,11 +12,48 @@ import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from robosmc.errors import RobosmcError
 from robosmc.limits import ALLOW_LARGE_ENV, add_allow_large
 
 EXIT_USAGE = 2
+EXIT_OUTPUT = 1  # stdout could not be written (a full disk, a closed pipe)
+
+
+class _Stdout:
+    """``sys.stdout`` that remembers whether a write to it failed (a full disk, a closed
+    pipe), so that :func:`main` tells that failure from any other ``OSError``."""
+
+    def __init__(self, stream: Any):
+        self.stream = stream
+        self.failed = False
+
+    def write(self, text: str) -> int:
+        try:
+            return self.stream.write(text)
+        except OSError:
+            self.failed = True
+            raise
+
+    def flush(self) -> None:
+        try:
+            self.stream.flush()
+        except OSError:
+            self.failed = True
+            raise
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.stream, name)
+
+    def silence(self) -> None:
+        """Point the failed stdout at /dev/null: the interpreter's last flush then passes."""
+        try:
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, self.stream.fileno())
+            os.close(devnull)
+        except (OSError, ValueError, AttributeError):  # not a real file (a test's capture)
+            pass
 
 
 class _Parser(argparse.ArgumentParser):
@@ -200,6 +237,7 @@ def build_parser() -> argparse.ArgumentParser:
         "friction) timed on its own too, against the same ideal batch",
     )
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    add_allow_large(p)
     p.set_defaults(func=_cmd_bench)
 
     p = sub.add_parser("schema", help="print the JSON Schema of scenario or study files")
@@ -246,15 +284,27 @@ def main(argv: Sequence[str] | None = None) -> int:
     saved = os.environ.get(ALLOW_LARGE_ENV)
     if getattr(args, "allow_large", False):  # seen by this process and its LocalCluster
         os.environ[ALLOW_LARGE_ENV] = "1"
+    stdout = sys.stdout = _Stdout(sys.stdout)
     try:
-        return int(args.func(args) or 0)
+        code = int(args.func(args) or 0)
+        sys.stdout.flush()  # a full disk or a closed pipe fails here, not at exit
+        return code
     except RobosmcError as exc:  # a bad input exits 2; a study that could not finish, 1
         print(f"robosmc: error: {exc}", file=sys.stderr)
         return int(getattr(exc, "exit_code", EXIT_USAGE))
+    except OSError as exc:
+        if not stdout.failed:
+            raise
+        stdout.silence()
+        why = "closed by its reader" if isinstance(exc, BrokenPipeError) else exc.strerror
+        print(f"robosmc: error: stdout: cannot write the output ({why})", file=sys.stderr)
+        return EXIT_OUTPUT
     except KeyboardInterrupt:
         print("robosmc: interrupted", file=sys.stderr)
         return 130
     finally:
+        if sys.stdout is stdout:
+            sys.stdout = stdout.stream
         if saved is None:
             os.environ.pop(ALLOW_LARGE_ENV, None)
         else:
