@@ -21,6 +21,7 @@ import numpy as np
 
 from robosmc.config import Scenario, with_overrides
 from robosmc.errors import ConfigError
+from robosmc.limits import MAX_INT
 from robosmc.sim.batch import DEFAULT_BLOCK, BatchResult, run_two_link_batch
 from robosmc.sim.drive import (
     BACKENDS,
@@ -122,8 +123,26 @@ def expand(base: Scenario, overrides: Mapping[str, Any]) -> list[Scenario]:
     Each value is an array (or sequence) whose first axis has length B; a vector field such
     as ``initial.q0`` takes a (B, n) array.
     """
+    if not isinstance(overrides, Mapping):
+        raise ConfigError(
+            "overrides",
+            "must be a mapping of dotted paths to arrays of one value per scenario, got "
+            f"{type(overrides).__name__}",
+        )
     if not overrides:
         return [base]
+    for path, values in overrides.items():
+        if (
+            isinstance(values, str | bytes)
+            or np.ndim(values) == 0
+            or not hasattr(values, "__len__")
+        ):
+            raise ConfigError(
+                f"overrides[{path!r}]",
+                f"must be an array of one value per scenario (length B), got "
+                f"{type(values).__name__} {values!r:.80}; a value for every scenario goes in "
+                "the base scenario (base.replace(...))",
+            )
     lengths = {path: len(values) for path, values in overrides.items()}
     if len(set(lengths.values())) != 1:
         raise ConfigError("overrides", f"every override needs the same length, got {lengths}")
@@ -213,8 +232,9 @@ def simulate_batch(
         _check_scenario(f"scenarios[{b}]", s)
     if threads is not None:
         threads = check_int("threads", threads, 1, numba.config.NUMBA_NUM_THREADS)
-    record_every = check_int("record_every", record_every, 0)
-    block = check_int("block", block, 1)
+    record_every = check_int("record_every", record_every, 0, MAX_INT)
+    block = check_int("block", block, 1, MAX_INT)
+    progress = check_flag("progress", progress)
     check_choice("on_divergence", on_divergence, ON_DIVERGENCE)
     lanes = check_flag("lanes", lanes, optional=True)
     specialize = check_flag("specialize", specialize)
