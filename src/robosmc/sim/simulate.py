@@ -133,9 +133,9 @@ def expand(base: Scenario, overrides: Mapping[str, Any]) -> list[Scenario]:
         return [base]
     for path, values in overrides.items():
         if (
-            isinstance(values, str | bytes)
-            or np.ndim(values) == 0
+            isinstance(values, str | bytes | Mapping)
             or not hasattr(values, "__len__")
+            or (isinstance(values, np.ndarray) and values.ndim == 0)
         ):
             raise ConfigError(
                 f"overrides[{path!r}]",
