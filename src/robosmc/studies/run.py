@@ -395,8 +395,23 @@ def _client(Client, LocalCluster, scheduler, workers, quiet) -> Iterator[Any]:
             yield client
         finally:
             _close(client, CONNECT_TIMEOUT_S)
+    except StudyError:  # its workers lost (stopped, hung): closing need not wait for them
+        _kill_workers(cluster)
+        raise
     finally:
         _close(cluster, CONNECT_TIMEOUT_S)
+
+
+def _kill_workers(cluster: Any) -> None:
+    """SIGKILL the worker processes of a LocalCluster this process started (a stopped
+    process takes no SIGTERM, and the cluster's close would wait for each)."""
+    import signal
+
+    for nanny in list(getattr(cluster, "workers", {}).values()):
+        pid = getattr(getattr(getattr(nanny, "process", None), "process", None), "pid", None)
+        if pid:
+            with contextlib.suppress(OSError):
+                os.kill(pid, signal.SIGKILL)
 
 
 def worker_timeout_s() -> float:
@@ -428,8 +443,11 @@ def _n_threads(client: Any) -> int:
 class _Watch:
     """The cluster's pulse, taken every :data:`POLL_S` while the driver waits for results.
 
-    :meth:`check` raises :class:`StudyError` once the scheduler has had no running worker,
-    or has not answered, for ``worker_timeout`` seconds.
+    A worker is alive while the scheduler hears its heartbeat: its ``last_seen`` (the
+    scheduler's clock, compared only with itself) moves between two polls. :meth:`check`
+    raises :class:`StudyError` once the scheduler has had no running worker that is alive
+    (none connected, every one dead, or stopped: ``SIGSTOP``, a hung host, which the
+    scheduler keeps for minutes), or has not answered, for ``worker_timeout`` seconds.
     """
 
     def __init__(self, client: Any, worker_timeout: float):
@@ -437,6 +455,7 @@ class _Watch:
         self.timeout = worker_timeout
         self.last_seen = self.last_answer = time.monotonic()
         self.next_poll = 0.0
+        self.beats: dict[str, Any] = {}  # running worker -> its last heartbeat, as polled
 
     def check(self) -> None:
         now = time.monotonic()
@@ -445,28 +464,37 @@ class _Watch:
         self.next_poll = now + POLL_S
         client = self.client
         try:
-            running = client.sync(
-                client.scheduler.ncores_running, callback_timeout=max(POLL_S, 5.0)
-            )
+            info = client.sync(client.scheduler.identity, callback_timeout=max(POLL_S, 5.0))
         except Exception:  # the scheduler is gone, or does not answer
-            running = None
+            info = None
         else:
             self.last_answer = now
-        if running:
-            self.last_seen = now
+        if isinstance(info, dict):
+            workers = info.get("workers") or {}
+            beats = {
+                address: w.get("last_seen")
+                for address, w in workers.items()
+                if isinstance(w, dict) and w.get("status") == "running" and w.get("nthreads")
+            }
+            if any(self.beats.get(address, _NEVER) != beat for address, beat in beats.items()):
+                self.last_seen = now  # a worker connected, or one's heartbeat came in
+            self.beats = beats
         where = getattr(client, "scheduler", None)
         where = getattr(where, "address", None) or "the scheduler"
-        if running is None and now - self.last_answer > self.timeout:
+        if info is None and now - self.last_answer > self.timeout:
             raise StudyError(
                 f"lost the Dask scheduler ({where}): no answer for {self.timeout:g} s; the "
                 "chunks stored so far are kept and the same command resumes"
             )
         if now - self.last_seen > self.timeout:
             raise StudyError(
-                f"no Dask worker at {where} for {self.timeout:g} s (every worker died or "
-                "none connected); the chunks stored so far are kept and the same command "
-                "resumes"
+                f"no Dask worker at {where} for {self.timeout:g} s (every worker died, "
+                "stopped or none connected: none sent a heartbeat); the chunks stored so far "
+                "are kept and the same command resumes"
             )
+
+
+_NEVER = object()
 
 
 @dataclass(frozen=True)
@@ -570,6 +598,7 @@ def run_tasks(
         while not ac.is_empty():
             batch = ac.next_batch(block=False) if ac.has_ready() else []
             for fut in batch:
+                watch.check()  # between fetches too: each may wait fetch_s on a lost worker
                 handle(fut)
             watch.check()
             if not batch:
