@@ -478,6 +478,8 @@ class _Watch:
             }
             if any(self.beats.get(address, _NEVER) != beat for address, beat in beats.items()):
                 self.last_seen = now  # a worker connected, or one's heartbeat came in
+            elif beats and all(beat is None for beat in beats.values()):
+                self.last_seen = now  # a scheduler that reports no heartbeats: running is alive
             self.beats = beats
         where = getattr(client, "scheduler", None)
         where = getattr(where, "address", None) or "the scheduler"
