@@ -305,7 +305,7 @@ def test_stopped_workers_behind_a_scheduler_stop_the_sweep(tmp_path, monkeypatch
 
     spec = study_from_dict(STUDY)
     out = tmp_path / "study"
-    monkeypatch.setenv(WORKER_TIMEOUT_ENV, "2")
+    monkeypatch.setenv(WORKER_TIMEOUT_ENV, "3")
     options = {"host": "127.0.0.1", "dashboard_address": ":0", "silence_logs": 50}
     with LocalCluster(n_workers=0, processes=False, protocol="tcp", **options) as cl:
         argv = ["--no-nanny", "--nthreads", "1", "--no-dashboard"]
@@ -318,7 +318,10 @@ def test_stopped_workers_behind_a_scheduler_stop_the_sweep(tmp_path, monkeypatch
         try:
             with Client(cl) as client:
                 client.wait_for_workers(1, timeout=60)
-            with pytest.raises(StudyError, match=r"no Dask worker .* for 2 s"):
+                # robosmc imported before the sweep: its import holds the worker's event
+                # loop, and so its heartbeat, for seconds on a busy machine
+                client.run(lambda: __import__("robosmc.studies.run"))
+            with pytest.raises(StudyError, match=r"no Dask worker .* for 3 s"):
                 run_study(
                     spec,
                     out,
@@ -329,7 +332,7 @@ def test_stopped_workers_behind_a_scheduler_stop_the_sweep(tmp_path, monkeypatch
                     progress=False,
                     report=False,
                 )
-            assert time.monotonic() - stopped[0] < 2 + 8
+            assert time.monotonic() - stopped[0] < 3 + 8
             assert len(cl.scheduler.workers) == 1  # the scheduler still counts it
         finally:
             worker.kill()

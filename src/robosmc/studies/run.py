@@ -38,6 +38,7 @@ import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 from robosmc._io import atomic_write_text
@@ -407,11 +408,9 @@ def _kill_workers(cluster: Any) -> None:
     process takes no SIGTERM, and the cluster's close would wait for each)."""
     import signal
 
-    for nanny in list(getattr(cluster, "workers", {}).values()):
-        pid = getattr(getattr(getattr(nanny, "process", None), "process", None), "pid", None)
-        if pid:
-            with contextlib.suppress(OSError):
-                os.kill(pid, signal.SIGKILL)
+    for pid in _local_worker_pids(SimpleNamespace(cluster=cluster)):
+        with contextlib.suppress(OSError):
+            os.kill(pid, signal.SIGKILL)
 
 
 def worker_timeout_s() -> float:
@@ -444,7 +443,9 @@ class _Watch:
     """The cluster's pulse, taken every :data:`POLL_S` while the driver waits for results.
 
     A worker is alive while the scheduler hears its heartbeat: its ``last_seen`` (the
-    scheduler's clock, compared only with itself) moves between two polls. :meth:`check`
+    scheduler's clock, compared only with itself) moves between two polls; a worker process
+    of the driver's own LocalCluster, also while it runs (a process busy importing robosmc
+    for its first task may miss a few heartbeats; a stopped one is not running). :meth:`check`
     raises :class:`StudyError` once the scheduler has had no running worker that is alive
     (none connected, every one dead, or stopped: ``SIGSTOP``, a hung host, which the
     scheduler keeps for minutes), or has not answered, for ``worker_timeout`` seconds.
@@ -480,6 +481,8 @@ class _Watch:
                 self.last_seen = now  # a worker connected, or one's heartbeat came in
             elif beats and all(beat is None for beat in beats.values()):
                 self.last_seen = now  # a scheduler that reports no heartbeats: running is alive
+            elif any(_process_running(pid) for pid in _local_worker_pids(client)):
+                self.last_seen = now  # busy (importing, unpickling), neither stopped nor dead
             self.beats = beats
         where = getattr(client, "scheduler", None)
         where = getattr(where, "address", None) or "the scheduler"
@@ -497,6 +500,29 @@ class _Watch:
 
 
 _NEVER = object()
+
+
+def _local_worker_pids(client: Any) -> list[int]:
+    """The worker processes of the LocalCluster behind ``client`` (none for a scheduler
+    elsewhere, whose workers only their heartbeats vouch for)."""
+    cluster = getattr(client, "cluster", None)
+    pids = []
+    for nanny in list(getattr(cluster, "workers", {}).values()):
+        pid = getattr(getattr(getattr(nanny, "process", None), "process", None), "pid", None)
+        if isinstance(pid, int):
+            pids.append(pid)
+    return pids
+
+
+def _process_running(pid: int) -> bool:
+    """Whether process ``pid`` runs or waits (Linux ``/proc``): False when it is stopped
+    (``SIGSTOP``, traced), a zombie, gone, or where the system does not say."""
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as f:
+            state = f.read().rsplit(b")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return False
+    return state not in (b"T", b"t", b"Z", b"X", b"x")
 
 
 @dataclass(frozen=True)
