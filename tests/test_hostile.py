@@ -9,7 +9,9 @@ tests run a stand-in task that returns zeros.
 
 from __future__ import annotations
 
+import functools
 import http.server
+import importlib
 import os
 import signal
 import socket
@@ -360,6 +362,11 @@ def _zeros(delay: float):
     return zeros
 
 
+# Run on a worker before a sweep: the imports of its first task hold the worker's event
+# loop, and with it the heartbeat, for seconds on a busy machine.
+_import_robosmc = functools.partial(importlib.import_module, "robosmc.studies.run")
+
+
 def test_every_worker_dies_then_the_sweep_stops_and_resumes(tmp_path, monkeypatch):
     """A real worker process, SIGKILLed once it has stored a chunk (no nanny restarts it):
     the sweep stops after the no-worker timeout with what was stored, and resumes."""
@@ -384,6 +391,7 @@ def test_every_worker_dies_then_the_sweep_stops_and_resumes(tmp_path, monkeypatc
         try:
             with Client(cl) as client:
                 client.wait_for_workers(1, timeout=60)
+                client.run(_import_robosmc)  # its heartbeat is the watchdog's pulse
 
             def kill_the_worker(record) -> None:
                 if worker.poll() is None:
@@ -450,6 +458,7 @@ def test_the_scheduler_dies_mid_sweep_then_one_line_and_results_kept(tmp_path, m
     try:
         with Client(address, timeout=60) as client:
             client.wait_for_workers(1, timeout=60)
+            client.run(_import_robosmc)  # its heartbeat is the watchdog's pulse
 
         def kill_the_scheduler(record) -> None:
             if scheduler.poll() is None:
