@@ -367,6 +367,7 @@ gains = { k1 = [0.5, 10.0] }
         (["hardware", "--samples", "1000000000000"], "--samples"),
         (["hardware", "--point-samples", "1000000000000"], "--point-samples"),
         (["hardware", "--t-final", "1e12"], "--t-final"),
+        (["hardware", "--workers", "1000000"], "--workers"),
     ],
 )
 def test_flags_obey_the_limits_of_their_file_fields(argv, flag, tmp_path, capsys, monkeypatch):

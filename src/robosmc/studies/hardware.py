@@ -787,7 +787,7 @@ def run_hardware(
         For a bad input, naming the field, before anything is run or written.
     """
     from robosmc.plots import save_figure
-    from robosmc.studies.run import run_study
+    from robosmc.studies.run import check_local_workers, run_study
     from robosmc.studies.store import ChunkStore, check_study_folder
 
     grid = load_hardware_study(study, samples=samples, t_final=t_final)
@@ -795,6 +795,7 @@ def run_hardware(
     out = check_out(out)
     if workers is not None and workers < 1:
         raise ConfigError("--workers", f"must be >= 1, got {workers}")
+    check_local_workers(workers)  # beyond the limits: refused before anything is written
     check_study_folder(grid, out / GRID_DIR)
     check_study_folder(point, out / POINT_DIR)
     n = robot_dof(grid.base.robot)
