@@ -442,8 +442,10 @@ def _n_threads(client: Any) -> int:
 class _Watch:
     """The cluster's pulse, taken every :data:`POLL_S` while the driver waits for results.
 
-    A worker is alive while the scheduler hears its heartbeat: its ``last_seen`` (the
-    scheduler's clock, compared only with itself) moves between two polls; a worker process
+    A worker is alive while the scheduler hears its heartbeat: its ``last_seen``, on the
+    scheduler's clock, is brought to this one's by the least difference the polls have seen
+    (so a skew between the clocks does not matter, and a heartbeat sent just before the
+    worker stopped, polled late, counts from when it was sent); a worker process
     of the driver's own LocalCluster, also while it runs (a process busy importing robosmc
     for its first task may miss a few heartbeats; a stopped one is not running). :meth:`check`
     raises :class:`StudyError` once the scheduler has had no running worker that is alive
@@ -457,6 +459,15 @@ class _Watch:
         self.last_seen = self.last_answer = time.monotonic()
         self.next_poll = 0.0
         self.beats: dict[str, Any] = {}  # running worker -> its last heartbeat, as polled
+        # This clock minus the scheduler's, over-estimated by the least delay between a
+        # heartbeat and the poll that saw it: a heartbeat's time here, whatever the skew.
+        self.offset = math.inf
+
+    def wait_s(self, longest: float) -> float:
+        """How long a fetch may wait: at most ``longest``, and not past the moment the
+        cluster would count as lost (a fetch from a stopped worker never returns)."""
+        left = self.last_seen + self.timeout - time.monotonic() + POLL_S
+        return max(0.5, min(longest, left))
 
     def check(self) -> None:
         now = time.monotonic()
@@ -477,11 +488,15 @@ class _Watch:
                 for address, w in workers.items()
                 if isinstance(w, dict) and w.get("status") == "running" and w.get("nthreads")
             }
-            if any(self.beats.get(address, _NEVER) != beat for address, beat in beats.items()):
-                self.last_seen = now  # a worker connected, or one's heartbeat came in
-            elif beats and all(beat is None for beat in beats.values()):
+            times = [b for b in beats.values() if isinstance(b, int | float)]
+            if times:  # the latest heartbeat, on this process's clock
+                self.offset = min(self.offset, *(now - b for b in times))
+                self.last_seen = max(self.last_seen, max(times) + self.offset)
+            elif beats:
                 self.last_seen = now  # a scheduler that reports no heartbeats: running is alive
-            elif any(_process_running(pid) for pid in _local_worker_pids(client)):
+            if any(address not in self.beats for address in beats):
+                self.last_seen = now  # a worker connected
+            if any(_process_running(pid) for pid in _local_worker_pids(client)):
                 self.last_seen = now  # busy (importing, unpickling), neither stopped nor dead
             self.beats = beats
         where = getattr(client, "scheduler", None)
@@ -497,9 +512,6 @@ class _Watch:
                 "stopped or none connected: none sent a heartbeat); the chunks stored so far "
                 "are kept and the same command resumes"
             )
-
-
-_NEVER = object()
 
 
 def _local_worker_pids(client: Any) -> list[int]:
@@ -594,10 +606,11 @@ def run_tasks(
         task, attempt = pending[fut]
         if fut.status == "finished":
             try:
-                result = fut.result(timeout=fetch_s)
+                result = fut.result(timeout=watch.wait_s(fetch_s))
             except Exception:  # its result was lost with its worker while fetched
                 if fut.status != "error":
                     ac.add(fut)  # the scheduler computes it again
+                    watch.next_poll = 0.0  # its worker may be stopped: look at once
                     return
             else:
                 pending.pop(fut)
