@@ -368,13 +368,18 @@ gains = { k1 = [0.5, 10.0] }
         (["hardware", "--point-samples", "1000000000000"], "--point-samples"),
         (["hardware", "--t-final", "1e12"], "--t-final"),
         (["hardware", "--workers", "1000000"], "--workers"),
+        (["run", "{scenario}", "--record-every", str(2**64)], "--record-every"),
+        (["run", "{scenario}", "--set", f"sim.control_every={2**64}"], "sim.control_every"),
+        (["run", "{scenario}", "--set", f"noise.seed={2**64}"], "noise.seed"),
+        (["run", "{scenario}", "--set", f"name='{'x' * 5000}'"], "name"),
     ],
 )
 def test_flags_obey_the_limits_of_their_file_fields(argv, flag, tmp_path, capsys, monkeypatch):
     monkeypatch.delenv(ALLOW_LARGE_ENV, raising=False)
     study = _write(tmp_path / "study.toml", TUNE_STUDY)
+    scenario = _write(tmp_path / "scenario.toml", "[sim]\nt_final = 0.01\n")
     out = tmp_path / "out"
-    argv = [a.format(study=study) for a in argv] + ["--out", str(out)]
+    argv = [a.format(study=study, scenario=scenario) for a in argv] + ["--out", str(out)]
     tic = time.perf_counter()
     assert _exit(argv) == 2
     assert time.perf_counter() - tic < 30.0

@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from robosmc.errors import RobosmcError
-from robosmc.limits import ALLOW_LARGE_ENV, add_allow_large
+from robosmc.limits import ALLOW_LARGE_ENV, MAX_INT, add_allow_large
 
 EXIT_USAGE = 2
 EXIT_OUTPUT = 1  # stdout could not be written (a full disk, a closed pipe)
@@ -156,6 +156,8 @@ def _record_every(text: str) -> int:
         raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    if value > MAX_INT:
+        raise argparse.ArgumentTypeError(f"must be at most 2**63 - 1, got {text}")
     return value
 
 
