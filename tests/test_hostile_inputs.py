@@ -500,6 +500,16 @@ def test_the_model_bound_counts_without_loading(tmp_path):
     check_model_size(_chain_mjcf(tmp_path / "ok.xml", MAX_MODEL_LINKS, nested=False), "mjcf")
     (tmp_path / "bad.xml").write_text("<mujoco><worldbody>", encoding="utf-8")
     check_model_size(tmp_path / "bad.xml")  # not well-formed: the loader says why
+    # Bodies split over included files count together.
+    half = MAX_MODEL_LINKS // 2 + 1
+    body = '<body name="{p}{i}"><joint name="{p}j{i}"/><geom size="0.01"/></body>'
+    for part in ("a", "b"):
+        bodies = "".join(body.format(p=part, i=i) for i in range(half))
+        (tmp_path / f"{part}.xml").write_text(f"<mujoco>{bodies}</mujoco>", encoding="utf-8")
+    main = '<mujoco><worldbody><include file="a.xml"/><include file="b.xml"/></worldbody></mujoco>'
+    (tmp_path / "split.xml").write_text(main, encoding="utf-8")
+    with pytest.raises(ConfigError, match="more than"):
+        check_model_size(tmp_path / "split.xml", "mjcf")
 
 
 def test_a_chain_in_a_subprocess_ends_in_one_line(tmp_path):

@@ -259,16 +259,19 @@ def check_int(field: str, value: int, low: int = 0, high: int = MAX_INT) -> None
 
 
 _MODEL_TAGS = {"robot": ("link", "joint"), "mujoco": ("body", "joint", "freejoint")}
+MAX_INCLUDED_FILES = 1000  # files an MJCF may include, transitively, for the count
 
 
 def check_model_size(path: str | os.PathLike[str], field: str = "urdf") -> None:
     """Refuse a URDF or MJCF file of more than :data:`MAX_MODEL_LINKS` links, bodies or
     joints, counted in its XML before a loader sees it (Pinocchio's and MuJoCo's loaders
     recurse along a chain and crash on a long one). The largest robots shipped by
-    example-robot-data have under 100 links.
+    example-robot-data have under 100 links. An MJCF's ``<include>`` files count with it
+    (relative to its folder, as MuJoCo reads them).
 
-    The count streams the file (:func:`xml.etree.ElementTree.iterparse`); a file that is
-    not well-formed XML is left to the loader, which says why.
+    The count streams the files (:func:`xml.etree.ElementTree.iterparse`); a file that is
+    not well-formed XML, or an include that is not there, is left to the loader, which
+    says why.
 
     Raises
     ------
@@ -277,25 +280,33 @@ def check_model_size(path: str | os.PathLike[str], field: str = "urdf") -> None:
     """
     import xml.etree.ElementTree as ET
 
+    main = os.fspath(path)
     counts: dict[str, int] = {}
     tags: tuple[str, ...] = ()
-    try:
-        for event, element in ET.iterparse(os.fspath(path), events=("start", "end")):
-            if not tags:
-                tags = _MODEL_TAGS.get(element.tag, ())
+    queue, seen = [main], {os.path.abspath(main)}
+    while queue:
+        file = queue.pop()
+        try:
+            for event, element in ET.iterparse(file, events=("start", "end")):
                 if not tags:
-                    return  # neither a URDF nor an MJCF: the loader says what it is
-            if event == "end":
-                element.clear()  # a streamed count: no tree is kept
-                continue
-            if element.tag in tags:
-                counts[element.tag] = counts.get(element.tag, 0) + 1
-                if counts[element.tag] > MAX_MODEL_LINKS:
-                    raise ConfigError(
-                        field,
-                        f"{os.fspath(path)}: more than {MAX_MODEL_LINKS} <{element.tag}> "
-                        f"elements (at most {MAX_MODEL_LINKS} links, bodies or joints per "
-                        "model)",
-                    )
-    except (ET.ParseError, OSError, RecursionError):
-        return
+                    tags = _MODEL_TAGS.get(element.tag, ())
+                    if not tags:
+                        return  # neither a URDF nor an MJCF: the loader says what it is
+                if event == "end":
+                    element.clear()  # a streamed count: no tree is kept
+                    continue
+                if element.tag == "include" and element.get("file") and "body" in tags:
+                    included = os.path.join(os.path.dirname(main), element.get("file", ""))
+                    if os.path.abspath(included) not in seen and len(seen) < MAX_INCLUDED_FILES:
+                        seen.add(os.path.abspath(included))
+                        queue.append(included)
+                if element.tag in tags:
+                    counts[element.tag] = counts.get(element.tag, 0) + 1
+                    if counts[element.tag] > MAX_MODEL_LINKS:
+                        raise ConfigError(
+                            field,
+                            f"{main}: more than {MAX_MODEL_LINKS} <{element.tag}> elements "
+                            f"(at most {MAX_MODEL_LINKS} links, bodies or joints per model)",
+                        )
+        except (ET.ParseError, OSError, RecursionError):
+            continue  # the loader says why
