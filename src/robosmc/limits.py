@@ -40,6 +40,7 @@ remote cluster need it in their own environment.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 
 from robosmc.errors import ConfigError
@@ -239,7 +240,8 @@ def check_data(data: object, prefix: str = "", nesting: int = MAX_NESTING) -> No
                         f"a key of {len(key)} characters, more than {MAX_NAME_CHARS}: "
                         f"{_short(key)}",
                     )
-                path = f"{where}.{key}" if where else key
+                name = key if key and key.isprintable() else json.dumps(key)  # "", a newline
+                path = f"{where}.{name}" if where else name
             else:
                 path = f"{where}[{key}]"
             stack.append((path, item, depth + 1))
