@@ -11,7 +11,7 @@ Sign convention (docs/model.md §1, paper eq. 1)::
 
 from __future__ import annotations
 
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -55,3 +55,15 @@ class RobotModel(Protocol):
     def forward_dynamics(self, q: Array, dq: Array, tau: Array) -> Array:
         """Acceleration ``ddq = M^-1 (tau - C dq - G)`` (size n) under torque ``tau``."""
         ...
+
+
+def file_stamp(path: Any) -> tuple:
+    """``(inode, size, mtime)`` of a file, for the keys of the model caches: an edited file
+    is loaded again, not served from the cache of a long-lived process (a Dask worker)."""
+    import os
+
+    try:
+        st = os.stat(path) if path else None
+    except (OSError, ValueError, TypeError):
+        return ()
+    return () if st is None else (st.st_ino, st.st_size, st.st_mtime_ns)

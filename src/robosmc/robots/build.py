@@ -18,6 +18,7 @@ from __future__ import annotations
 from typing import Any
 
 from robosmc.errors import ConfigError
+from robosmc.robots.base import file_stamp
 from robosmc.robots.two_link import TwoLinkArm, TwoLinkParams
 from robosmc.robots.uncertainty import nominal_model
 
@@ -36,7 +37,8 @@ def load_true_robot(cfg: Any) -> Any:
     from robosmc.robots.pinocchio_robot import PinocchioRobot
 
     source = cfg.example if cfg.kind == "example" else cfg.urdf
-    key = (cfg.kind, source, cfg.lock_joints, cfg.armature, cfg.g)
+    stamp = file_stamp(getattr(cfg, "urdf", ""))  # an edited URDF is loaded again
+    key = (cfg.kind, source, cfg.lock_joints, cfg.armature, cfg.g, stamp)
     if key not in _ROBOT_CACHE:
         kwargs: dict[str, Any] = {
             "lock_joints": cfg.lock_joints,

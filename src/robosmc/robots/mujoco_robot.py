@@ -67,8 +67,9 @@ from typing import Any
 import numpy as np
 
 from robosmc.errors import ConfigError
+from robosmc.limits import check_model_size
 from robosmc.robots import _mujoco_compat
-from robosmc.robots.base import Array
+from robosmc.robots.base import Array, file_stamp
 from robosmc.robots.pinocchio_robot import MissingDependencyError
 from robosmc.robots.two_link import TwoLinkParams
 
@@ -372,6 +373,7 @@ def load_model(
         raise ConfigError(field, f"{path} is {kind}, not a regular file")
     if not path.is_file():
         raise ConfigError(field, f"file not found: {path}")
+    check_model_size(path, field)  # MuJoCo's compiler crashes on a chain of thousands
     try:
         head = path.read_text(encoding="utf-8", errors="replace")
         urdf = re.search(r"<\s*robot[\s>]", head) is not None and "<mujoco" not in head[:200]
@@ -899,6 +901,7 @@ _PLANT_CACHE: dict[tuple, MujocoModel] = {}
 
 
 def _plant_key(cfg: Any) -> tuple:
+    stamps = (file_stamp(cfg.mjcf), file_stamp(cfg.urdf), file_stamp(cfg.nominal_urdf))
     return (
         cfg.mjcf,
         cfg.urdf,
@@ -908,6 +911,7 @@ def _plant_key(cfg: Any) -> tuple:
         cfg.g,
         cfg.disable,
         cfg.gravity,
+        *stamps,
     )
 
 

@@ -38,6 +38,7 @@ import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 from robosmc._io import atomic_write_text
@@ -396,6 +397,9 @@ def _client(Client, LocalCluster, scheduler, workers, quiet) -> Iterator[Any]:
             yield client
         finally:
             _close(client, CONNECT_TIMEOUT_S)
+    except StudyError:  # its workers lost (stopped, hung): closing need not wait for them
+        _kill_workers(cluster)
+        raise
     finally:
         _close(cluster, CONNECT_TIMEOUT_S)
 
@@ -412,6 +416,16 @@ def check_run_settings(scheduler: str | None, workers: int | None) -> None:
     else:
         check_local_workers(workers)
     worker_timeout_s()
+
+
+def _kill_workers(cluster: Any) -> None:
+    """SIGKILL the worker processes of a LocalCluster this process started (a stopped
+    process takes no SIGTERM, and the cluster's close would wait for each)."""
+    import signal
+
+    for pid in _local_worker_pids(SimpleNamespace(cluster=cluster)):
+        with contextlib.suppress(OSError):
+            os.kill(pid, signal.SIGKILL)
 
 
 def worker_timeout_s() -> float:
@@ -443,8 +457,15 @@ def _n_threads(client: Any) -> int:
 class _Watch:
     """The cluster's pulse, taken every :data:`POLL_S` while the driver waits for results.
 
-    :meth:`check` raises :class:`StudyError` once the scheduler has had no running worker,
-    or has not answered, for ``worker_timeout`` seconds.
+    A worker is alive while the scheduler hears its heartbeat: its ``last_seen``, on the
+    scheduler's clock, is brought to this one's by the least difference the polls have seen
+    (so a skew between the clocks does not matter, and a heartbeat sent just before the
+    worker stopped, polled late, counts from when it was sent); a worker process
+    of the driver's own LocalCluster, also while it runs (a process busy importing robosmc
+    for its first task may miss a few heartbeats; a stopped one is not running). :meth:`check`
+    raises :class:`StudyError` once the scheduler has had no running worker that is alive
+    (none connected, every one dead, or stopped: ``SIGSTOP``, a hung host, which the
+    scheduler keeps for minutes), or has not answered, for ``worker_timeout`` seconds.
     """
 
     def __init__(self, client: Any, worker_timeout: float):
@@ -452,6 +473,16 @@ class _Watch:
         self.timeout = worker_timeout
         self.last_seen = self.last_answer = time.monotonic()
         self.next_poll = 0.0
+        self.beats: dict[str, Any] = {}  # running worker -> its last heartbeat, as polled
+        # This clock minus the scheduler's, over-estimated by the least delay between a
+        # heartbeat and the poll that saw it: a heartbeat's time here, whatever the skew.
+        self.offset = math.inf
+
+    def wait_s(self, longest: float) -> float:
+        """How long a fetch may wait: at most ``longest``, and not past the moment the
+        cluster would count as lost (a fetch from a stopped worker never returns)."""
+        left = self.last_seen + self.timeout - time.monotonic() + POLL_S
+        return max(0.5, min(longest, left))
 
     def check(self) -> None:
         now = time.monotonic()
@@ -460,28 +491,65 @@ class _Watch:
         self.next_poll = now + POLL_S
         client = self.client
         try:
-            running = client.sync(
-                client.scheduler.ncores_running, callback_timeout=max(POLL_S, 5.0)
-            )
+            info = client.sync(client.scheduler.identity, callback_timeout=max(POLL_S, 5.0))
         except Exception:  # the scheduler is gone, or does not answer
-            running = None
+            info = None
         else:
             self.last_answer = now
-        if running:
-            self.last_seen = now
+        if isinstance(info, dict):
+            workers = info.get("workers") or {}
+            beats = {
+                address: w.get("last_seen")
+                for address, w in workers.items()
+                if isinstance(w, dict) and w.get("status") == "running" and w.get("nthreads")
+            }
+            times = [b for b in beats.values() if isinstance(b, int | float)]
+            if times:  # the latest heartbeat, on this process's clock
+                self.offset = min(self.offset, *(now - b for b in times))
+                self.last_seen = max(self.last_seen, max(times) + self.offset)
+            elif beats:
+                self.last_seen = now  # a scheduler that reports no heartbeats: running is alive
+            if any(address not in self.beats for address in beats):
+                self.last_seen = now  # a worker connected
+            if any(_process_running(pid) for pid in _local_worker_pids(client)):
+                self.last_seen = now  # busy (importing, unpickling), neither stopped nor dead
+            self.beats = beats
         where = getattr(client, "scheduler", None)
         where = getattr(where, "address", None) or "the scheduler"
-        if running is None and now - self.last_answer > self.timeout:
+        if info is None and now - self.last_answer > self.timeout:
             raise StudyError(
                 f"lost the Dask scheduler ({where}): no answer for {self.timeout:g} s; the "
                 "chunks stored so far are kept and the same command resumes"
             )
         if now - self.last_seen > self.timeout:
             raise StudyError(
-                f"no Dask worker at {where} for {self.timeout:g} s (every worker died or "
-                "none connected); the chunks stored so far are kept and the same command "
-                "resumes"
+                f"no Dask worker at {where} for {self.timeout:g} s (every worker died, "
+                "stopped or none connected: none sent a heartbeat); the chunks stored so far "
+                "are kept and the same command resumes"
             )
+
+
+def _local_worker_pids(client: Any) -> list[int]:
+    """The worker processes of the LocalCluster behind ``client`` (none for a scheduler
+    elsewhere, whose workers only their heartbeats vouch for)."""
+    cluster = getattr(client, "cluster", None)
+    pids = []
+    for nanny in list(getattr(cluster, "workers", {}).values()):
+        pid = getattr(getattr(getattr(nanny, "process", None), "process", None), "pid", None)
+        if isinstance(pid, int):
+            pids.append(pid)
+    return pids
+
+
+def _process_running(pid: int) -> bool:
+    """Whether process ``pid`` runs or waits (Linux ``/proc``): False when it is stopped
+    (``SIGSTOP``, traced), a zombie, gone, or where the system does not say."""
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as f:
+            state = f.read().rsplit(b")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return False
+    return state not in (b"T", b"t", b"Z", b"X", b"x")
 
 
 @dataclass(frozen=True)
@@ -553,10 +621,11 @@ def run_tasks(
         task, attempt = pending[fut]
         if fut.status == "finished":
             try:
-                result = fut.result(timeout=fetch_s)
+                result = fut.result(timeout=watch.wait_s(fetch_s))
             except Exception:  # its result was lost with its worker while fetched
                 if fut.status != "error":
                     ac.add(fut)  # the scheduler computes it again
+                    watch.next_poll = 0.0  # its worker may be stopped: look at once
                     return
             else:
                 pending.pop(fut)
@@ -585,6 +654,7 @@ def run_tasks(
         while not ac.is_empty():
             batch = ac.next_batch(block=False) if ac.has_ready() else []
             for fut in batch:
+                watch.check()  # between fetches too: each may wait fetch_s on a lost worker
                 handle(fut)
             watch.check()
             if not batch:
