@@ -70,7 +70,9 @@ def jitable(func: F) -> F:
     Inlining happens in LLVM, after numba's typing, so it changes neither typing nor
     floating-point results.
     """
-    return register_jitable(forceinline=True)(func)
+    register_jitable(forceinline=True)(func)
+    func.__robosmc_jitable__ = True  # type: ignore[attr-defined]
+    return func
 
 
 def jitable_literal(func: F) -> F:

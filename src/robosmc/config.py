@@ -50,7 +50,7 @@ import numpy as np
 import tomli_w
 
 from robosmc.control.gains import Gains, GainValue
-from robosmc.control.laws import LAW_NAMES, gains_class
+from robosmc.control.laws import LAW_NAMES, LAWS, gains_class, law_names, on_register
 from robosmc.disturbances import paper_disturbance_terms
 from robosmc.errors import ConfigError
 from robosmc.limits import check_steps
@@ -347,6 +347,27 @@ ScenarioFile = msgspec.defstruct(
 ScenarioFile.__doc__ = "A scenario file as it is written: every section optional."
 
 
+def _rebuild_controller_types() -> None:
+    """The file form of ``[controller]`` (and of a scenario file) again, from the registry
+    of laws: called after every registration, so a plugin law is a ``name`` of the
+    section, its gains the section's keys (docs/laws.md)."""
+    global LAW_TABLES, CONTROLLER_FILE, ScenarioFile
+    LAW_TABLES = {law: LAW_TABLES.get(law) or _law_table(law) for law in LAWS}
+    CONTROLLER_FILE = functools.reduce(operator.or_, LAW_TABLES.values())
+    SECTIONS["controller"] = CONTROLLER_FILE
+    doc = ScenarioFile.__doc__
+    ScenarioFile = msgspec.defstruct(
+        "ScenarioFile",
+        [("name", str, "scenario")]
+        + [(key, typ, msgspec.field(default=None)) for key, typ in SECTIONS.items()],
+        bases=(_Table,),
+    )
+    ScenarioFile.__doc__ = doc
+
+
+on_register(_rebuild_controller_types)
+
+
 def section_fields(section: Any) -> tuple[str, ...]:
     """The field names of a section Struct (a robot's ``kind`` first)."""
     tag = ("kind",) if isinstance(section, _Robot) else ()
@@ -385,6 +406,7 @@ def scenario_json_schema() -> dict[str, Any]:
     ``tuned.toml``, a study's ``samples/<row>.toml``). Types, names and tags only: the
     domain rules of :func:`validate` (masses > 0, sizes against the robot) are the loader's.
     """
+    law_names()  # the plugins' laws in the schema
     schema = json_schema(
         ScenarioFile,
         DEFAULT_TAGS.values(),
@@ -493,8 +515,8 @@ def validate(s: Scenario) -> None:
     n = validate_robot(s.robot)
 
     c = s.controller
-    if c.name not in LAW_NAMES:
-        raise ConfigError("controller.name", choice_message(c.name, LAW_NAMES))
+    if c.name not in law_names():
+        raise ConfigError("controller.name", choice_message(c.name, law_names()))
     if type(c.gains) is not gains_class(c.name):
         raise ConfigError(
             "controller", f"gains of type {type(c.gains).__name__} do not belong to {c.name!r}"
@@ -794,6 +816,7 @@ def scenario_from_dict(data: Mapping[str, Any]) -> Scenario:
     """Build a :class:`Scenario` from a nested dict (as TOML parses it)."""
     if not isinstance(data, Mapping):
         raise ConfigError("", "a scenario must be a table")
+    law_names()  # the plugins' laws, registered before the file is read
     f = convert(_with_tags(data), ScenarioFile)
     sections = {k: getattr(f, k) for k in SECTIONS if getattr(f, k) is not None}
     if "controller" in sections:
@@ -881,8 +904,8 @@ def load_run_file(path: str | Path) -> RunFile:
     compare: dict[str, Gains] = {}
     for law, gains in table.items():
         where = f"compare.{law}"
-        if law not in LAW_NAMES:
-            raise ConfigError(where, choice_message(law, LAW_NAMES))
+        if law not in law_names():
+            raise ConfigError(where, choice_message(law, law_names()))
         if not isinstance(gains, Mapping):
             raise ConfigError(where, f"must be a table of gains, got {gains!r}")
         if "name" in gains:

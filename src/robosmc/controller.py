@@ -45,7 +45,7 @@ from numba import typeof
 
 from robosmc._jit import compile_kernel, jitable, kernel_codegen
 from robosmc.config import DQ_ESTIMATORS, Scenario, load_scenario
-from robosmc.control.laws import LAWS, STATE_WIDTH, law_sample
+from robosmc.control.laws import LAWS, STATE_WIDTH, LawKernel, law, law_kernel, law_sample
 from robosmc.errors import NonFiniteTorque
 from robosmc.references import reference_into
 from robosmc.rng import RNG_STATE_SIZE
@@ -387,11 +387,18 @@ def controller_torque(tau_nom, consts, state, n_gains, n_terms):
 
 controller_sample_jit = compile_kernel(controller_sample)
 controller_torque_jit = compile_kernel(controller_torque)
+# For Python callers: a plugin law's id (argument 4) gets its own compiled sample (LawKernel).
+controller_sample_law = law_kernel(controller_sample_jit, 4)
 
 _F8 = np.dtype(np.float64)
 _GUARDED_STEP = MODE_STEP | MODE_GUARD
 _GUARDED_LAW = MODE_LAW | MODE_GUARD
-_LAW_OF_TAG = {1.0 + law.id: name for name, law in LAWS.items()}
+_LAW_OF_TAG = LAWS  # a state's law tag is 1.0 + its law's id (see _law_of_tag)
+
+
+def _law_of_tag(tag: float) -> str | None:
+    """The name of the registered law whose state tag is ``tag``, or None."""
+    return next((name for name, r in _LAW_OF_TAG.items() if 1.0 + r.id == tag), None)
 
 
 def _time(t: Any) -> float:
@@ -415,6 +422,11 @@ def _entry_point(dispatcher: Any, args: tuple) -> Any:
     Calling it skips numba's type dispatch (about a microsecond per call); it checks no
     types, so every call must pass arguments of exactly these types.
     """
+    if isinstance(dispatcher, LawKernel):
+        entry = dispatcher.entry(args)
+        if entry is not dispatcher.dispatcher:
+            return entry  # a plugin law's compiled entry
+        dispatcher = entry
     key = tuple(typeof(a) for a in args)
     for signature, compiled in dispatcher.overloads.items():
         if tuple(signature) == key:
@@ -471,7 +483,7 @@ class Controller:
         inp = pack(scenario, robots=(nominal, nominal))
         split = split_stages(inp)
         self._scenario = scenario
-        self._law = LAWS[scenario.controller.name]
+        self._law = law(scenario.controller.name)
         self._n = n
         self._shape = (n,)
         self._nominal = nominal
@@ -520,7 +532,7 @@ class Controller:
         self._torque_args = (tau_nom, consts, self._buffer, n_gains, n_terms)
         t_control = float(consts[K_T_CONTROL])
         self._t_control = t_control
-        self._kernel: Any = controller_sample_jit
+        self._kernel: Any = controller_sample_law
         self._torque: Any = controller_torque_jit
         self._fast = False
 
@@ -676,7 +688,7 @@ class Controller:
         scalars = state[size - N_SCALARS :]
         tag = float(scalars[S_LAW])
         if tag != self._tag:
-            other = _LAW_OF_TAG.get(tag)
+            other = _law_of_tag(tag)
             got = f"one of a {other!r} controller" if other else f"law tag {tag!r}"
             raise ValueError(
                 f"state must be a snapshot of a {self.law!r} controller (Controller.state), "
@@ -785,10 +797,10 @@ class Controller:
         args = (MODE_LAW, t, strided[0], strided[1], *self._fixed)
         try:
             with kernel_codegen():
-                controller_sample_jit(*args)
+                controller_sample_law(*args)
                 if not self._compiled_in:
                     controller_torque_jit(*self._torque_args)
-            self._kernel = _entry_point(controller_sample_jit, args)
+            self._kernel = _entry_point(controller_sample_law, args)
             if not self._compiled_in:
                 self._torque = _entry_point(controller_torque_jit, self._torque_args)
             self._fast = True

@@ -1,8 +1,18 @@
-"""Control laws: pure functions of the tracking error (docs/model.md §3)."""
+"""Control laws: pure functions of the tracking error (docs/model.md §3, docs/laws.md)."""
 
+from robosmc._jit import jitable
 from robosmc.control.ctc import CTCGains
-from robosmc.control.gains import Gains
-from robosmc.control.laws import LAW_NAMES, default_gains, gains_class
+from robosmc.control.gains import Gains, GainValue
+from robosmc.control.laws import (
+    LAW_NAMES,
+    STATE_WIDTH,
+    Law,
+    LawError,
+    default_gains,
+    gains_class,
+    law_names,
+    register_law,
+)
 from robosmc.control.ntsmc import NTSMCGains
 from robosmc.control.smc import SMCGains
 from robosmc.control.stismc import STISMCGains
@@ -14,8 +24,12 @@ from robosmc.control.supertwisting import (
 
 __all__ = [
     "LAW_NAMES",
+    "STATE_WIDTH",
     "CTCGains",
+    "GainValue",
     "Gains",
+    "Law",
+    "LawError",
     "NTSMCGains",
     "SMCGains",
     "STISMCGains",
@@ -23,5 +37,8 @@ __all__ = [
     "SuperTwistingRun",
     "default_gains",
     "gains_class",
+    "jitable",
+    "law_names",
+    "register_law",
     "simulate_supertwisting",
 ]

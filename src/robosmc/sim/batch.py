@@ -41,7 +41,7 @@ from robosmc._jit import (
     stack_array,
 )
 from robosmc.config import Scenario
-from robosmc.control.laws import HAS_ESTIMATE, STATE_WIDTH
+from robosmc.control.laws import FIRST_PLUGIN_ID, HAS_ESTIMATE, STATE_WIDTH
 from robosmc.disturbances import sinusoid_sum_table_into
 from robosmc.errors import ConfigError, SimulationDiverged
 from robosmc.metrics import ACC_WIDTH, ALL_METRICS, N_METRICS, TABLE_METRICS, metrics_finalize
@@ -407,10 +407,13 @@ def _single_entry(features: int, args: tuple) -> Any:
     a plain integer, numba would first try, and count as a cache miss, a compilation
     without the literal. Kept per ``features`` and :func:`_type_key` of the arguments.
     """
-    key = (features, _type_key(args))
+    law = int(args[0])
+    key = (features, law if law >= FIRST_PLUGIN_ID else -1, _type_key(args))
     entry = _SINGLE_ENTRIES.get(key)
     if entry is None:
         arg_types = tuple(typeof(a) for a in args)
+        if law >= FIRST_PLUGIN_ID:  # a plugin law: compiled for its id as a literal
+            arg_types = (types.literal(law), *arg_types[1:])
         entry = _single_block_jit.compile((types.literal(features), *arg_types))
         _SINGLE_ENTRIES[key] = entry
     return entry

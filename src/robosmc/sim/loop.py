@@ -37,7 +37,7 @@ import numpy as np
 
 from robosmc._jit import compile_kernel, jitable, jitable_literal
 from robosmc._vmath import count_mod
-from robosmc.control.laws import law_init, law_step
+from robosmc.control.laws import law_init, law_kernel, law_step
 from robosmc.disturbances import sinusoid_sum_into
 from robosmc.metrics import metrics_update
 from robosmc.references import reference_into
@@ -347,4 +347,5 @@ def advance(
     return status, k_next
 
 
-advance_jit = compile_kernel(advance)
+# A law's id is argument 0: a plugin law runs its own compiled loop (LawKernel).
+advance_jit = law_kernel(compile_kernel(advance), 0)

@@ -100,6 +100,7 @@ from numba.extending import intrinsic
 
 from robosmc._jit import compile_kernel, jitable, kernel_codegen
 from robosmc.config import Scenario
+from robosmc.control.laws import law_kernel
 from robosmc.controller import (
     C_DDQ_CMD,
     C_DDQ_REF,
@@ -706,7 +707,8 @@ def mujoco_run(
     return RUN_DONE
 
 
-mujoco_run_jit = compile_kernel(mujoco_run)
+# A law's id is argument 3: a plugin law runs its own compiled loop (LawKernel).
+mujoco_run_jit = law_kernel(compile_kernel(mujoco_run), 3)
 
 
 @functools.cache
