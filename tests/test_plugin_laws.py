@@ -45,6 +45,27 @@ PAPER_NUMBERS = {
                2.174001017362495],
 }  # fmt: skip
 
+# rms and tau_rms of a batch of two such runs (noise seeds 3 and 4), per run and joint,
+# computed with the code before the laws became plugins.
+PAPER_BATCH_NUMBERS = {
+    "ctc": {
+        "rms": [0.7218305102308429, 0.4479065636365986, 0.72183098385782, 0.4479068349433239],
+        "tau_rms": [48.636510577583344, 13.513337317078722, 48.63608067400618, 13.51307320484356],
+    },
+    "smc": {
+        "rms": [0.7294944452940262, 0.4462489713196526, 0.7294947820317059, 0.44624914300647767],
+        "tau_rms": [40.92293963434675, 13.790540412577283, 40.922663079342186, 13.790395258986969],
+    },
+    "ntsmc": {
+        "rms": [0.7718766596886594, 0.4729303149486568, 0.7718767588432573, 0.47293031177375144],
+        "tau_rms": [8.453898958911077, 11.016814020366102, 8.453835495251237, 11.016913070771567],
+    },
+    "stismc": {
+        "rms": [0.6962662525330418, 0.4348612986845677, 0.6962664569302894, 0.4348615591872144],
+        "tau_rms": [73.92952387522648, 17.457490694049806, 73.92934609498384, 17.457546909628277],
+    },
+}
+
 
 def _short(law_name: str, t_final: float = 0.2) -> robosmc.Scenario:
     return robosmc.paper_scenario(law_name).replace(
@@ -62,6 +83,14 @@ def test_the_paper_laws_keep_their_numbers_bit_for_bit(backend):
         r = robosmc.simulate(_short(name), backend=backend)
         got = [r.q[-1, 0], r.q[-1, 1], r.tau[-1, 0], r.tau[-1, 1], r.w[-1, 1]]
         assert [float(x) for x in got] == numbers, name
+
+
+def test_the_paper_laws_keep_their_batch_numbers_bit_for_bit():
+    for name, numbers in PAPER_BATCH_NUMBERS.items():
+        sc = _short(name)
+        b = robosmc.simulate_batch([sc, sc.replace(**{"noise.seed": 4})])
+        for metric, values in numbers.items():
+            assert [float(x) for x in np.ravel(b.metrics[metric])] == values, (name, metric)
 
 
 def test_the_paper_laws_are_registered_through_the_public_interface():

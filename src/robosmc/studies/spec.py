@@ -85,6 +85,7 @@ from robosmc.config import (
     Scenario,
     _dotted,
     _Table,
+    choice_message,
     convert,
     did_you_mean,
     field_paths,
@@ -97,7 +98,7 @@ from robosmc.config import (
     with_overrides,
 )
 from robosmc.control.gains import GainValue
-from robosmc.control.laws import HAS_ESTIMATE, LAW_NAMES, gains_class
+from robosmc.control.laws import HAS_ESTIMATE, gains_class, law_names
 from robosmc.errors import ConfigError
 from robosmc.limits import (
     MAX_ROWS,
@@ -132,7 +133,7 @@ FULL_GRID_CHECK = 256  # grids up to this many points are checked point by point
 NORMAL_MISS = 1e-6  # a normal factor's checked range holds every draw but with this probability
 ROW_BYTES = 4096  # memory of one row while a study runs: its task description and table row
 
-LawName = Literal[LAW_NAMES]
+LawName = str  # a registered law's name (law_names(), plugins included): checked on load
 MetricName = Literal[ALL_METRICS]
 Param = float | tuple[float, ...]  # a distribution's parameter: one value or one per entry
 
@@ -642,12 +643,27 @@ def study_json_schema() -> dict[str, Any]:
     )
     (dist,), defs = msgspec.json.schema_components([DistributionTable])
     schema["$defs"].update(defs)
+    names = list(law_names())
+    for table, key in (("StudyTable", "controllers"), ("TuneTable", "controller")):
+        prop = schema["$defs"][table]["properties"]
+        prop[key] = _law_enum(prop[key], names)
     schema["$defs"]["StudyFile"]["properties"]["random"] = {
         "type": "object",
         "properties": {"samples": {"type": "integer", "minimum": 0}},
         "additionalProperties": {"anyOf": [dist, {"type": "object"}]},
     }
     return schema
+
+
+def _law_enum(node: Any, names: list[str]) -> Any:
+    """``node`` of a schema with every ``{"type": "string"}`` an enum of law names."""
+    if isinstance(node, dict):
+        if node.get("type") == "string":
+            return {"enum": names}
+        return {k: _law_enum(v, names) for k, v in node.items()}
+    if isinstance(node, list):
+        return [_law_enum(v, names) for v in node]
+    return node
 
 
 def _flatten(where: str, data: Mapping[str, Any], leaf) -> list[tuple[str, Any]]:
@@ -844,6 +860,8 @@ def _check_summary(summary: SummarySpec, controllers) -> SummarySpec:
 
 def _parse_tune(t: TuneTable, base: Scenario, controllers: Sequence[str]) -> TuneSpec:
     controller = t.controller or controllers[0]
+    if controller not in law_names():
+        raise ConfigError("tune.controller", choice_message(controller, law_names()))
     cls = gains_class(controller)
     start_gains = (
         base.controller.gains if base.controller.name == controller else cls()
@@ -929,6 +947,9 @@ def study_from_dict(data: Mapping[str, Any], root: str | Path | None = None) -> 
         raise ConfigError("study.controllers", "must be a non-empty array of controller names")
     if len(set(controllers)) != len(controllers):
         raise ConfigError("study.controllers", "names a controller twice")
+    for c in controllers:
+        if c not in law_names():
+            raise ConfigError("study.controllers", choice_message(c, law_names()))
 
     gains = []
     for c, table in f.gains.items():

@@ -36,6 +36,7 @@ from pathlib import Path
 from typing import Any
 
 from robosmc._jit import compile_kernel, jitable
+from robosmc.control.laws import law_kernel
 from robosmc.sim import loop as _loop
 
 # What the compiled loop asks for at a door (the value it yields).
@@ -290,7 +291,8 @@ def door_loop() -> Any:
         sys.modules[module_name] = module
         spec.loader.exec_module(module)
         func = getattr(module, GENERATED_NAME)
-        _GENERATOR = compile_kernel(func)
+        # A law's id is argument 0: a plugin law gets its own loop (LawKernel).
+        _GENERATOR = law_kernel(compile_kernel(func), 0)
     else:  # pragma: no cover - no writable folder: compile without a cache
         namespace: dict[str, Any] = {}
         exec(compile(source, f"<{module_name}>", "exec"), namespace)
