@@ -310,3 +310,52 @@ def test_the_command_line_runs_an_installed_plugin_law_by_name(tmp_path):
     )  # fmt: skip
     assert out.returncode == 0, out.stderr
     assert "my_law" in (tmp_path / "out" / "scenario.toml").read_text(encoding="utf-8")
+
+
+@pytest.mark.slow
+def test_a_study_on_a_local_cluster_runs_an_installed_plugin_law(tmp_path):
+    """The workers are fresh processes: they find the law through the entry point alone."""
+    env = _installed_plugin(tmp_path)
+    (tmp_path / "study.toml").write_text(
+        '[study]\nname = "plugin"\nbase = "paper"\ncontrollers = ["my_law", "smc"]\n'
+        "[base]\nsim.t_final = 0.02\n[random]\nsamples = 2\n"
+        "mass_scale = { low = 0.9, high = 1.1 }\n",
+        encoding="utf-8",
+    )
+    out = subprocess.run(
+        [*CLI, "sweep", "study.toml", "--out", "out", "--workers", "1", "--quiet", "--no-report"],
+        capture_output=True, text=True, env=env, cwd=tmp_path,
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    table = subprocess.run(
+        [*CLI, "sweep", "study.toml", "--out", "out", "--report-only", "--quiet"],
+        capture_output=True, text=True, env=env, cwd=tmp_path,
+    )  # fmt: skip
+    assert table.returncode == 0, table.stderr
+    assert any("my_law" in p.read_text(errors="ignore") for p in (tmp_path / "out").rglob("*.md"))
+
+
+@pytest.mark.slow
+def test_a_plugin_law_equals_the_builtin_one_on_urdf_and_mujoco_plants():
+    """The URDF door loop and the MuJoCo loop (compiled and driven from Python) run the
+    plugin law with the built-in SMC's numbers, bit for bit."""
+    pytest.importorskip("pinocchio")
+    from robosmc.robots.build import build_robots
+    from robosmc.robots.pinocchio_robot import paper_two_link
+    from robosmc.robots.uncertainty import scale_inertia
+    from robosmc.sim.doors import single
+    from robosmc.sim.mujoco_loop import simulate_mujoco
+
+    base = _short("smc", 0.01)
+    true = paper_two_link()
+    nominal = scale_inertia(true, 0.8)
+    _equal(
+        single.simulate_robot(_plugin(base), true, nominal),
+        single.simulate_robot(base, true, nominal),
+    )
+    arm = base.replace(**{"robot.kind": "mujoco", "robot.integrator": "RK4"})
+    plant, nom = build_robots(arm.robot)
+    for compiled in (True, False):
+        ours = simulate_mujoco(arm, plant, nom, compiled=compiled)
+        theirs = simulate_mujoco(_plugin(arm), plant, nom, compiled=compiled)
+        _equal(theirs, ours)
