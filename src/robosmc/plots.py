@@ -44,6 +44,8 @@ CONTROLLER_COLORS: dict[str, str] = {
     "stismc": "#d62728",  # red: the proposed law
 }
 CONTROLLER_LABELS: dict[str, str] = {name: law.display_label for name, law in LAWS.items()}
+# The colours of plugin laws (docs/laws.md), in the order they are registered.
+PLUGIN_COLORS = ("#9467bd", "#8c564b", "#e377c2", "#17becf", "#bcbd22")
 # Axis units, from the metric records: positions and errors, torques, accelerations (d).
 Q_UNIT, TAU_UNIT, D_UNIT = UNITS["rms"], UNITS["tau_rms"], UNITS["d_hat_error_rms"]
 REFERENCE_COLOR = "black"
@@ -190,12 +192,19 @@ def save_figure(fig: Figure, path: str | Path, *, dpi: int = 100) -> Path:
 
 def color_of(controller: str) -> str:
     """The fixed colour of a law in every figure (grey for an unknown name)."""
-    return CONTROLLER_COLORS.get(controller, "#7f7f7f")
+    if controller in CONTROLLER_COLORS:
+        return CONTROLLER_COLORS[controller]
+    plugins = [name for name in LAWS if name not in CONTROLLER_COLORS]
+    if controller in plugins:  # a plugin law (docs/laws.md): the next colour, in order
+        return PLUGIN_COLORS[plugins.index(controller) % len(PLUGIN_COLORS)]
+    return "#7f7f7f"
 
 
 def label_of(controller: str) -> str:
     """The display name of a law (e.g. "ST-ISMC (proposed)")."""
-    return CONTROLLER_LABELS.get(controller, controller)
+    if controller in CONTROLLER_LABELS:
+        return CONTROLLER_LABELS[controller]
+    return LAWS[controller].display_label if controller in LAWS else controller
 
 
 def _rms(x: Array) -> float:
