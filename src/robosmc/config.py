@@ -352,7 +352,9 @@ def _rebuild_controller_types() -> None:
     of laws: called after every registration, so a plugin law is a ``name`` of the
     section, its gains the section's keys (docs/laws.md)."""
     global LAW_TABLES, CONTROLLER_FILE, ScenarioFile
-    LAW_TABLES = {law: LAW_TABLES.get(law) or _law_table(law) for law in LAWS}
+    LAW_TABLES = {  # a plugin's afresh: registered again, its gains may have changed
+        law: LAW_TABLES[law] if record.paper else _law_table(law) for law, record in LAWS.items()
+    }
     CONTROLLER_FILE = functools.reduce(operator.or_, LAW_TABLES.values())
     SECTIONS["controller"] = CONTROLLER_FILE
     doc = ScenarioFile.__doc__
