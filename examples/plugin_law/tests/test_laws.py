@@ -63,3 +63,15 @@ def test_compiled_equals_readable(name):
     for signal in ("q", "dq", "tau", "w"):
         x, y = getattr(a, signal), getattr(b, signal)
         np.testing.assert_allclose(x, y, rtol=0, atol=1e-12 * max(1.0, np.abs(x).max()))
+
+
+def test_the_study_file_names_both_laws_beside_the_proposed_one():
+    import tomllib
+    from pathlib import Path
+
+    from robosmc.studies.spec import study_from_dict
+
+    path = Path(__file__).resolve().parents[1] / "study_realistic.toml"
+    spec = study_from_dict(tomllib.loads(path.read_text(encoding="utf-8")), root=path.parent)
+    assert spec.controllers == ("stismc", "ast_smc", "ct_pid")
+    assert spec.base.controller.name == "stismc"
