@@ -50,7 +50,15 @@ import numpy as np
 import tomli_w
 
 from robosmc.control.gains import Gains, GainValue
-from robosmc.control.laws import LAW_NAMES, LAWS, gains_class, law_names, on_register
+from robosmc.control.laws import (
+    LAW_NAMES,
+    LAWS,
+    check_law,
+    gains_class,
+    law_names,
+    law_record,
+    on_register,
+)
 from robosmc.disturbances import paper_disturbance_terms
 from robosmc.errors import ConfigError
 from robosmc.limits import check_steps
@@ -523,6 +531,7 @@ def validate(s: Scenario) -> None:
         raise ConfigError(
             "controller", f"gains of type {type(c.gains).__name__} do not belong to {c.name!r}"
         )
+    check_law(law_record(c.name))  # a plugin's law compiles and gives finite values (LawError)
     if any(isinstance(v, tuple) for v in c.gains.as_dict().values()):  # scalars fit any n
         try:
             c.gains.to_array(n)

@@ -394,6 +394,9 @@ def law(name: str) -> Law:
     return LAWS[name]
 
 
+law_record = law  # the same, under a name that does not shadow a variable ``law``
+
+
 def law_by_id(law_id_: int) -> Law:
     """The record of the law with kernel id ``law_id_`` (KeyError for an unknown id)."""
     if law_id_ not in _BY_ID:
