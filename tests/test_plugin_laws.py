@@ -389,3 +389,21 @@ def test_a_plugin_law_s_lanes_are_vectorized(tmp_path):
         env={**os.environ, "NUMBA_CACHE_DIR": str(tmp_path), "PYTHONPATH": str(SRC)},
     )  # fmt: skip
     assert int(proc.stdout.strip().splitlines()[-1]) > 500
+
+
+def test_the_command_line_refuses_a_law_that_does_not_compile_in_one_line(tmp_path):
+    env = _installed_plugin(tmp_path)
+    module = tmp_path / "my_law_mod.py"
+    module.write_text(
+        module.read_text(encoding="utf-8").replace("w[i] = -", "w[i] = undefined_name -"),
+        encoding="utf-8",
+    )
+    (tmp_path / "s.toml").write_text('[controller]\nname = "my_law"\n', encoding="utf-8")
+    out = subprocess.run(
+        [*CLI, "run", "s.toml", "--out", "out", "--quiet"],
+        capture_output=True, text=True, env=env, cwd=tmp_path,
+    )  # fmt: skip
+    assert out.returncode == 2, out.stderr
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and "'my_law'" in lines[0] and "step" in lines[0], lines
+    assert not (tmp_path / "out").exists()
