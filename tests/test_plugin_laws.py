@@ -179,8 +179,8 @@ def test_a_law_that_does_not_compile_is_refused_in_one_line_naming_it():
     with pytest.raises(LawError) as info:
         law_id("broken_law")
     text = str(info.value)
-    assert "\n" not in text and "'broken_law'" in text and "step" in text
-    assert "_step_undefined" in text
+    assert "\n" not in text and "'broken_law'" in text
+    assert "step (_step_undefined) does not compile" in text and "not_a_function" in text
     with pytest.raises(LawError, match="broken_law"):
         robosmc.simulate(with_controller(_short("smc", 0.01), "broken_law", _OneGain()))
 
@@ -405,5 +405,6 @@ def test_the_command_line_refuses_a_law_that_does_not_compile_in_one_line(tmp_pa
     )  # fmt: skip
     assert out.returncode == 2, out.stderr
     lines = out.stderr.strip().splitlines()
-    assert len(lines) == 1 and "'my_law'" in lines[0] and "step" in lines[0], lines
+    assert len(lines) == 1 and "'my_law'" in lines[0], lines
+    assert "step (step) does not compile" in lines[0] and "undefined_name" in lines[0], lines
     assert not (tmp_path / "out").exists()

@@ -37,7 +37,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numba import typeof, types
+from numba import njit, typeof, types
 from numba.extending import overload
 
 from robosmc._jit import _source_facts, compile_kernel, jitable, jitable_literal, kernel_codegen
@@ -558,7 +558,7 @@ def _first_line(exc: BaseException) -> str:
     text = str(exc).strip()
     for line in text.splitlines():
         line = line.strip()
-        if line and not line.startswith(("During:", "File ", "^")):
+        if line and not line.startswith(("During:", "File ", "^", "Failed in ")):
             return re.sub(r"\x1b\[[0-9;]*m", "", line)
     return type(exc).__name__
 
@@ -606,11 +606,29 @@ def check_law(record: Law) -> None:
                 ) from None
             for label, arr in (("z", z), ("w", w), ("z_next", z_next), ("aux", aux)):
                 if not np.all(np.isfinite(arr)):
+                    _refuse_uncompiled(record, role, args[1:])
                     raise LawError(
                         f"law {record.name!r}: {role} ({func.__qualname__}) wrote non-finite "
                         f"{label} on a finite error with the default gains"
                     )
     _CHECKED.add(record.id)
+
+
+def _refuse_uncompiled(record: Law, role: str, args: tuple) -> None:
+    """Raise :class:`LawError` if the law's function ``role`` does not compile by itself.
+
+    A literal id whose law does not compile falls back, in numba's typing, to the paper's
+    dispatch, which writes NaN (:func:`_paper_law_step`): a non-finite probe may be a
+    compilation error, which this tells apart, with numba's reason.
+    """
+    func = getattr(record, role)
+    try:
+        njit(_nrt=False, error_model="numpy")(func).compile(tuple(typeof(a) for a in args))
+    except Exception as exc:
+        raise LawError(
+            f"law {record.name!r}: {role} ({func.__qualname__}) does not compile: "
+            f"{_first_line(exc)}"
+        ) from None
 
 
 @jitable_literal
