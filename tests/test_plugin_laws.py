@@ -408,3 +408,21 @@ def test_the_command_line_refuses_a_law_that_does_not_compile_in_one_line(tmp_pa
     assert len(lines) == 1 and "'my_law'" in lines[0], lines
     assert "step (step) does not compile" in lines[0] and "undefined_name" in lines[0], lines
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.slow
+def test_the_comparison_report_and_its_figures_show_a_plugin_law(tmp_path):
+    env = _installed_plugin(tmp_path)
+    (tmp_path / "two.toml").write_text(
+        "[sim]\nt_final = 0.01\n[compare.stismc]\neta1 = 35.0\n[compare.my_law]\nk = 30.0\n",
+        encoding="utf-8",
+    )
+    out = subprocess.run(
+        [*CLI, "run", "two.toml", "--out", "out", "--quiet"],
+        capture_output=True, text=True, env=env, cwd=tmp_path,
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    folder = tmp_path / "out"
+    report = "".join(p.read_text(encoding="utf-8") for p in folder.rglob("*.md"))
+    assert "MY_LAW" in report and "ST-ISMC" in report
+    assert list(folder.rglob("*.png"))
