@@ -424,5 +424,5 @@ def test_the_comparison_report_and_its_figures_show_a_plugin_law(tmp_path):
     assert out.returncode == 0, out.stderr
     folder = tmp_path / "out"
     report = "".join(p.read_text(encoding="utf-8") for p in folder.rglob("*.md"))
-    assert "MY_LAW" in report and "ST-ISMC" in report
-    assert list(folder.rglob("*.png"))
+    assert "| my_law |" in report and "- `my_law`: k = 30.0" in report
+    assert (folder / "tracking.png").is_file() and (folder / "torque.png").is_file()
