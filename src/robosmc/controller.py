@@ -393,12 +393,11 @@ controller_sample_law = law_kernel(controller_sample_jit, 4)
 _F8 = np.dtype(np.float64)
 _GUARDED_STEP = MODE_STEP | MODE_GUARD
 _GUARDED_LAW = MODE_LAW | MODE_GUARD
-_LAW_OF_TAG = LAWS  # a state's law tag is 1.0 + its law's id (see _law_of_tag)
 
 
 def _law_of_tag(tag: float) -> str | None:
-    """The name of the registered law whose state tag is ``tag``, or None."""
-    return next((name for name, r in _LAW_OF_TAG.items() if 1.0 + r.id == tag), None)
+    """The name of the registered law whose state tag (``1.0 + id``) is ``tag``, or None."""
+    return next((name for name, r in LAWS.items() if 1.0 + r.id == tag), None)
 
 
 def _time(t: Any) -> float:
