@@ -10,6 +10,7 @@ are the same plant to rounding, so every stage but friction must change the two 
 from __future__ import annotations
 
 import ctypes
+import functools
 import math
 import re
 from pathlib import Path
@@ -123,44 +124,75 @@ def _walled_arm_xml(memory: str) -> str:
     return xml.replace("  <worldbody>\n", "  <worldbody>\n" + wall)
 
 
-def _starved_arm(tmp_path, memory: str = "2K") -> robosmc.Scenario:
-    """That arm with 2 KB of MuJoCo memory: collision detection needs more, so mj_forward
-    raises MuJoCo's engine error (mj_stackAlloc)."""
+def _fails(memory: int, q0, stage: str) -> bool:
+    """Whether the walled arm with ``memory`` bytes fails to compile (``"compile"``), in
+    ``mj_forward`` at ``q0`` (``"forward"``) or in the RK4 step after it (``"rk4"``)."""
+    try:
+        m = mujoco.MjModel.from_xml_string(_walled_arm_xml(str(memory)))
+    except ValueError:
+        return True
+    if stage == "compile":
+        return False
+    d = mujoco.MjData(m)
+    d.qpos[:] = q0
+    try:
+        mujoco.mj_forward(m, d)
+    except mujoco.FatalError:
+        return True
+    if stage == "forward":
+        return False
+    try:
+        mujoco.mj_RungeKutta(m, d, 4)
+    except mujoco.FatalError:
+        return True
+    return False
+
+
+@functools.cache
+def _least_memory(stage: str, q0: tuple[float, ...]) -> int:
+    """The fewest bytes with which the walled arm gets past ``stage`` (bisected: more memory
+    never fails where less passes). The sizes differ between MuJoCo releases."""
+    low, high = 0, 1 << 22
+    while high - low > 8:
+        mid = (low + high) // 2
+        low, high = (mid, high) if _fails(mid, q0, stage) else (low, mid)
+    return high
+
+
+def _memory_failing_in(stage: str, q0) -> int | None:
+    """Bytes of memory with which the walled arm compiles and passes every stage before
+    ``stage`` (``"forward"`` or ``"rk4"``) at ``q0``, then fails in ``stage``; None if this
+    MuJoCo has no such size."""
+    before = {"forward": "compile", "rk4": "forward"}[stage]
+    memory = _least_memory(before, tuple(q0))
+    ok = _fails(memory, q0, stage) and not _fails(memory, q0, before)
+    return memory if ok else None
+
+
+def _starved_arm(tmp_path, memory: int | None = None) -> robosmc.Scenario:
+    """That arm with too little MuJoCo memory for collision detection at the initial state,
+    so that mj_forward raises MuJoCo's engine error (mj_stackAlloc)."""
+    q0 = robosmc.paper_scenario().initial.q0
+    memory = _memory_failing_in("forward", q0) if memory is None else memory
+    if memory is None:
+        pytest.skip("no memory size with which this MuJoCo compiles and fails in mj_forward")
     path = tmp_path / "starved.xml"
-    path.write_text(_walled_arm_xml(memory), encoding="utf-8")
+    path.write_text(_walled_arm_xml(str(memory)), encoding="utf-8")
     return robosmc.paper_scenario("stismc").replace(
         **{"robot.kind": "mujoco", "robot.mjcf": str(path), "sim.t_final": 0.01}
     )
-
-
-def _memory_for_forward_not_rk4(q0) -> int | None:
-    """Bytes of memory with which mj_forward runs at q0 and MuJoCo's RK4 step then fails."""
-    for memory in range(15_000, 25_001, 100):
-        m = mujoco.MjModel.from_xml_string(_walled_arm_xml(str(memory)))
-        d = mujoco.MjData(m)
-        d.qpos[:] = q0
-        try:
-            mujoco.mj_forward(m, d)
-        except mujoco.FatalError:
-            continue
-        try:
-            mujoco.mj_RungeKutta(m, d, 4)
-        except mujoco.FatalError:
-            return memory
-        return None
-    return None
 
 
 @pytest.mark.parametrize("compiled", [True, False])
 def test_an_engine_error_in_the_step_keeps_the_sample_before(tmp_path, compiled):
     """MuJoCo fails in the integrator from t_0: the run stops at t_1, sample 0 recorded."""
     q0 = robosmc.paper_scenario().initial.q0
-    memory = _memory_for_forward_not_rk4(q0)
+    memory = _memory_failing_in("rk4", q0)
     if memory is None:
         pytest.skip("no memory size with which this MuJoCo fails in RK4 alone")
     if compiled and mujoco_functions() is None:
         pytest.skip("no libmujoco of the bindings' version: no compiled loop")
-    s = _starved_arm(tmp_path, str(memory)).replace(**{"robot.integrator": "RK4"})
+    s = _starved_arm(tmp_path, memory).replace(**{"robot.integrator": "RK4"})
     res = simulate_mujoco(s, compiled=compiled)
     assert res.status == STATUS_ENGINE and res.t_stop == pytest.approx(s.sim.dt)
     assert res.q.shape == (1, 2) and np.array_equal(res.q[0], q0)

@@ -288,6 +288,8 @@ def check_model_size(path: str | os.PathLike[str], field: str = "urdf") -> None:
     queue, seen = [main], {os.path.abspath(main)}
     while queue:
         file = queue.pop()
+        if not os.path.isfile(file):  # a FIFO or device would block the count: the
+            continue  # loader's own checks refuse what is not a regular file
         try:
             for event, element in ET.iterparse(file, events=("start", "end")):
                 if not tags:
