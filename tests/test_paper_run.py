@@ -12,8 +12,8 @@ import pytest
 
 import robosmc
 from robosmc.cli import main
+from robosmc.experiments.claims import VERDICT_WORDS
 from robosmc.experiments.paper import FIGURE_START, PAPER_CONTROLLERS, PAPER_STARTS
-from robosmc.experiments.paper_report import VERDICT_WORDS
 from robosmc.experiments.paper_run import CSV_COLUMNS, PAPER_TABLE2, start_key
 from robosmc.metrics import TABLE_METRICS, UNITS
 from robosmc.outdir import LOCK, MANIFEST

@@ -8,6 +8,7 @@ import math
 import pytest
 
 from robosmc.control.laws import LAW_NAMES, PROPOSED_LAW, label_of
+from robosmc.experiments.claims import VERDICT_WORDS
 from robosmc.experiments.paper import FIGURE_START, PAPER_CONTROLLERS, PAPER_STARTS, TABLE_START
 from robosmc.experiments.paper_report import (
     CLAIMS,
@@ -15,7 +16,6 @@ from robosmc.experiments.paper_report import (
     PAPER_METRICS,
     PAPER_TABLE2,
     PHYSICAL,
-    VERDICT_WORDS,
     PaperResults,
     PaperRun,
     RunTable,

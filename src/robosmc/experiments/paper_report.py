@@ -11,8 +11,9 @@ what it concludes, as data:
 - :data:`PAPER_TABLE2` and :data:`PAPER_METRICS`: the paper's Table 2 as printed, and
   the metrics it reports;
 - :func:`estimate_quality`: how well the proposed law's d̂ follows the disturbance d;
-- :class:`Claim` and :data:`CLAIMS`: one small function per claim of the paper, each
-  returning its verdict computed from the numbers; :func:`claims` applies them all;
+- :data:`CLAIMS`: one small function per claim of the paper, each returning its verdict
+  computed from the numbers (a :class:`~robosmc.experiments.claims.Claim`);
+  :func:`claims` applies them all;
 - :func:`render_report`: the markdown text of ``report.md``.
 
 Everything here is pure: numbers in, numbers and text out, nothing written to disk.
@@ -22,12 +23,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
-from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Literal
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from robosmc.control.laws import PROPOSED_LAW, label_of
+from robosmc.experiments.claims import VERDICT_WORDS, Claim, Verdict, judge, verdict_of
 from robosmc.experiments.paper import FIGURE_START, PAPER_CONTROLLERS, PAPER_STARTS, TABLE_START
 from robosmc.metrics import ESTIMATE_SETTLE_TIME, METRICS, TABLE_METRICS, rms
 from robosmc.tables import Column, Table
@@ -258,62 +260,6 @@ def estimate_quality(
 
 # --------------------------------------------------------------------------- claims
 
-Verdict = Literal["holds", "does not hold", "not assessed"]
-VERDICT_WORDS: dict[str, str] = {
-    "holds": "agrees",
-    "does not hold": "disagrees",
-    "not assessed": "not assessed",
-}
-
-
-@dataclass(frozen=True)
-class Claim:
-    """One claim of the paper and what our numbers say about it.
-
-    Attributes
-    ----------
-    id : str
-        A stable identifier, e.g. ``"ranking"``.
-    claim : str
-        The claim, in the paper's words as far as possible.
-    verdict : {"holds", "does not hold", "not assessed"}
-        Whether our runs agree with it.
-    text : str
-        The verdict in a few sentences, with its key numbers.
-    evidence : tuple of str
-        The supporting numbers, one line each.
-    facts : mapping
-        Claim-specific findings (booleans, numbers) for ``metrics.json``.
-    """
-
-    id: str
-    claim: str
-    verdict: Verdict
-    text: str
-    evidence: tuple[str, ...] = ()
-    facts: Mapping[str, Any] = field(default_factory=dict)
-
-    @property
-    def holds(self) -> bool | None:
-        """True, False, or None when not assessed."""
-        return None if self.verdict == "not assessed" else self.verdict == "holds"
-
-    def to_dict(self) -> dict[str, Any]:
-        """The claim as plain JSON data."""
-        return {
-            "id": self.id,
-            "claim": self.claim,
-            "verdict": self.verdict,
-            "holds": self.holds,
-            "text": self.text,
-            "evidence": list(self.evidence),
-            **self.facts,
-        }
-
-
-def _verdict(holds: bool) -> Verdict:
-    return "holds" if holds else "does not hold"
-
 
 def _fmt(x: float | None, digits: int = 4) -> str:
     if x is None or (isinstance(x, float) and math.isnan(x)):
@@ -409,7 +355,7 @@ def claim_ranking(res: PaperResults) -> Claim:
     return Claim(
         "ranking",
         "the proposed law tracks best (Table 2)",
-        _verdict(first_everywhere),
+        verdict_of(first_everywhere),
         text,
         tuple(lines),
         {"same_order_as_paper": bool(same_order)},
@@ -442,7 +388,7 @@ def claim_minimum_torque(res: PaperResults) -> Claim:
     return Claim(
         "minimum_torque",
         "the proposed law needs the minimum control torque of all laws",
-        _verdict(minimal),
+        verdict_of(minimal),
         text,
         tuple(lines),
     )
@@ -483,7 +429,7 @@ def claim_chattering(res: PaperResults) -> Claim:
     return Claim(
         "chattering",
         "the continuous super-twisting control reduces chattering",
-        _verdict(least),
+        verdict_of(least),
         text,
         tuple(lines),
         {"below_smc": bool(below_smc), "dt": dt},
@@ -535,7 +481,7 @@ def claim_estimation(res: PaperResults) -> Claim:
                 else "Part of the residual is slow, not only the 100 Hz ripple."
             )
         )
-        verdict = _verdict(worst < 0.5)
+        verdict = verdict_of(worst < 0.5)
     else:
         text = (
             f"Not assessed: the horizon ({res.t_final:g} s) ends before the estimate is "
@@ -590,7 +536,7 @@ def claim_which_start(res: PaperResults) -> Claim:
     return Claim(
         "which_start",
         f"Table 2 was computed from q(0) = {TABLE_START} (its caption)",
-        _verdict(closer == TABLE_START),
+        verdict_of(closer == TABLE_START),
         text,
         tuple(lines),
         {"closer_start": list(closer)},
@@ -628,7 +574,7 @@ def claim_l2_rms_ratio(res: PaperResults) -> Claim:
     return Claim(
         "l2_rms_ratio",
         "Table 2 is self-consistent (l2 = rms · sqrt(N + 1))",
-        _verdict(not broken),
+        verdict_of(not broken),
         text,
         (),
         {
@@ -651,7 +597,7 @@ CLAIMS: tuple[Callable[[PaperResults], Claim], ...] = (
 
 def claims(res: PaperResults) -> list[Claim]:
     """Every claim of :data:`CLAIMS` applied to the experiment's results, in that order."""
-    return [check(res) for check in CLAIMS]
+    return judge(CLAIMS, res)
 
 
 # --------------------------------------------------------------------------- data

@@ -38,6 +38,7 @@ from robosmc.animate import AnimationOptions, animate_run, report_lines
 from robosmc.config import Scenario, with_overrides
 from robosmc.control.laws import PROPOSED_LAW
 from robosmc.errors import SimulationDiverged
+from robosmc.experiments.claims import Claim, claims_json
 from robosmc.experiments.paper import (
     FIGURE_START,
     PAPER_CONTROLLERS,
@@ -49,7 +50,6 @@ from robosmc.experiments.paper_report import (
     PAPER_DT,
     PAPER_T_FINAL,
     PAPER_TABLE2,
-    Claim,
     PaperResults,
     PaperRun,
     RunTable,
@@ -297,7 +297,7 @@ def run_paper(
                 "note": "IAE/ITAE as printed are sums without dt: compare with iae_sum/itae_sum",
                 "values": {c: {str(j): v for j, v in t.items()} for c, t in PAPER_TABLE2.items()},
             },
-            "claims": [c.to_dict() for c in verdicts],
+            "claims": claims_json(verdicts),
             "scenarios": {
                 start_key(q0): {r.controller: r.scenario for r in res.main.where(q0=q0)}
                 for q0 in PAPER_STARTS

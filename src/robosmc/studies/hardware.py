@@ -42,7 +42,7 @@ from robosmc._io import atomic_output_dir, atomic_write_text
 from robosmc.config import with_overrides
 from robosmc.control.laws import PROPOSED_LAW, label_of
 from robosmc.errors import ConfigError
-from robosmc.experiments.paper_report import Claim
+from robosmc.experiments.claims import Claim, claims_json, judge, verdict_of
 from robosmc.metrics import METRICS, UNITS
 from robosmc.outdir import Job
 from robosmc.robots.base import Array
@@ -438,7 +438,7 @@ def claim_tracking(point: PointRuns) -> Claim:
     return Claim(
         "tracking",
         "the proposed law tracks best (lowest RMS error)",
-        "holds" if holds else "does not hold",
+        verdict_of(holds),
         text,
         tuple(lines),
         {"fraction": frac, "samples": point.n_samples, "where": point.where},
@@ -469,7 +469,7 @@ def claim_chattering(point: PointRuns) -> Claim:
     return Claim(
         "chattering",
         "the continuous super-twisting part reduces chattering (less than SMC and NTSMC)",
-        "holds" if holds else "does not hold",
+        verdict_of(holds),
         text,
         tuple(lines),
         {"fractions": fractions, "samples": point.n_samples, "where": point.where},
@@ -481,7 +481,7 @@ HARDWARE_CLAIMS = (claim_tracking, claim_chattering)
 
 def claims(point: PointRuns) -> list[Claim]:
     """Both claims at one point."""
-    return [claim(point) for claim in HARDWARE_CLAIMS]
+    return judge(HARDWARE_CLAIMS, point)
 
 
 def point_words(spec: StudySpec, point: Mapping[str, Any]) -> str:
@@ -886,8 +886,8 @@ def _run_locked(out: Path, grid: StudySpec, point: StudySpec, workers, progress)
             "where": dict(REALISTIC_POINT),
             "fingerprint": point.fingerprint,
         },
-        "claims": [c.to_dict() for c in at_point],
-        "ideal_claims": [c.to_dict() for c in at_ideal],
+        "claims": claims_json(at_point),
+        "ideal_claims": claims_json(at_ideal),
         "degradation": table,
         "divergences": lost,
         "point_means": means,
