@@ -831,10 +831,10 @@ def _table(where: str, value: Any) -> Mapping[str, Any]:
 
 
 def _base_scenario(ref: str, base_table: Mapping[str, Any], root: Path | None) -> Scenario:
-    from robosmc.experiments.paper import paper_scenario
-
     if ref == "paper":
-        base = paper_scenario("stismc")
+        # The shipped paper.toml's run of the proposed law: every default of a Scenario is
+        # the paper's (tests/test_config.py holds Scenario() equal to that file's run).
+        base = Scenario()
     else:
         path = Path(ref)
         if not path.is_absolute() and root is not None:

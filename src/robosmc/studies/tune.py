@@ -40,7 +40,7 @@ from robosmc._io import atomic_output_dir
 from robosmc.config import dump_toml, with_overrides
 from robosmc.control.laws import gains_class
 from robosmc.errors import ConfigError
-from robosmc.experiments.single import UNITS
+from robosmc.metrics import UNITS
 from robosmc.outdir import check_before
 from robosmc.progress import Progress
 from robosmc.robots.base import Array
