@@ -17,7 +17,7 @@ from robosmc import paper_scenario
 from robosmc.cli import main
 from robosmc.config import DQ_ESTIMATORS
 from robosmc.control.laws import LAW_NAMES, PROPOSED_LAW
-from robosmc.studies.hardware import (
+from robosmc.experiments.hardware import (
     CHATTER_METRICS,
     DISCONTINUOUS_LAWS,
     ERROR_METRIC,

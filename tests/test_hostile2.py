@@ -580,7 +580,7 @@ def test_a_urdf_inside_the_run_folder_is_refused(tmp_path, capsys, no_simulation
 
 
 def test_the_hardware_study_file_inside_its_folder_is_refused(tmp_path, capsys):
-    from robosmc.studies.hardware import study_path
+    from robosmc.experiments.hardware import study_path
 
     hw = tmp_path / "hw"
     hw.mkdir()
@@ -631,7 +631,7 @@ def test_a_killed_writers_staging_is_removed_and_a_live_ones_kept(run_dir):
 
 
 def test_a_killed_hardware_report_resumes(tmp_path, capsys):
-    from robosmc.studies.hardware import check_out, hardware_job
+    from robosmc.experiments.hardware import check_out, hardware_job
 
     hw = tmp_path / "hw"
     with claim(hw, hardware_job()):
@@ -704,7 +704,7 @@ def test_nested_folders_where_the_outer_job_leaves_room(sweep, tmp_path, capsys)
 
 
 def test_a_hardware_folder_holds_its_sweeps_and_nothing_else(tmp_path, capsys, no_simulation):
-    from robosmc.studies.hardware import hardware_job
+    from robosmc.experiments.hardware import hardware_job
 
     hw = tmp_path / "hw"
     with claim(hw, hardware_job()):

@@ -13,10 +13,12 @@ or inside a function):
 5. ``sim.drive``, ``sim.batch``, ``sim.doors`` (the drivers)
 6. ``sim.simulate`` (the front door), ``controller`` (the law stepped by an outside loop),
    ``sim.mujoco_loop`` (MuJoCo as the plant, driven through the controller)
-7. ``plots``, ``animate``, ``experiments``, ``bench_numpy``
-8. ``studies``, ``bench``
-9. ``cli``
-10. the package root ``robosmc`` (the public names), imported by nothing inside the package.
+7. ``plots``, ``animate``, ``bench_numpy``
+8. ``studies`` (the generic study machinery: study files, driver, store, summaries, tuning)
+9. ``experiments`` (the paper's experiment, the hardware study and the claims they judge;
+   ``robosmc run``), ``bench``
+10. ``cli``
+11. the package root ``robosmc`` (the public names), imported by nothing inside the package.
 """
 
 from __future__ import annotations
@@ -39,8 +41,9 @@ LAYERS = [
     ("sim.kernel_io", "sim.lanes"),
     ("sim.drive", "sim.batch", "sim.doors"),
     ("sim.simulate", "sim", "controller", "sim.mujoco_loop"),
-    ("plots", "animate", "experiments", "bench_numpy"),
-    ("studies", "studies.hardware", "bench"),
+    ("plots", "animate", "bench_numpy"),
+    ("studies",),
+    ("experiments", "bench"),
     ("cli",),
 ]
 

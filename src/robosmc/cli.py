@@ -229,7 +229,7 @@ def _cmd_schema(args: argparse.Namespace) -> int:
 
 
 def _cmd_hardware(args: argparse.Namespace) -> int:
-    from robosmc.studies.hardware import run_hardware
+    from robosmc.experiments.hardware import run_hardware
 
     result = run_hardware(
         args.out,

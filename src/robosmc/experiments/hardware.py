@@ -54,7 +54,7 @@ if TYPE_CHECKING:  # pragma: no cover
     import pyarrow as pa
     from matplotlib.figure import Figure
 
-STUDY_FILE = "study_hardware.toml"  # shipped in robosmc.experiments
+STUDY_FILE = "study_hardware.toml"  # shipped beside this module
 RATE_PATH = "sim.control_every"  # the grid path of the control rate
 # The realistic point of the verdicts (docs/hardware.md, "The hardware study").
 REALISTIC_POINT: dict[str, Any] = {
