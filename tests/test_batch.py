@@ -12,12 +12,20 @@ import pytest
 import robosmc
 from _batch_scenarios import hardware_overrides
 from _batch_scenarios import mixed as _mixed
+from robosmc.control.laws import PROPOSED_LAW
 from robosmc.errors import ConfigError
 from robosmc.sim import batch
 from robosmc.sim.lanes import LANES, from_lanes, to_lanes
 
 
-@pytest.mark.parametrize("controller", robosmc.control.LAW_NAMES)
+# One law in the fast tier, the others slow: each law's lanes are a compilation of their own.
+@pytest.mark.parametrize(
+    "controller",
+    [
+        n if n == PROPOSED_LAW else pytest.param(n, marks=pytest.mark.slow)
+        for n in robosmc.control.LAW_NAMES
+    ],
+)
 def test_lanes_equal_the_scalar_kernel_bit_for_bit(controller):
     """SIMD lanes (robosmc.sim.lanes) compute exactly what the per-scenario kernel computes.
 
@@ -147,6 +155,7 @@ print(json.dumps({"peak_mb": peak_rss_mb(), "ok": int((~res.diverged).sum())}))
 """
 
 
+@pytest.mark.slow
 def test_memory_of_ten_thousand_scenarios_does_not_grow_with_the_horizon():
     """B = 10,000, metrics only: resident memory far below 1 GiB and flat in T.
 

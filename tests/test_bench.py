@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 import robosmc
 from robosmc.bench_numpy import numpy_batch_rms
 from robosmc.sim.simulate import expand
 
 
+@pytest.mark.slow
 def test_numpy_baseline_computes_the_same_runs():
     base = robosmc.paper_scenario("stismc").replace(**{"sim.t_final": 0.3})
     scenarios = expand(base, {"robot.m1": np.array([0.45, 0.55]), "robot.m2": [1.3, 1.7]})

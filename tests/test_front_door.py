@@ -65,6 +65,7 @@ def test_divergence_is_a_value_on_the_result_and_raised_on_request():
     assert str(again) == str(res.divergence) and again.t == res.divergence.t
 
 
+@pytest.mark.slow
 def test_one_divergence_message_on_every_path():
     sc = diverging()
     single = robosmc.simulate(sc)
@@ -100,6 +101,7 @@ def test_batch_of_urdf_scenarios_equals_their_single_runs():
     np.testing.assert_allclose(res.t, np.arange(res.t.size) * 3 * base.sim.dt)
 
 
+@pytest.mark.slow
 def test_urdf_batch_agrees_with_the_analytic_batch():
     """The shipped URDF is the analytic arm: both engines, one answer (to 1e-9)."""
     base = short("smc", 0.03)

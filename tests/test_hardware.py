@@ -278,6 +278,7 @@ def test_a_run_with_every_stage_on_is_the_same_on_every_path():
     assert np.max(np.abs(np.diff(jit.tau, axis=0))) <= 4000.0 * 1e-4 * (1 + 1e-12)
 
 
+@pytest.mark.slow
 def test_batches_and_lanes_give_the_single_runs_with_every_stage_on():
     """A batch mixing ideal scenarios and scenarios with each stage on: every scenario
     equals its single run (the ideal ones: the stage-free numbers), lanes equal the scalar
@@ -394,6 +395,7 @@ NO_SENSING = {
 NO_FRICTION = {"friction.coulomb": 0.0, "friction.viscous": 0.0}
 
 
+@pytest.mark.slow
 def test_specialised_hardware_kernels_equal_the_folded_one():
     """A batch of friction alone compiles a loop without the sensing and actuation stages
     (``features_of``); the folded loop, every stage on wherever one is (as in single runs and
@@ -408,6 +410,7 @@ def test_specialised_hardware_kernels_equal_the_folded_one():
         np.testing.assert_array_equal(folded.metrics[name], value, err_msg=name)
 
 
+@pytest.mark.slow
 def test_sensing_and_actuation_alone_with_long_delays_equal_single_runs():
     """A batch of the sensing and actuation stages alone, some delay beyond ``SHORT_DELAY``:
     its loop compiles neither friction nor the short delay lines (``F_LONG_DELAY``: every row
@@ -475,6 +478,7 @@ print(len(re.findall(r"\\bv(?:mul|add|sub|div)pd\\s+%[yz]mm", asm)))
     or not llvm.get_host_cpu_features().flatten().count("+avx2"),
     reason="the count of AVX packed instructions is an x86 check",
 )
+@pytest.mark.slow
 @pytest.mark.parametrize("plant", ["ideal", "hardware"])
 def test_the_lane_loop_is_vectorized(tmp_path, plant):
     """The lanes are worth having only if LLVM vectorizes their loop: a change to a kernel

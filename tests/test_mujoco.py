@@ -217,6 +217,7 @@ def _hold_torque_bound(scenario, mass_min, gain):
     return np.sum(0.5 * dt * amp * omega * gain(omega), axis=1) / mass_min
 
 
+@pytest.mark.slow
 def test_paper_run_with_a_mujoco_rk4_plant_agrees_with_the_analytic_arm():
     """The paper's CTC run, 20 s: MuJoCo-RK4 plant against the analytic arm (RK4).
 

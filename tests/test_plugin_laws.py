@@ -85,6 +85,7 @@ def test_the_paper_laws_keep_their_numbers_bit_for_bit(backend):
         assert [float(x) for x in got] == numbers, name
 
 
+@pytest.mark.slow
 def test_the_paper_laws_keep_their_batch_numbers_bit_for_bit():
     for name, numbers in PAPER_BATCH_NUMBERS.items():
         sc = _short(name)
@@ -115,6 +116,7 @@ def test_a_plugin_law_equals_the_builtin_one_bit_for_bit_in_simulate():
     assert plugin_jit.controller == "smc_plugin"
 
 
+@pytest.mark.slow
 def test_a_plugin_law_equals_the_builtin_one_bit_for_bit_in_a_batch():
     base = _short("smc", 0.05)
     scenarios = [base, base.replace(**{"noise.seed": 4})]
