@@ -10,7 +10,8 @@ or inside a function):
 2. ``config`` (scenarios: data only, never a robot loaded)
 3. ``sim.loop``, ``sim.stages``, ``sim.result``
 4. ``sim.kernel_io``, ``sim.lanes`` (the loop's inputs, the SIMD kernel)
-5. ``sim.drive``, ``sim.batch``, ``sim.doors`` (the drivers)
+5. ``sim.drive``, ``sim.batch``, ``sim.doors`` (the drivers), ``sim.control_step`` (the
+   controller's compiled sample)
 6. ``sim.simulate`` (the front door), ``controller`` (the law stepped by an outside loop),
    ``sim.mujoco_loop`` (MuJoCo as the plant, driven through the controller)
 7. ``plots``, ``animate``, ``experiments``, ``bench_numpy``
@@ -37,7 +38,7 @@ LAYERS = [
     ("config",),
     ("sim.loop", "sim.stages", "sim.result"),
     ("sim.kernel_io", "sim.lanes"),
-    ("sim.drive", "sim.batch", "sim.doors"),
+    ("sim.drive", "sim.batch", "sim.doors", "sim.control_step"),
     ("sim.simulate", "sim", "controller", "sim.mujoco_loop"),
     ("plots", "animate", "experiments", "bench_numpy"),
     ("studies", "studies.hardware", "bench"),

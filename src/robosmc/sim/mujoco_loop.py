@@ -101,7 +101,15 @@ from numba.extending import intrinsic
 from robosmc._jit import compile_kernel, jitable, kernel_codegen
 from robosmc.config import Scenario
 from robosmc.control.laws import law_kernel
-from robosmc.controller import (
+from robosmc.controller import Controller
+from robosmc.disturbances import sinusoid_sum_into
+from robosmc.errors import ConfigError
+from robosmc.metrics import ACC_WIDTH, is_control_sample, metrics_update
+from robosmc.references import reference_into
+from robosmc.rng import rng_state
+from robosmc.robots.mujoco_robot import INTEGRATORS, MujocoModel, mujoco_module
+from robosmc.sim import mujoco_guard
+from robosmc.sim.control_step import (
     C_DDQ_CMD,
     C_DDQ_REF,
     C_DQ_REF,
@@ -112,19 +120,11 @@ from robosmc.controller import (
     C_W,
     MODE_LAW,
     MODE_STEP,
-    Controller,
-    _entry_point,
     controller_sample_jit,
     controller_torque_jit,
+    entry_point,
     state_views,
 )
-from robosmc.disturbances import sinusoid_sum_into
-from robosmc.errors import ConfigError
-from robosmc.metrics import ACC_WIDTH, is_control_sample, metrics_update
-from robosmc.references import reference_into
-from robosmc.rng import rng_state
-from robosmc.robots.mujoco_robot import INTEGRATORS, MujocoModel, mujoco_module
-from robosmc.sim import mujoco_guard
 from robosmc.sim.drive import (
     ON_DIVERGENCE,
     LoopOutput,
@@ -1062,7 +1062,7 @@ def _python_loop(
     mujoco_sample_jit(*args)  # compile (or load) once, then skip numba's type dispatch
     acc[:] = 0.0  # what that call booked is undone: the sums, and tau_ext back at t = 0
     sinusoid_sum_into(dist, 0.0, tau_ext)
-    sample = _entry_point(mujoco_sample_jit, args)
+    sample = entry_point(mujoco_sample_jit, args)
     q_in, dq_in = (hw[H_QM], hw[H_DQM]) if sense else (qpos, qvel)
     measure_args = (sensor, True, t_control, qpos, qvel, plant_rng, hw)
     torque_args = (actuator, True, True, act_on, tau, hw, tau_ext, friction, fric, qvel, qfrc)
@@ -1070,10 +1070,10 @@ def _python_loop(
     with kernel_codegen():  # compile (or load) the stages' kernels, not run them
         if sense:
             plant_measure_jit.compile(tuple(typeof(a) for a in measure_args))
-            sense_call = _entry_point(plant_measure_jit, measure_args)
+            sense_call = entry_point(plant_measure_jit, measure_args)
         if hardware:
             plant_torque_jit.compile(tuple(typeof(a) for a in torque_args))
-            torque_call = _entry_point(plant_torque_jit, torque_args)
+            torque_call = entry_point(plant_torque_jit, torque_args)
     tic = perf()
 
     status, k_next, error = STATUS_OK, n_steps + 1, ""
@@ -1239,7 +1239,7 @@ def _compiled_loop(
         with kernel_codegen() if not mujoco_run_jit.overloads else contextlib.nullcontext():
             code = mujoco_run_jit(*args)
         if code == RUN_INVERSE:
-            entry = _entry_point(mujoco_run_jit, args)
+            entry = entry_point(mujoco_run_jit, args)
             while code == RUN_INVERSE:
                 try:
                     if failure:
