@@ -28,7 +28,8 @@ import numpy as np
 
 import robosmc
 from robosmc.config import load_run_file
-from robosmc.controller import MODE_GUARD, MODE_LAW, MODE_STEP, Controller
+from robosmc.controller import Controller
+from robosmc.sim.control_step import MODE_GUARD, MODE_LAW, MODE_STEP
 
 PANDA = Path(__file__).resolve().parent.parent / "examples" / "panda.toml"
 TARGET_US = {"two-link": 5.0, "panda": 10.0}
@@ -79,9 +80,10 @@ def measure(name: str, scenario, steps: int, repeat: int) -> dict[str, float]:
 
     step_s = _best(run_steps, repeat)
 
-    kernel, fixed = ctrl._kernel, ctrl._fixed
-    torque, torque_args = ctrl._torque, ctrl._torque_args
-    rnea = ctrl._rnea
+    control = ctrl._control  # the engine's side: robosmc.sim.control_step.ControlStep
+    kernel, fixed = control.kernel, control.fixed
+    torque, torque_args = control.torque, control.torque_args
+    rnea = control.rnea
 
     def run_kernel(guard: int) -> None:
         ctrl.reset(0.0, q[0], dq[0])
@@ -91,7 +93,7 @@ def measure(name: str, scenario, steps: int, repeat: int) -> dict[str, float]:
                 kernel(mode, times[k], q[k], dq[k], *fixed)
         else:
             fn, model, data = rnea
-            qm, dqm, ddq = ctrl._qm, ctrl._dqm, ctrl._ddq_cmd
+            qm, dqm, ddq = control.q_measured, control.dq_measured, control.ddq_cmd
             mode = MODE_LAW | guard
             for k in range(steps):
                 kernel(mode, times[k], q[k], dq[k], *fixed)

@@ -402,7 +402,7 @@ def test_an_overflow_in_the_nominal_model_is_refused_and_undone():
     exact = {"sensing.dq_estimator": "exact", "sensing.delay": 0}  # dq as it is given
     sc = panda_scenario("stismc").replace(**exact)
     ctrl, q, dq = _started(sc)
-    assert ctrl._rnea is not None
+    assert ctrl._control.rnea is not None  # the engine's side of the controller
     before, t = ctrl.state, 5 * ctrl.control_period
     # dq = 1e160: the law's command is finite, rnea's dq² is not.
     for q_bad, dq_bad in ((q, np.full(7, 1e160)), (np.full(7, 1e200), np.full(7, 1e200))):

@@ -12,12 +12,14 @@ or inside a function):
 4. ``sim.kernel_io``, ``sim.lanes`` (the loop's inputs, the SIMD kernel)
 5. ``sim.drive``, ``sim.batch``, ``sim.doors`` (the drivers), ``sim.control_step`` (the
    controller's compiled sample)
-6. ``sim.simulate`` (the front door), ``controller`` (the law stepped by an outside loop),
-   ``sim.mujoco_loop`` (MuJoCo as the plant, driven through the controller)
-7. ``plots``, ``animate``, ``experiments``, ``bench_numpy``
-8. ``studies``, ``bench``
-9. ``cli``
-10. the package root ``robosmc`` (the public names), imported by nothing inside the package.
+6. ``sim.simulate`` (the front door), ``sim.mujoco_loop`` (MuJoCo as the plant, driven
+   through the controller's sample)
+7. ``controller`` (the law stepped by an outside loop: above the engine, which never
+   imports it)
+8. ``plots``, ``animate``, ``experiments``, ``bench_numpy``
+9. ``studies``, ``bench``
+10. ``cli``
+11. the package root ``robosmc`` (the public names), imported by nothing inside the package.
 """
 
 from __future__ import annotations
@@ -39,7 +41,8 @@ LAYERS = [
     ("sim.loop", "sim.stages", "sim.result"),
     ("sim.kernel_io", "sim.lanes"),
     ("sim.drive", "sim.batch", "sim.doors", "sim.control_step"),
-    ("sim.simulate", "sim", "controller", "sim.mujoco_loop"),
+    ("sim.simulate", "sim", "sim.mujoco_loop"),
+    ("controller",),
     ("plots", "animate", "experiments", "bench_numpy"),
     ("studies", "studies.hardware", "bench"),
     ("cli",),

@@ -44,6 +44,7 @@ from robosmc.robots.pinocchio_robot import (
 )
 from robosmc.robots.two_link import TwoLinkParams
 from robosmc.robots.uncertainty import scale_inertia
+from robosmc.sim.control_step import ControlStep
 from robosmc.sim.mujoco_loop import MujocoTimings, run_loop_mujoco, simulate_mujoco
 
 mujoco = mujoco_module()
@@ -388,9 +389,9 @@ def test_compiled_loop_equals_the_python_driven_loop():
     analytic = robosmc.paper_scenario("stismc").replace(**{"sim.t_final": 0.01})
     outs = []
     for compiled in (True, False):
-        ctrl = robosmc.Controller(analytic)  # the analytic arm's nominal, compiled in
-        assert isinstance(ctrl.nominal, TwoLinkArm)
-        outs.append(run_loop_mujoco(analytic, plant, ctrl, compiled=compiled))
+        control = ControlStep(analytic, build_robots(analytic.robot)[1])
+        assert isinstance(control.nominal, TwoLinkArm) and control.compiled_in
+        outs.append(run_loop_mujoco(analytic, plant, control, compiled=compiled))
     assert np.array_equal(outs[0].rec, outs[1].rec) and np.array_equal(outs[0].acc, outs[1].acc)
     assert np.any(outs[0].rec != 0.0) and outs[0].k_next == outs[1].k_next
     far = arm.replace(**{"controller.name": "ctc", "sim.t_final": 0.5, "sim.state_bound": 1.6})
@@ -412,6 +413,35 @@ class _PythonNominal:
         if self._fail_at is not None and self.calls >= self._fail_at:
             raise self._error(f"nominal model failed at call {self.calls}")
         self._robot.inverse_dynamics_into(q, dq, ddq, out)
+
+
+def test_a_controller_returns_the_torques_of_a_mujoco_run_bit_for_bit():
+    """:class:`robosmc.Controller`, stepped on the states a MuJoCo run recorded at its
+    control samples, returns the torques (and w, s, d_hat) the run applied, bit for bit:
+    the loop's control side is the Controller's, in the compiled loop and the loop driven
+    from Python, for the analytic arm compiled in and for mj_inverse of an MJCF."""
+    from robosmc.robots.two_link import TwoLinkArm
+
+    short = {"sim.t_final": 0.02, "sim.control_every": 2}
+    analytic = robosmc.paper_scenario("stismc").replace(**short)
+    mjcf = analytic.replace(
+        **{"robot.kind": "mujoco", "robot.mjcf": str(two_link_mjcf_path())},
+        **{"robot.integrator": "RK4"},
+    )
+    plant, mjcf_nominal = build_robots(mjcf.robot)
+    assert isinstance(mjcf_nominal, MujocoModel)
+    for s, nominal in ((analytic, None), (mjcf, mjcf_nominal)):
+        ctrl = robosmc.Controller(s, nominal=nominal)
+        assert isinstance(ctrl.nominal, TwoLinkArm) == (nominal is None)
+        for compiled in (True, False):
+            res = simulate_mujoco(s, plant, ctrl.nominal, compiled=compiled)
+            assert not res.diverged and np.any(res.tau != 0.0)
+            ctrl.reset(0.0, res.q[0], res.dq[0])
+            for k in range(0, res.t.shape[0], s.sim.control_every):
+                tau = ctrl.step(k * s.sim.dt, res.q[k], res.dq[k])
+                assert np.array_equal(tau, res.tau[k]), (s.robot.kind, compiled, k)
+                for name in ("w", "s", "d_hat"):
+                    assert np.array_equal(getattr(ctrl, name), getattr(res, name)[k]), name
 
 
 def test_compiled_loop_calls_a_python_nominal_and_raises_what_it_raises():

@@ -17,9 +17,13 @@ through :func:`constant_views`) and the controller's state (:func:`state_views`,
 :func:`state_size` entries: a snapshot is one copy). :func:`split_stages` splits a run's
 hardware stages at the controller (:class:`StageSplit`, docs/controller.md).
 
-This is the engine's side of the controller: :class:`robosmc.Controller` (the public
-object, a layer above) and the MuJoCo loop (:mod:`robosmc.sim.mujoco_loop`) call these
-kernels, the one on its buffers from Python, the other from its own compiled loop.
+:class:`ControlStep` holds one controller's buffers and the kernels' arguments, built from
+a scenario and a nominal model, and runs the sample from Python (the guarded kernel, the
+inverse dynamics outside it, the refusals). This is the engine's side of the controller:
+:class:`robosmc.Controller` (the public object, a layer above, which checks its arguments
+and steps a :class:`ControlStep`) and the MuJoCo loop (:mod:`robosmc.sim.mujoco_loop`,
+which steps one from Python or calls the kernels on its buffers from its compiled loop)
+share it; nothing here imports :mod:`robosmc.controller`.
 """
 
 from __future__ import annotations
@@ -29,24 +33,28 @@ from typing import Any, NamedTuple
 import numpy as np
 from numba import typeof
 
-from robosmc._jit import compile_kernel, jitable
-from robosmc.config import DQ_ESTIMATORS
-from robosmc.control.laws import STATE_WIDTH, LawKernel, law_kernel, law_sample
+from robosmc._jit import compile_kernel, jitable, kernel_codegen
+from robosmc.config import DQ_ESTIMATORS, Scenario
+from robosmc.control.laws import STATE_WIDTH, LawKernel, law_kernel, law_record, law_sample
+from robosmc.errors import NonFiniteTorque
 from robosmc.references import reference_into
+from robosmc.rng import RNG_STATE_SIZE
 from robosmc.robots.base import Array
 from robosmc.robots.dispatch import robot_inverse_dynamics
+from robosmc.robots.two_link import TwoLinkArm
 from robosmc.sim.kernel_io import (
     DQ_EXACT_WEIGHTS,
     NO_JOINTS,
     Actuation,
     RunInputs,
     Sensing,
+    pack,
 )
 from robosmc.sim.loop import STATUS_OK, check_state
 from robosmc.sim.stages import ACTUATOR_ROWS, SENSOR_ROWS, SLOTS, actuate, measure
 
 # What one call of the kernel does; MODE_GUARD (a bit added to either): check the
-# sample's output and undo the sample where it is not finite (Controller.step).
+# sample's output and undo the sample where it is not finite (ControlStep.step).
 MODE_STEP, MODE_LAW, MODE_GUARD = 0, 1, 2
 # Why a call was refused (nothing of the state is changed then).
 (
@@ -86,14 +94,14 @@ N_HEAD = K_DQ_WEIGHTS + len(DQ_ESTIMATORS)
 class StageSplit(NamedTuple):
     """The hardware stages of a scenario (docs/model.md §7), split at the controller.
 
-    ``controller_sensing`` / ``controller_actuation``: what :class:`Controller` runs (the
-    dq estimator; the torque limit); ``sensor`` / ``actuator``: what the sensor and the
-    plant do around it (noise, encoder, measurement delay; transport delay, motor lag,
-    rate limit, and the motor's own saturation at the same limit). Records of
+    ``controller_sensing`` / ``controller_actuation``: what :class:`robosmc.Controller`
+    runs (the dq estimator; the torque limit); ``sensor`` / ``actuator``: what the sensor
+    and the plant do around it (noise, encoder, measurement delay; transport delay, motor
+    lag, rate limit, and the motor's own saturation at the same limit). Records of
     :mod:`robosmc.sim.kernel_io` for :func:`robosmc.sim.stages.measure` and
     :func:`robosmc.sim.stages.actuate`: a loop that applies ``sensor`` to the plant's
-    state before :meth:`Controller.step` and ``actuator`` to its torque after it closes
-    the loop of :func:`robosmc.simulate`.
+    state before :meth:`robosmc.Controller.step` and ``actuator`` to its torque after it
+    closes the loop of :func:`robosmc.simulate`.
     """
 
     controller_sensing: Sensing
@@ -388,3 +396,294 @@ def entry_point(dispatcher: Any, args: tuple) -> Any:
         if tuple(signature) == key:
             return compiled.entry_point
     return dispatcher  # pragma: no cover - numba compiled it under other types
+
+
+_GUARDED_STEP = MODE_STEP | MODE_GUARD
+_GUARDED_LAW = MODE_LAW | MODE_GUARD
+
+
+def _read_only(view: Array) -> Array:
+    out = view.view()
+    out.flags.writeable = False
+    return out
+
+
+def _values(x: Any) -> list[float]:
+    return [float(v) for v in np.ravel(x)]
+
+
+class ControlStep:
+    """One controller's buffers and kernel arguments, and its control sample run from Python.
+
+    Built from a scenario and the controller's model of the robot: the run's constants
+    (:func:`pack_constants`), one state buffer (:func:`state_views`, ``2 state_size(n)``
+    entries: the live state, then the copy a guarded sample keeps), the fixed arguments of
+    :func:`controller_sample` and :func:`controller_torque`, and where the nominal inverse
+    dynamics run: compiled in (the analytic arm), Pinocchio's ``rnea`` into the model's own
+    data, or the robot's ``inverse_dynamics_into``, between the two kernels.
+    :class:`robosmc.Controller` steps one (:meth:`step`) once it has checked its arguments;
+    the MuJoCo loop (:mod:`robosmc.sim.mujoco_loop`) steps one from Python, or hands its
+    buffers and :attr:`fixed` to its compiled loop, which calls the same kernels.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The run whose controller this is (packed by :func:`robosmc.sim.kernel_io.pack`).
+    nominal : robot
+        The controller's model, of the scenario's size: a
+        :class:`~robosmc.robots.two_link.TwoLinkArm` (compiled in), a robot with
+        ``dynamics_views`` (Pinocchio: ``rnea``), or any object with ``n`` and
+        ``inverse_dynamics_into(q, dq, ddq, out)``.
+
+    Attributes
+    ----------
+    n : int
+        Degrees of freedom.
+    nominal : robot
+        The controller's model.
+    law : Law
+        The law's record (:mod:`robosmc.control.laws`).
+    tag : float
+        ``1 + the law's id``: the tag of its snapshots (``S_LAW``).
+    split : StageSplit
+        The scenario's hardware stages split at the controller (:func:`split_stages`).
+    t_control : float
+        The control period ``control_every · dt`` [s].
+    size : int
+        ``state_size(n)``: entries of a snapshot.
+    buffer : array (2 size,)
+        The state (:func:`state_views`), then the copy a guarded sample keeps.
+    live : array (size,)
+        The state, a view of ``buffer``.
+    scalars : array (N_SCALARS,)
+        The state's scalars (``S_READY`` …), a view of ``buffer``.
+    tau, w, q_ref, dq_ref, ddq_ref, q_measured, dq_measured : array (n,)
+        Read-only views of the latest sample's torque, outer command, reference and
+        measurement (dq after the estimator).
+    s, d_hat : array (n,) or None
+        Read-only views of the sliding variable and the disturbance estimate; None for a
+        law without them.
+    ddq_cmd : array (n,)
+        The acceleration command, the input of the nominal inverse dynamics.
+    tau_nom : array (n,)
+        Where the inverse dynamics computed outside the kernel go: the rnea data's torque,
+        or the state's row ``C_TAU_CMD``.
+    rnea : tuple or None
+        ``(pinocchio.rnea, model, data)`` for a Pinocchio model.
+    inverse : callable or None
+        ``nominal.inverse_dynamics_into`` for any other robot but the analytic arm.
+    compiled_in : bool
+        The inverse dynamics are compiled into the kernel (neither ``rnea`` nor
+        ``inverse``).
+    fixed : tuple
+        The arguments of :func:`controller_sample` after ``mode, t, q, dq``: ``(law,
+        ref_kind, n_gains, n_terms, consts, buffer, rng)``.
+    torque_args : tuple
+        The arguments of :func:`controller_torque`: ``(tau_nom, consts, buffer, n_gains,
+        n_terms)``.
+    kernel, torque : callable
+        The two kernels as :meth:`step` calls them: their dispatchers, then, from
+        :meth:`warm_up` on, their compiled entry points (:func:`entry_point`).
+    fast : bool
+        Whether :meth:`warm_up` has run.
+
+    Examples
+    --------
+    >>> import numpy as np, robosmc
+    >>> from robosmc.robots.build import build_robots
+    >>> scenario = robosmc.paper_scenario("stismc")
+    >>> control = ControlStep(scenario, build_robots(scenario.robot)[1])
+    >>> q0, dq0 = np.array([1.0, 1.5]), np.zeros(2)
+    >>> control.reset(0.0, q0, dq0)
+    >>> control.step(0.0, q0, dq0)
+    >>> control.compiled_in, control.tau.shape
+    (True, (2,))
+    """
+
+    __slots__ = (
+        "buffer",
+        "compiled_in",
+        "d_hat",
+        "ddq_cmd",
+        "ddq_ref",
+        "dq_measured",
+        "dq_ref",
+        "fast",
+        "fixed",
+        "inverse",
+        "kernel",
+        "law",
+        "live",
+        "n",
+        "nominal",
+        "q_measured",
+        "q_ref",
+        "rnea",
+        "s",
+        "scalars",
+        "size",
+        "split",
+        "t_control",
+        "tag",
+        "tau",
+        "tau_nom",
+        "torque",
+        "torque_args",
+        "w",
+    )
+
+    def __init__(self, scenario: Scenario, nominal: Any) -> None:
+        inp = pack(scenario, robots=(nominal, nominal))
+        self.split = split_stages(inp)
+        self.law = law_record(scenario.controller.name)
+        n = self.n = inp.n
+        self.nominal = nominal
+        # One buffer holds every piece of state, so that a snapshot is one copy; the
+        # kernel keeps the state a step starts from after it (MODE_GUARD).
+        self.size = state_size(n)
+        self.buffer = np.zeros(2 * self.size)
+        self.live = self.buffer[: self.size]
+        self.tag = 1.0 + self.law.id
+        _, aux, rows, _, _, self.scalars = state_views(self.buffer, n)
+        self.scalars[S_LAW] = self.tag
+        self.tau = _read_only(rows[C_TAU])
+        self.w = _read_only(rows[C_W])
+        self.q_ref, self.dq_ref = _read_only(rows[C_Q_REF]), _read_only(rows[C_DQ_REF])
+        self.ddq_ref = _read_only(rows[C_DDQ_REF])
+        self.q_measured, self.dq_measured = _read_only(rows[C_QM]), _read_only(rows[C_DQM])
+        self.s = _read_only(aux[:, 0]) if self.law.has_sliding_variable else None
+        self.d_hat = _read_only(aux[:, 1]) if self.law.has_estimate else None
+        # The inverse dynamics: compiled in (the analytic arm), or between the two kernels.
+        self.inverse: Any = None
+        self.rnea: Any = None
+        tau_nom = rows[C_TAU_CMD]
+        if hasattr(nominal, "dynamics_views"):
+            import pinocchio as pin
+
+            model, data, tau_nom, _ = nominal.dynamics_views()
+            self.rnea = (pin.rnea, model, data)
+        elif not isinstance(nominal, TwoLinkArm):
+            self.inverse = nominal.inverse_dynamics_into
+        self.compiled_in = self.rnea is None and self.inverse is None
+        consts, _, n_gains, n_terms = pack_constants(inp)
+        self.ddq_cmd = rows[C_DDQ_CMD]
+        self.tau_nom = tau_nom
+        self.fixed = (
+            inp.law,
+            int(inp.signals.ref_kind),
+            n_gains,
+            n_terms,
+            consts,
+            self.buffer,
+            np.zeros(RNG_STATE_SIZE, dtype=np.int64),
+        )
+        self.torque_args = (tau_nom, consts, self.buffer, n_gains, n_terms)
+        self.t_control = float(consts[K_T_CONTROL])
+        self.kernel: Any = controller_sample_law
+        self.torque: Any = controller_torque_jit
+        self.fast = False
+
+    def clear(self, t: float) -> None:
+        """Every state zero, ready to start at ``t`` [s]."""
+        self.live[:] = 0.0
+        self.scalars[S_LAW] = self.tag
+        self.scalars[S_READY] = 1.0
+        self.scalars[S_T] = t
+
+    def reset(self, t: float, q: Array, dq: Array) -> None:
+        """Start over at time ``t`` [s] (:meth:`clear`), after :meth:`warm_up` the first
+        time; ``q``, ``dq`` (n,), finite, are the measurement it warms the kernels up on."""
+        if not self.fast:
+            self.warm_up(t, q, dq)
+        self.clear(t)
+
+    def warm_up(self, t: float, q: Array, dq: Array) -> None:
+        """Compile (or load) the kernels and run a step and a refusal on a scratch state.
+
+        The kernel is compiled for vectors of any strides, so that :meth:`step` can hand it
+        any float64 vector of size n as it is. The state is left as it was.
+        """
+        saved = self.buffer.copy()
+        strided = np.zeros((2, self.n, 2))[:, :, 0]  # the kernel's most general layout
+        strided[0], strided[1] = q, dq
+        args = (MODE_LAW, t, strided[0], strided[1], *self.fixed)
+        try:
+            with kernel_codegen():
+                controller_sample_law(*args)
+                if not self.compiled_in:
+                    controller_torque_jit(*self.torque_args)
+            self.kernel = entry_point(controller_sample_law, args)
+            if not self.compiled_in:
+                self.torque = entry_point(controller_torque_jit, self.torque_args)
+            self.fast = True
+            self.clear(t)
+            try:
+                self.step(t, strided[0], strided[1])
+            except NonFiniteTorque:  # a measurement that overflows: refused at the real step
+                pass
+        finally:
+            self.buffer[:] = saved
+
+    def step(self, t: float, q: Array, dq: Array) -> None:
+        """One guarded control sample at time ``t`` [s] for the measurement ``q``, ``dq``.
+
+        The kernel with ``MODE_GUARD`` (the whole sample, or up to ``ddq_cmd``, then the
+        nominal inverse dynamics and :func:`controller_torque`); the torque is then in
+        :attr:`tau`. Called as it is from :meth:`robosmc.Controller.step`, which checks
+        the arguments first: ``t`` a float, ``q``, ``dq`` float64 vectors of size n (any
+        strides), after :meth:`warm_up`.
+
+        Raises
+        ------
+        ValueError, RuntimeError, NonFiniteTorque
+            A refused call (:meth:`refusal`), the state unchanged; what the nominal model
+            raises passes through, the sample undone.
+        """
+        if self.compiled_in:
+            code = self.kernel(_GUARDED_STEP, t, q, dq, *self.fixed)
+        else:
+            code = self.kernel(_GUARDED_LAW, t, q, dq, *self.fixed)
+            if code == CALL_OK:
+                try:
+                    if self.rnea is not None:
+                        rnea, model, data = self.rnea
+                        rnea(model, data, self.q_measured, self.dq_measured, self.ddq_cmd)
+                    else:
+                        self.inverse(self.q_measured, self.dq_measured, self.ddq_cmd, self.tau_nom)
+                except BaseException:  # the nominal model raised: undo the sample
+                    swap_back(self.buffer, self.size)
+                    raise
+                code = self.torque(*self.torque_args)
+        if code != CALL_OK:
+            raise self.refusal(code, t, q, dq)
+
+    def refusal(self, code: int, t: float, q: Array, dq: Array) -> Exception:
+        """The error of a call refused with ``code`` (``CALL_…``), naming what was wrong.
+
+        ``ValueError`` for a measurement or a time not finite, or a time not after the
+        previous sample's; :class:`~robosmc.errors.NonFiniteTorque` for a sample whose
+        output was not finite (read from what it made of the state, kept after the state
+        it restored); ``RuntimeError`` for a sample before any reset.
+        """
+        if code == CALL_NONFINITE:
+            name, x = ("q", q) if not np.all(np.isfinite(q)) else ("dq", dq)
+            return ValueError(f"{name} must be finite, got {_values(x)}")
+        if code == CALL_T_NOT_AFTER:
+            last = self.scalars[S_T]
+            return ValueError(f"t must increase from one step to the next: got {t} after {last}")
+        if code == CALL_T_NONFINITE:
+            return ValueError(f"t must be finite, got {t}")
+        if code == CALL_OUTPUT_NONFINITE:
+            return self._overflow(t, q, dq)
+        return RuntimeError("step before reset: call reset(t, q, dq) first")
+
+    def _overflow(self, t: float, q: Array, dq: Array) -> NonFiniteTorque:
+        """The error of a refused sample, from what it made of the state."""
+        kept = self.buffer[self.size :]
+        z, aux, rows, _, _, _ = state_views(kept, self.n)
+        candidates = [("tau", rows[C_TAU]), ("tau_cmd", rows[C_TAU_CMD])]
+        candidates += [("ddq_cmd", rows[C_DDQ_CMD]), ("w", rows[C_W])]
+        candidates += [("s", aux[:, 0]), ("d_hat", aux[:, 1]), ("the law's state", z)]
+        candidates += [("dq_measured", rows[C_DQM]), ("the state", kept)]
+        name, value = next(c for c in candidates if not np.all(np.isfinite(c[1])))
+        return NonFiniteTorque(t, q.copy(), dq.copy(), name, value.copy())

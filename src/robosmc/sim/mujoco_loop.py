@@ -1,18 +1,19 @@
 """The sampled-data loop with MuJoCo as the plant (docs/model.md §4; ``docs/robots.md``).
 
-The control side is :class:`robosmc.Controller`, the same object a user's own MuJoCo code
-steps (``examples/mujoco_panda.py``): the reference, the law, the nominal inverse dynamics,
-the torque filter and limit. The plant side is MuJoCo. The time grid and the hold are the
+The control side is the controller's control sample (:mod:`robosmc.sim.control_step`),
+the one :class:`robosmc.Controller` runs for a user's own MuJoCo code
+(``examples/mujoco_panda.py``): the reference, the law, the nominal inverse dynamics, the
+torque filter and limit. The plant side is MuJoCo. The time grid and the hold are the
 loop's (:mod:`robosmc.sim.loop`):
 
 * ``t_k = k dt``, ``k = 0 … N``; the controller runs at every ``control_every``-th sample,
-  the first at ``t = 0`` (``Controller.reset`` then ``Controller.step`` on the initial
-  state);
+  the first at ``t = 0`` (``ControlStep.reset`` then ``ControlStep.step`` on the initial
+  state, as ``Controller.reset`` and ``Controller.step`` run them);
 * the torque is held over the sample (zero-order hold); MuJoCo's step is ``dt``
   (``opt.timestep``) and the integrator is the scenario's ``robot.integrator`` (``"model"``:
   the file's own; the cross-checks use ``"RK4"``);
 * the hardware stages of every other plant (docs/model.md §7, ``docs/hardware.md``), split
-  at the controller as :func:`robosmc.controller.split_stages` splits them: at a control
+  at the controller as :func:`robosmc.sim.control_step.split_stages` splits them: at a control
   sample the sensor's stages (measurement noise, encoder, measurement delay:
   :func:`robosmc.sim.stages.measure`) turn MuJoCo's ``qpos``, ``qvel`` into what the
   controller sees, and the actuator's (transport delay, motor lag, rate limit, saturation:
@@ -34,23 +35,27 @@ The compiled loop (:func:`mujoco_run`, the default) runs those statements in one
 kernel that calls MuJoCo's C functions itself, by address: ``libmujoco`` from the
 ``mujoco`` package's folder (:func:`mujoco_functions`), the ``mjModel``/``mjData`` structs
 at ``MjModel._address``/``MjData._address``, the state through the bindings' own views of
-``qpos``, ``qvel``, ``qacc``, ``qfrc_applied``. The controller's part is
-:class:`robosmc.Controller`'s two kernels, the very compiled versions ``Controller.step``
-calls, on its own buffers. The nominal inverse dynamics run inside the kernel where they
-are compiled code (the analytic arm; ``mj_inverse`` on the nominal copy of an MJCF alone);
-Pinocchio's ``rnea`` (or any Python robot) is called back from the kernel, once per control
-sample, as ``Controller.step`` calls it between its kernels: a ``functools.partial`` of it
-on the controller's buffers, called through the CPython API with the GIL taken around the
-call (:func:`py_call`), as a C extension calls a Python callback.
+``qpos``, ``qvel``, ``qacc``, ``qfrc_applied``. The controller's part is its two kernels
+(:func:`~robosmc.sim.control_step.controller_sample`,
+:func:`~robosmc.sim.control_step.controller_torque`), the very compiled versions
+``Controller.step`` calls, on the buffers of a
+:class:`~robosmc.sim.control_step.ControlStep`. The nominal inverse dynamics run inside the
+kernel where they are compiled code (the analytic arm; ``mj_inverse`` on the nominal copy
+of an MJCF alone); Pinocchio's ``rnea`` (or any Python robot) is called back from the
+kernel, once per control sample, as ``ControlStep.step`` calls it between the kernels: a
+``functools.partial`` of it on the controller's buffers, called through the CPython API
+with the GIL taken around the call (:func:`py_call`), as a C extension calls a Python
+callback.
 The loop driven from Python (``compiled=False``) makes the same calls one by one: one
-``Controller.step`` per control sample, ``mj_forward`` and the integrator through the
+``ControlStep.step`` per control sample (what ``Controller.step`` runs once it has checked
+its arguments), ``mj_forward`` and the integrator through the
 bindings, :func:`mujoco_sample` (and, where a scenario sets them, the stages'
 :func:`plant_measure` and :func:`plant_torque`, compiled); it is the shape of a user's own
 MuJoCo loop. The two give the same numbers bit for bit (``tests/test_mujoco.py``,
 ``tests/test_mujoco_loop.py``).
 
 A state that is not finite stops both as a divergence (the Python loop learns it from
-``Controller.step``'s refusal), its reason followed by the warnings MuJoCo counted during
+``ControlStep.step``'s refusal), its reason followed by the warnings MuJoCo counted during
 the run, if any. So does an engine error of MuJoCo (``mju_error``: its stack out of memory,
 for a model whose ``<size memory>`` is too small for its contacts): a divergence
 (``STATUS_ENGINE``) whose reason is MuJoCo's message, at the sample whose call failed. The
@@ -101,7 +106,6 @@ from numba.extending import intrinsic
 from robosmc._jit import compile_kernel, jitable, kernel_codegen
 from robosmc.config import Scenario
 from robosmc.control.laws import law_kernel
-from robosmc.controller import Controller
 from robosmc.disturbances import sinusoid_sum_into
 from robosmc.errors import ConfigError
 from robosmc.metrics import ACC_WIDTH, is_control_sample, metrics_update
@@ -120,6 +124,7 @@ from robosmc.sim.control_step import (
     C_W,
     MODE_LAW,
     MODE_STEP,
+    ControlStep,
     controller_sample_jit,
     controller_torque_jit,
     entry_point,
@@ -286,7 +291,7 @@ def plant_measure(sensor, first, t_control, qpos, qvel, rng, hw):
     controller sees them, into ``hw[H_QM]``, ``hw[H_DQM]``.
 
     :func:`robosmc.sim.stages.measure` with the sensor's part of the scenario's sensing
-    (:attr:`robosmc.controller.StageSplit.sensor`: noise drawn from ``rng``, the encoder,
+    (:attr:`robosmc.sim.control_step.StageSplit.sensor`: noise drawn from ``rng``, the encoder,
     the measurement delay; the dq estimator is the controller's), its state in
     ``hw[H_SENSOR:H_ACTUATOR]``; ``first``: the first control sample (t = 0).
     """
@@ -302,7 +307,7 @@ def plant_torque(
 
     At a control sample (``control``) the actuator's stages turn the controller's torque
     ``tau_cmd`` into the applied one ``hw[H_TAU]`` (:func:`robosmc.sim.stages.actuate` with
-    :attr:`robosmc.controller.StageSplit.actuator`: transport delay, motor lag, rate limit,
+    :attr:`robosmc.sim.control_step.StageSplit.actuator`: transport delay, motor lag, rate limit,
     saturation, its state in ``hw[H_ACTUATOR:]``; ``act_on`` False: none of them acts, the
     torque is the controller's); between control samples the applied torque is held. Then
     ``qfrc = tau + tau_ext - tau_f(qvel)``, the friction (``fric``: on) at the sample's
@@ -514,8 +519,9 @@ def mujoco_run(
 
     The statements of the Python-driven loop, in its order, on the same buffers: at every
     ``control_every``-th sample the sensor's stages (:func:`plant_measure`, where on), the
-    controller's sample (:func:`~robosmc.controller.controller_sample` and
-    :func:`~robosmc.controller.controller_torque`, what :meth:`Controller.step` calls);
+    controller's sample (:func:`~robosmc.sim.control_step.controller_sample` and
+    :func:`~robosmc.sim.control_step.controller_torque`, what
+    :meth:`~robosmc.sim.control_step.ControlStep.step` calls);
     then :func:`plant_torque` (the actuator's stages, ``qfrc_applied = tau + tau_ext -
     tau_f``), ``mj_forward``, :func:`mujoco_sample`, the integrator; MuJoCo's functions
     called by address through the trampolines that catch its engine errors
@@ -534,7 +540,8 @@ def mujoco_run(
     nominal_io : tuple of 4 arrays (n,)
         For ``NOMINAL_MUJOCO``: the nominal copy's ``qpos``, ``qvel``, ``qacc`` and
         ``qfrc_inverse``; scratch otherwise.
-    law … rng : the controller's fixed arguments (``Controller._fixed``).
+    law … rng : the controller's fixed arguments
+        (:attr:`robosmc.sim.control_step.ControlStep.fixed`).
     tau_nom : array (n,)
         The nominal inverse dynamics of a control sample, as the controller's second kernel
         reads it.
@@ -551,7 +558,7 @@ def mujoco_run(
         ``L_FRICTION``: whether the sensor's stages, the actuator's and the friction act.
     stages : tuple
         ``(sensor, actuator, friction, plant_rng, hw)``: the sensor's and the actuator's
-        records (:class:`~robosmc.controller.StageSplit`), the friction table (5, n), the
+        records (:class:`~robosmc.sim.control_step.StageSplit`), the friction table (5, n), the
         noise generator (:mod:`robosmc.rng`) and the stages' buffer (HW_ROWS, n).
     reference : tuple
         ``(ref_offset, ref_terms)``: the reference of kind ``ref_kind``, which
@@ -570,7 +577,7 @@ def mujoco_run(
     nom_q, nom_dq, nom_ddq, nom_tau = nominal_io
     sensor, actuator, friction, plant_rng, hw = stages
     # q and dq as the controller's kernels are compiled for them (any strides), so that
-    # this kernel calls the very versions Controller.step calls, compiled once.
+    # this kernel calls the very versions ControlStep.step calls, compiled once.
     q_a = qpos[::1]
     dq_a = qvel[::1]
     q_s = hw[H_QM][::1]
@@ -900,13 +907,13 @@ def plant_for_run(plant: MujocoModel, scenario: Scenario) -> MujocoModel:
 def run_loop_mujoco(
     scenario: Scenario,
     plant: MujocoModel,
-    controller: Controller,
+    control: ControlStep,
     *,
     record_every: int = 1,
     timings: MujocoTimings | None = None,
     compiled: bool | None = None,
 ) -> LoopOutput:
-    """Run ``scenario`` over its whole horizon with a MuJoCo plant and ``controller``.
+    """Run ``scenario`` over its whole horizon with a MuJoCo plant and ``control``.
 
     Parameters
     ----------
@@ -915,8 +922,9 @@ def run_loop_mujoco(
     plant : MujocoModel
         The plant; a copy with the run's step and integrator is advanced
         (:func:`plant_for_run`).
-    controller : Controller
-        The control side, of the same scenario; it is reset at ``t = 0``. Its nominal
+    control : ControlStep
+        The control side, of the same scenario (:class:`~robosmc.sim.control_step.ControlStep`,
+        what :class:`robosmc.Controller` steps); it is reset at ``t = 0``. Its nominal
         model's joints, where it names them, are the plant's in the plant's order.
     record_every : int
         Keep every ``record_every``-th sample (0: keep none, metrics only).
@@ -925,7 +933,9 @@ def run_loop_mujoco(
     compiled : bool, optional
         ``True``: the compiled loop (:func:`mujoco_run`), MuJoCo called from compiled code;
         ``False``: the loop driven from Python, one call per MuJoCo function and one
-        :meth:`Controller.step` per control sample (a user's own MuJoCo loop). The two give
+        guarded control sample per control sample (:meth:`ControlStep.step
+        <robosmc.sim.control_step.ControlStep.step>`, what :meth:`robosmc.Controller.step`
+        runs: a user's own MuJoCo loop). The two give
         the same numbers bit for bit. Default: the compiled loop where MuJoCo's library is
         found (:func:`mujoco_functions`), else the Python-driven one.
 
@@ -940,17 +950,17 @@ def run_loop_mujoco(
     RuntimeError
         ``compiled=True`` where MuJoCo's library is not found.
     ValueError
-        A controller of another size, or whose nominal model names other joints, or the
+        A control side of another size, or whose nominal model names other joints, or the
         plant's in another order (:func:`simulate_mujoco` maps those).
     """
     mujoco = mujoco_module()
-    inp = pack(scenario, robots=(plant, controller.nominal))
+    inp = pack(scenario, robots=(plant, control.nominal))
     run = plant_for_run(plant, scenario)
     m, d = run.model, run.data
     n, n_steps = inp.n, inp.grid.n_steps
-    if controller.n != n:
-        raise ValueError(f"controller has n = {controller.n} joints, the plant has {n}")
-    names = getattr(controller.nominal, "joint_names", None)
+    if control.n != n:
+        raise ValueError(f"controller has n = {control.n} joints, the plant has {n}")
+    names = getattr(control.nominal, "joint_names", None)
     if names is not None and tuple(names) != plant.joint_names:
         raise ValueError(
             f"the controller's nominal model has the joints {list(names)}, the plant "
@@ -974,16 +984,16 @@ def run_loop_mujoco(
     rec = np.zeros((n_rec, N_RECORDED, n))
     every = max(record_every, 1)
     sinusoid_sum_into(inp.signals.dist_terms, 0.0, vec[V_TAU_EXT])
-    controller.reset(0.0, inp.plant.q0, inp.plant.dq0)
+    control.reset(0.0, inp.plant.q0, inp.plant.dq0)
     books = (vec, acc, rec, every)
-    stages = _stages(inp, controller)
+    stages = _stages(inp, control)
     if functions is None:
         status, k_next, loop_s, mujoco_s, error = _python_loop(
-            mujoco, inp, run, controller, books, stages, timed
+            mujoco, inp, run, control, books, stages, timed
         )
     else:
         status, k_next, loop_s, mujoco_s, error = _compiled_loop(
-            mujoco, functions, inp, run, controller, books, stages, timed
+            mujoco, functions, inp, run, control, books, stages, timed
         )
     if timings is not None:
         timings.loop_s += loop_s
@@ -996,7 +1006,7 @@ def run_loop_mujoco(
     return LoopOutput(int(status), int(k_next), rec, acc, work, every, reason)
 
 
-def _stages(inp: Any, controller: Controller) -> tuple:
+def _stages(inp: Any, control: ControlStep) -> tuple:
     """The hardware stages around the controller: ``(sensor, actuator, friction, rng, hw,
     sense, act_on, fric)`` (:func:`plant_measure`, :func:`plant_torque`).
 
@@ -1004,7 +1014,7 @@ def _stages(inp: Any, controller: Controller) -> tuple:
     actuator changes the torque (delay, lag or rate limit: its saturation is the
     controller's own torque limit again); ``fric``: the plant has joint friction.
     """
-    split = controller.stages
+    split = control.split
     sensor, actuator = split.sensor, split.actuator
     sense = bool(sensor.on or np.any(sensor.noise_std != 0.0))
     act_on = bool(actuator.on or actuator.filter_alpha > 0.0)
@@ -1019,7 +1029,7 @@ def _python_loop(
     mujoco: Any,
     inp: Any,
     run: MujocoModel,
-    controller: Controller,
+    control: ControlStep,
     books: tuple,
     stages: tuple,
     timed: bool,
@@ -1040,22 +1050,22 @@ def _python_loop(
     # views of them, so that every law shares one compiled sample kernel.
     zero = np.zeros((n, 2))[:, 0]
     zero.flags.writeable = False
-    s_view = controller.s if controller.s is not None else zero
-    d_hat = controller.d_hat if controller.d_hat is not None else zero
+    s_view = control.s if control.s is not None else zero
+    d_hat = control.d_hat if control.d_hat is not None else zero
     grid = inp.grid
     bound = inp.plant.bound
-    step_ctrl = controller.step
+    step_ctrl = control.step
     forward = mujoco.mj_forward
     integrate = _integrator(mujoco, m)
     add = np.add
     perf = time.perf_counter
     t_mj = 0.0
 
-    tau = controller.tau
+    tau = control.tau
     applied = hw[H_TAU].view()  # the torque applied, typed as the controller's (read-only)
     applied.flags.writeable = False
-    ctrl = (applied if hardware else tau, controller.q_ref, controller.dq_ref)
-    ctrl += (controller.ddq_ref, controller.w, s_view, d_hat)
+    ctrl = (applied if hardware else tau, control.q_ref, control.dq_ref)
+    ctrl += (control.ddq_ref, control.w, s_view, d_hat)
     signals = inp.signals
     ref = (int(signals.ref_kind), signals.ref_offset, signals.ref_terms)
     args = (0, qpos, qvel, qacc, ctrl, ref, vec, dist, dt, False, grid, bound, acc, rec, every)
@@ -1147,7 +1157,7 @@ def _compiled_loop(
     functions: dict[str, int],
     inp: Any,
     run: MujocoModel,
-    controller: Controller,
+    control: ControlStep,
     books: tuple,
     stages: tuple,
     timed: bool,
@@ -1157,7 +1167,8 @@ def _compiled_loop(
 
     For a nominal model whose inverse dynamics are not compiled (Pinocchio's ``rnea``, a
     Python robot), the kernel calls them back (:func:`py_call`) at each control sample, as
-    :meth:`Controller.step` calls them between its two kernels. What they raise is kept
+    :meth:`ControlStep.step <robosmc.sim.control_step.ControlStep.step>` calls them between
+    the two kernels. What they raise is kept
     by the callback and raised from here once the kernel has returned; where the CPython
     API is not found, the kernel returns at each control sample and they are called from
     here. MuJoCo's engine errors are caught by the trampolines of
@@ -1167,31 +1178,27 @@ def _compiled_loop(
     sensor, actuator, friction, plant_rng, hw, sense, act_on, fric = stages
     m, d = run.model, run.data
     n = inp.n
-    nominal = controller.nominal
-    # Read from the controller as Controller.step reads them (one source for the glue).
-    fixed, tau_nom = controller._fixed, controller._tau_nom
+    nominal = control.nominal
+    # The arguments ControlStep.step hands the kernels (one source for the glue).
+    fixed, tau_nom = control.fixed, control.tau_nom
     outside: Callable[[], Any] | None = None
     nominal_io: tuple = tuple(np.zeros(n) for _ in range(4))
     nominal_m = nominal_d = 0
-    if controller._compiled_in:
+    if control.compiled_in:
         kind = NOMINAL_COMPILED
-    elif (
-        type(nominal) is MujocoModel
-        and controller._rnea is None
-        and controller._inverse is not None
-    ):
+    elif type(nominal) is MujocoModel and control.rnea is None and control.inverse is not None:
         kind = NOMINAL_MUJOCO
         nd = nominal.data
         nominal_io = (nd.qpos, nd.qvel, nd.qacc, nd.qfrc_inverse)
         nominal_m, nominal_d = nominal.model._address, nd._address
     else:
         kind = NOMINAL_OUTSIDE
-        qm, dqm, ddq_cmd = controller.q_measured, controller.dq_measured, controller._ddq_cmd
-        if controller._rnea is not None:
-            rnea, model, data = controller._rnea
+        qm, dqm, ddq_cmd = control.q_measured, control.dq_measured, control.ddq_cmd
+        if control.rnea is not None:
+            rnea, model, data = control.rnea
             outside = functools.partial(rnea, model, data, qm, dqm, ddq_cmd)
         else:
-            outside = functools.partial(controller._inverse, qm, dqm, ddq_cmd, tau_nom)
+            outside = functools.partial(control.inverse, qm, dqm, ddq_cmd, tau_nom)
     integrator, rk4 = _integrator_address(mujoco, m, functions)
     clock = functions["clock_gettime"] if timed else 0
     mj = np.zeros(MJ_WIDTH + len(PYTHON_API), dtype=np.int64)
@@ -1220,8 +1227,8 @@ def _compiled_loop(
         getattr(time, "CLOCK_MONOTONIC", 0),
         kind,
     )
-    loop[L_HAS_S] = controller.s is not None
-    loop[L_HAS_D_HAT] = controller.d_hat is not None
+    loop[L_HAS_S] = control.s is not None
+    loop[L_HAS_D_HAT] = control.d_hat is not None
     loop[L_SENSE], loop[L_ACTUATE], loop[L_FRICTION] = sense, act_on, fric
     plant_io = (d.qpos, d.qvel, d.qacc, d.qfrc_applied)
     grid = inp.grid
@@ -1306,9 +1313,9 @@ def simulate_mujoco(
         plant = built_plant if plant is None else plant
         nominal = built_nominal if nominal is None else nominal
     nominal = match_nominal(plant, nominal)
-    controller = Controller(scenario, nominal=nominal)
+    control = ControlStep(scenario, nominal)
     inp = pack(scenario, robots=(plant, nominal))
     out = run_loop_mujoco(
-        scenario, plant, controller, record_every=record_every, timings=timings, compiled=compiled
+        scenario, plant, control, record_every=record_every, timings=timings, compiled=compiled
     )
     return result_from_loop(scenario, inp, out, on_divergence=on_divergence)
