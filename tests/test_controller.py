@@ -1,7 +1,7 @@
 """robosmc.Controller: the law stepped by an outside loop equals the simulator's own loop.
 
 The harness below is the project's plant written out in Python: the sensor's and the
-actuator's stages of :func:`robosmc.controller.split_stages` around the controller, RK4
+actuator's stages of :func:`robosmc.sim.control_step.split_stages` around the controller, RK4
 under the zero-order hold on the scenario's grid, the external torque at the stage times
 and friction at each stage's velocity (docs/model.md §4, §7), the robot's own forward
 dynamics. Stepping a :class:`~robosmc.controller.Controller` in it reproduces
