@@ -10,13 +10,12 @@ or inside a function):
 2. ``config`` (scenarios: data only, never a robot loaded)
 3. ``sim.loop``, ``sim.stages``, ``sim.result``
 4. ``sim.kernel_io``, ``sim.lanes`` (the loop's inputs, the SIMD kernel)
-5. ``sim.drive``, ``sim.batch``, ``sim.doors`` (the drivers)
-6. ``sim.simulate`` (the front door), ``controller`` (the law stepped by an outside loop),
-   ``sim.mujoco_loop`` (MuJoCo as the plant, driven through the controller)
-7. ``plots``, ``animate``, ``bench_numpy``
-8. ``studies`` (the generic study machinery: study files, driver, store, summaries, tuning)
-9. ``experiments`` (the paper's experiment, the hardware study and the claims they judge;
-   ``robosmc run``), ``bench``
+    ("sim.drive", "sim.batch", "sim.doors", "sim.control_step"),
+    ("sim.simulate", "sim", "sim.mujoco_loop"),
+    ("controller",),
+    ("plots", "animate", "bench_numpy"),
+    ("studies",),
+    ("experiments", "bench"),
 10. ``cli``
 11. the package root ``robosmc`` (the public names), imported by nothing inside the package.
 """
@@ -39,8 +38,9 @@ LAYERS = [
     ("config",),
     ("sim.loop", "sim.stages", "sim.result"),
     ("sim.kernel_io", "sim.lanes"),
-    ("sim.drive", "sim.batch", "sim.doors"),
-    ("sim.simulate", "sim", "controller", "sim.mujoco_loop"),
+    ("sim.drive", "sim.batch", "sim.doors", "sim.control_step"),
+    ("sim.simulate", "sim", "sim.mujoco_loop"),
+    ("controller",),
     ("plots", "animate", "bench_numpy"),
     ("studies",),
     ("experiments", "bench"),

@@ -2,20 +2,20 @@
 
 :class:`Controller` runs the control sample of the sampled-data loop (docs/model.md §3, §4,
 §7) on measurements handed to it, at the times handed to it: a real robot's fixed-rate
-loop, a MuJoCo plant, a test harness. It types none of the maths again: one small kernel,
-:func:`controller_sample`, calls the very functions :func:`robosmc.sim.loop.advance` calls
-at a control sample — the dq estimator (:func:`robosmc.sim.stages.measure`), the reference
-(:func:`~robosmc.references.reference_into`), the law's part of the sample
-(:func:`~robosmc.control.laws.law_sample`: the errors, ``law_init`` / ``law_step``, the
-acceleration command), the nominal inverse dynamics of the analytic arm
-(:func:`~robosmc.robots.dispatch.robot_inverse_dynamics`), the torque limit
-(:func:`robosmc.sim.stages.actuate`) — and the loop's state check
-(:func:`~robosmc.sim.loop.check_state`). Any other nominal robot's inverse dynamics runs
-between that kernel and a second one that applies the torque limit
-(:func:`controller_torque`): ``pinocchio.rnea`` into the nominal model's own data, as in
-the door loop of :mod:`robosmc.sim.doors`, or the robot's ``inverse_dynamics_into``.
+loop, a MuJoCo plant, a test harness. It types none of the maths again, nor a kernel: the
+sample is the engine's (:mod:`robosmc.sim.control_step`), a small kernel,
+:func:`~robosmc.sim.control_step.controller_sample`, that calls the very functions
+:func:`robosmc.sim.loop.advance` calls at a control sample (the dq estimator, the
+reference, the law, the analytic arm's inverse dynamics, the torque limit), and a second
+one, :func:`~robosmc.sim.control_step.controller_torque`, that ends a sample whose nominal
+inverse dynamics ran outside (``pinocchio.rnea``, a robot's ``inverse_dynamics_into``).
+Their buffers, and the sample run from Python, are a
+:class:`~robosmc.sim.control_step.ControlStep`, the one the MuJoCo loop
+(:mod:`robosmc.sim.mujoco_loop`) steps too. The controller, a layer above the engine,
+checks what it is handed, names what it refuses, and shows the sample's results.
 
-Which stages are the controller's (:func:`split_stages`, docs/controller.md):
+Which stages are the controller's (:func:`~robosmc.sim.control_step.split_stages`,
+docs/controller.md):
 
 * the controller's: the reference, the law and its states, the nominal model, the control
   period (the law's integrators advance by ``control_every · dt`` per step), the dq
@@ -27,7 +27,7 @@ Which stages are the controller's (:func:`split_stages`, docs/controller.md):
   formerly ``sim.tau_filter_tc``), rate limit.
 
 Stepped against the project's own plant (RK4 under the zero-order hold on the scenario's
-grid, the sensor's and the actuator's stages of :func:`split_stages` around it), the
+grid, the sensor's and the actuator's stages of the split around it), the
 torques and the trajectory equal :func:`robosmc.simulate`'s to 1e-12 for every law
 (``tests/test_controller.py``). One combination does not split exactly: a motor lag with a
 torque limit that binds, which the simulator applies to the lagged torque and the
@@ -38,361 +38,28 @@ from __future__ import annotations
 
 import numbers
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
-from numba import typeof
 
-from robosmc._jit import compile_kernel, jitable, kernel_codegen
-from robosmc.config import DQ_ESTIMATORS, Scenario, load_scenario
-from robosmc.control.laws import LAWS, STATE_WIDTH, LawKernel, law, law_kernel, law_sample
-from robosmc.errors import NonFiniteTorque
-from robosmc.references import reference_into
-from robosmc.rng import RNG_STATE_SIZE
+from robosmc.config import Scenario, load_scenario
+from robosmc.control.laws import LAWS
 from robosmc.robots.base import Array
 from robosmc.robots.build import build_robots
-from robosmc.robots.dispatch import robot_inverse_dynamics
-from robosmc.robots.two_link import TwoLinkArm
-from robosmc.sim.kernel_io import (
-    DQ_EXACT_WEIGHTS,
-    NO_JOINTS,
-    Actuation,
-    RunInputs,
-    Sensing,
-    pack,
-)
-from robosmc.sim.loop import STATUS_OK, check_state
-from robosmc.sim.stages import ACTUATOR_ROWS, SENSOR_ROWS, SLOTS, actuate, measure
-
-# What one call of the kernel does; MODE_GUARD (a bit added to either): check the
-# sample's output and undo the sample where it is not finite (Controller.step).
-MODE_STEP, MODE_LAW, MODE_GUARD = 0, 1, 2
-# Why a call was refused (nothing of the state is changed then).
-(
-    CALL_OK,
+from robosmc.sim.control_step import (
     CALL_NONFINITE,
     CALL_NOT_RESET,
     CALL_T_NONFINITE,
-    CALL_T_NOT_AFTER,
-    CALL_OUTPUT_NONFINITE,
-) = range(6)
-# Rows of the controller's vectors (size n each).
-(
-    C_QM,
-    C_DQM,
-    C_Q_REF,
-    C_DQ_REF,
-    C_DDQ_REF,
-    C_E,
-    C_DE,
-    C_W,
-    C_DDQ_CMD,
-    C_TAU_CMD,
-    C_TAU,
-) = range(11)
-N_ROWS = 11
-# Scalars of the state: reset done, control samples since, the time of the last call, the
-# law's tag (1 + its id: whose snapshot it is), whether the sample under way is guarded.
-S_READY, S_COUNT, S_T, S_LAW, S_GUARD = range(5)
-N_SCALARS = 5
-# The head of the constants: the control period [s]; the dq estimator: on, the "filtered"
-# low-pass gain, Levant's gains (3), its one-hot weights over DQ_ESTIMATORS.
-K_T_CONTROL, K_ESTIMATOR_ON, K_LOWPASS, K_LEVANT = range(4)
-K_DQ_WEIGHTS = K_LEVANT + 3
-N_HEAD = K_DQ_WEIGHTS + len(DQ_ESTIMATORS)
-
-
-class StageSplit(NamedTuple):
-    """The hardware stages of a scenario (docs/model.md §7), split at the controller.
-
-    ``controller_sensing`` / ``controller_actuation``: what :class:`Controller` runs (the
-    dq estimator; the torque limit); ``sensor`` / ``actuator``: what the sensor and the
-    plant do around it (noise, encoder, measurement delay; transport delay, motor lag,
-    rate limit, and the motor's own saturation at the same limit). Records of
-    :mod:`robosmc.sim.kernel_io` for :func:`robosmc.sim.stages.measure` and
-    :func:`robosmc.sim.stages.actuate`: a loop that applies ``sensor`` to the plant's
-    state before :meth:`Controller.step` and ``actuator`` to its torque after it closes
-    the loop of :func:`robosmc.simulate`.
-    """
-
-    controller_sensing: Sensing
-    controller_actuation: Actuation
-    sensor: Sensing
-    actuator: Actuation
-
-
-def split_stages(inp: RunInputs) -> StageSplit:
-    """Split the sensing and actuation records of a packed run (:func:`pack`) at the
-    controller (:class:`StageSplit`)."""
-    sensing = inp.sensing
-    controller_sensing, controller_actuation = constant_views(*pack_constants(inp))[:2]
-    return StageSplit(
-        controller_sensing=controller_sensing,
-        controller_actuation=controller_actuation,
-        sensor=sensing._replace(
-            on=bool(np.any(sensing.resolution > 0.0) or sensing.delay > 0),
-            dq_weights=DQ_EXACT_WEIGHTS,
-        ),
-        actuator=inp.actuation,
-    )
-
-
-@jitable
-def constant_views(consts, n, n_gains, n_terms):
-    """The run-constant inputs in ``consts``, as records and views: ``(sensing, actuation,
-    ref_offset, ref_terms, P, robot_nom)``.
-
-    ``sensing`` and ``actuation`` are the controller's stages (records of
-    :mod:`robosmc.sim.kernel_io`): the dq estimator alone, no noise, no encoder, no delay;
-    the torque limit alone. The one layout of the buffer (:func:`pack_constants`): the
-    head (``K_T_CONTROL`` …), the torque limit (n), zeros (n + 2), the reference's offset
-    (n) and terms (n, n_terms, 3), the packed gains (n, n_gains), the analytic arm's packed
-    nominal parameters (the rest; none for another robot).
-    """
-    o = N_HEAD
-    tau_max = consts[o : o + n]
-    o += n
-    zeros = consts[o : o + n + 2]
-    o += n + 2
-    ref_offset = consts[o : o + n]
-    o += n
-    ref_terms = consts[o : o + n * n_terms * 3].reshape((n, n_terms, 3))
-    o += n * n_terms * 3
-    P = consts[o : o + n * n_gains].reshape((n, n_gains))
-    o += n * n_gains
-    sensing = Sensing(
-        zeros[0:2],
-        consts[K_ESTIMATOR_ON] != 0.0,
-        zeros[2:],
-        0,
-        consts[K_DQ_WEIGHTS:N_HEAD],
-        consts[K_LOWPASS],
-        consts[K_LEVANT : K_LEVANT + 3],
-        SLOTS,
-        False,
-    )
-    actuation = Actuation(tau_max, 0.0, False, 0, zeros[0:0], SLOTS)
-    return sensing, actuation, ref_offset, ref_terms, P, consts[o:]
-
-
-def pack_constants(inp: RunInputs) -> tuple[Array, int, int, int]:
-    """``(consts, n, n_gains, n_terms)``: the buffer of :func:`constant_views` for a run."""
-    n, sensing = inp.n, inp.sensing
-    robot_nom = inp.plant.robot_nom
-    robot_nom = robot_nom if isinstance(robot_nom, np.ndarray) else NO_JOINTS
-    ref_terms = inp.signals.ref_terms
-    n_gains, n_terms = inp.P.shape[1], ref_terms.shape[1]
-    size = N_HEAD + 3 * n + 2 + 3 * n * n_terms + n * n_gains + robot_nom.shape[0]
-    consts = np.zeros(size)
-    consts[K_T_CONTROL] = inp.grid.dt * inp.grid.control_every
-    consts[K_ESTIMATOR_ON] = not np.array_equal(sensing.dq_weights, DQ_EXACT_WEIGHTS)
-    consts[K_DQ_WEIGHTS:N_HEAD] = sensing.dq_weights
-    consts[K_LOWPASS] = sensing.lowpass
-    consts[K_LEVANT : K_LEVANT + 3] = sensing.levant
-    _, actuation, ref_offset, terms, P, robot = constant_views(consts, n, n_gains, n_terms)
-    actuation.tau_max[:] = inp.actuation.tau_max
-    ref_offset[:] = inp.signals.ref_offset
-    terms[...] = ref_terms
-    P[...] = inp.P
-    robot[:] = robot_nom
-    return consts, n, n_gains, n_terms
-
-
-@jitable
-def state_views(state, n):
-    """The controller's state in ``state``, as views: ``(z, aux, rows, sens, act, scalars)``.
-
-    ``z`` (2, n, STATE_WIDTH) the law's state and its next value, ``aux`` (n, 2) the
-    law's [s, d_hat], ``rows`` (N_ROWS, n) the vectors of a control sample, ``sens``
-    (SENSOR_ROWS, n) and ``act`` (ACTUATOR_ROWS, n) the state of the dq estimator and of
-    the torque limit (:mod:`robosmc.sim.stages`), ``scalars`` (N_SCALARS,) the flag, the
-    count of control samples and the time of the last call.
-    """
-    o = 0
-    z = state[o : o + 2 * n * STATE_WIDTH].reshape((2, n, STATE_WIDTH))
-    o += 2 * n * STATE_WIDTH
-    aux = state[o : o + 2 * n].reshape((n, 2))
-    o += 2 * n
-    rows = state[o : o + N_ROWS * n].reshape((N_ROWS, n))
-    o += N_ROWS * n
-    sens = state[o : o + SENSOR_ROWS * n].reshape((SENSOR_ROWS, n))
-    o += SENSOR_ROWS * n
-    act = state[o : o + ACTUATOR_ROWS * n].reshape((ACTUATOR_ROWS, n))
-    o += ACTUATOR_ROWS * n
-    return z, aux, rows, sens, act, state[o : o + N_SCALARS]
-
-
-@jitable
-def state_size(n: int) -> int:
-    """Entries of the buffer of :func:`state_views` (a snapshot's size).
-
-    The buffer a kernel is handed may be longer: a guarded call (``MODE_GUARD``) keeps the
-    state it started from in the next ``state_size(n)`` entries.
-    """
-    return 2 * n * STATE_WIDTH + 2 * n + (N_ROWS + SENSOR_ROWS + ACTUATOR_ROWS) * n + N_SCALARS
-
-
-@jitable
-def all_finite(x, size):
-    """Whether ``x[:size]`` is finite: ``x[i] * 0`` is NaN for an infinite or NaN entry,
-    and an or over the entries vectorizes (a sum would be one long chain of additions)."""
-    bad = False
-    for i in range(size):
-        y = x[i] * 0.0
-        bad = bad | (y != y)
-    return not bad
-
-
-@jitable
-def swap_back(state, size):
-    """Undo a guarded sample: the state it started from (``state[size:2 size]``) back in
-    place, and what the sample made of it kept there (for the error message)."""
-    for i in range(size):
-        x = state[i]
-        state[i] = state[size + i]
-        state[size + i] = x
-
-
-def controller_sample(
-    mode,
-    t,
-    q,
-    dq,
-    law,
-    ref_kind,
-    n_gains,
-    n_terms,
-    consts,
-    state,
-    rng,
-):
-    """One control sample, or a part of it, on the controller's buffers (docs/model.md §4).
-
-    The statements of the control sample of :func:`robosmc.sim.loop.advance`, in its
-    order: the dq estimator (:func:`~robosmc.sim.stages.measure`), the reference, the
-    law's part (:func:`~robosmc.control.laws.law_sample`: the errors
-    ``e = q_m - q_ref``, ``de = dq_m - dq_ref``, the law started at the first sample after
-    a reset, one step over the control period, ``ddq_cmd = ddq_ref + w``), the nominal
-    inverse dynamics ``tau = M0 ddq_cmd + C0 dq_m + G0`` (docs/model.md §3.1), the torque
-    limit (:func:`~robosmc.sim.stages.actuate`).
-
-    Parameters
-    ----------
-    mode : int
-        ``MODE_STEP``: the whole sample, the analytic arm ``robot_nom`` compiled in;
-        ``MODE_LAW``: up to ``ddq_cmd``; the caller then computes the inverse dynamics and
-        ends the sample with :func:`controller_torque`. Plus ``MODE_GUARD``: the state is
-        kept in ``state[size:2 size]`` first (``size = state_size(n)``), and a sample that
-        leaves any entry of it non-finite (the torque, ``w``, the law's states) is undone:
-        ``CALL_OUTPUT_NONFINITE``, the state as before the call, what the sample made of
-        it in ``state[size:2 size]`` (with ``MODE_LAW``, :func:`controller_torque`
-        checks and undoes the whole sample).
-    t : float
-        Time of the measurement [s].
-    q, dq : array (n,)
-        The measurement, as the sensor gives it (any strides).
-    law : int
-        The law's id (:mod:`robosmc.control.laws`).
-    ref_kind : int
-        The reference's kind (:mod:`robosmc.references`).
-    n_gains, n_terms : int
-        Columns of the packed gains; terms per joint of the reference.
-    consts : array
-        The run-constant inputs (:func:`constant_views`).
-    state : array
-        The controller's state (:func:`state_views`).
-    rng : array
-        A generator state (:mod:`robosmc.rng`), unused: the controller draws no noise.
-
-    Returns
-    -------
-    int
-        ``CALL_OK``, or why the call was refused, before anything was written (or, for
-        ``CALL_OUTPUT_NONFINITE``, with everything undone).
-    """
-    n = q.shape[0]
-    views = constant_views(consts, n, n_gains, n_terms)
-    sensing, actuation, ref_offset, ref_terms, P, robot_nom = views
-    z, aux, rows, sens, act, scalars = state_views(state, n)
-    qm = rows[C_QM]
-    dqm = rows[C_DQM]
-    q_ref = rows[C_Q_REF]
-    dq_ref = rows[C_DQ_REF]
-    ddq_ref = rows[C_DDQ_REF]
-    e = rows[C_E]
-    de = rows[C_DE]
-    w = rows[C_W]
-    ddq_cmd = rows[C_DDQ_CMD]
-    tau_cmd = rows[C_TAU_CMD]
-    tau = rows[C_TAU]
-    z_now = z[0]
-    z_next = z[1]
-    t_control = consts[K_T_CONTROL]
-
-    if not np.isfinite(t):
-        return CALL_T_NONFINITE
-    if check_state(q, dq, np.inf) != STATUS_OK:
-        return CALL_NONFINITE
-    if scalars[S_READY] == 0.0:
-        return CALL_NOT_RESET
-    c = int(scalars[S_COUNT])
-    if t < scalars[S_T] or (t == scalars[S_T] and c > 0):
-        return CALL_T_NOT_AFTER
-    size = state_size(n)
-    guard = mode >= MODE_GUARD
-    if guard:
-        for i in range(size):
-            state[size + i] = state[i]
-    scalars[S_GUARD] = 1.0 if guard else 0.0
-    scalars[S_T] = t
-    scalars[S_COUNT] = c + 1
-    measure(sensing, c == 0, t_control, q, dq, rng, sens, qm, dqm)
-    reference_into(ref_kind, ref_offset, ref_terms, t, q_ref, dq_ref, ddq_ref)
-    law_sample(
-        law, P, c == 0, t_control, qm, dqm, q_ref, dq_ref, ddq_ref, e, de, w, z_now, z_next, aux,
-        ddq_cmd,
-    )  # fmt: skip
-    if (mode & MODE_LAW) != 0:
-        return CALL_OK  # guarded, controller_torque checks the whole sample
-    robot_inverse_dynamics(robot_nom, qm, dqm, ddq_cmd, tau_cmd)
-    actuate(actuation, c == 0, tau_cmd, act, tau)
-    if guard and not all_finite(state, size):
-        swap_back(state, size)
-        return CALL_OUTPUT_NONFINITE
-    return CALL_OK
-
-
-def controller_torque(tau_nom, consts, state, n_gains, n_terms):
-    """End a control sample begun by ``controller_sample(MODE_LAW, …)``: the torque limit
-    (:func:`~robosmc.sim.stages.actuate`) of the inverse dynamics ``tau_nom`` (n,) that
-    the caller computed from the sample's ``q_m``, ``dq_m`` and ``ddq_cmd``.
-
-    Returns ``CALL_OK``; for a sample begun with ``MODE_GUARD`` whose torque (or state) is
-    not finite, ``CALL_OUTPUT_NONFINITE`` with the whole sample undone, as
-    :func:`controller_sample` does.
-    """
-    n = tau_nom.shape[0]
-    actuation = constant_views(consts, n, n_gains, n_terms)[1]
-    _, _, rows, _, act, scalars = state_views(state, n)
-    tau_cmd = rows[C_TAU_CMD]
-    for i in range(n):
-        tau_cmd[i] = tau_nom[i]
-    actuate(actuation, scalars[S_COUNT] == 1.0, tau_cmd, act, rows[C_TAU])
-    size = state_size(n)
-    if scalars[S_GUARD] != 0.0 and not all_finite(state, size):
-        swap_back(state, size)
-        return CALL_OUTPUT_NONFINITE
-    return CALL_OK
-
-
-controller_sample_jit = compile_kernel(controller_sample)
-controller_torque_jit = compile_kernel(controller_torque)
-# For Python callers: a plugin law's id (argument 4) gets its own compiled sample (LawKernel).
-controller_sample_law = law_kernel(controller_sample_jit, 4)
+    N_SCALARS,
+    S_COUNT,
+    S_LAW,
+    S_READY,
+    ControlStep,
+    StageSplit,
+    state_size,
+)
 
 _F8 = np.dtype(np.float64)
-_GUARDED_STEP = MODE_STEP | MODE_GUARD
-_GUARDED_LAW = MODE_LAW | MODE_GUARD
 
 
 def _law_of_tag(tag: float) -> str | None:
@@ -409,28 +76,6 @@ def _time(t: Any) -> float:
     if isinstance(t, bool | np.bool_) or not isinstance(t, numbers.Real):
         raise TypeError(f"t must be a real number [s], got {t!r}")
     return float(t)
-
-
-def _values(x: Any) -> list[float]:
-    return [float(v) for v in np.ravel(x)]
-
-
-def _entry_point(dispatcher: Any, args: tuple) -> Any:
-    """The compiled entry of ``dispatcher`` for the types of ``args`` (called once before).
-
-    Calling it skips numba's type dispatch (about a microsecond per call); it checks no
-    types, so every call must pass arguments of exactly these types.
-    """
-    if isinstance(dispatcher, LawKernel):
-        entry = dispatcher.entry(args)
-        if entry is not dispatcher.dispatcher:
-            return entry  # a plugin law's compiled entry
-        dispatcher = entry
-    key = tuple(typeof(a) for a in args)
-    for signature, compiled in dispatcher.overloads.items():
-        if tuple(signature) == key:
-            return compiled.entry_point
-    return dispatcher  # pragma: no cover - numba compiled it under other types
 
 
 class Controller:
@@ -479,61 +124,15 @@ class Controller:
             )
         if nominal.n != n:
             raise ValueError(f"nominal has n = {nominal.n} joints, the scenario has {n}")
-        inp = pack(scenario, robots=(nominal, nominal))
-        split = split_stages(inp)
+        control = ControlStep(scenario, nominal)
         self._scenario = scenario
-        self._law = law(scenario.controller.name)
         self._n = n
         self._shape = (n,)
-        self._nominal = nominal
-        self._split = split
-        # One buffer holds every piece of state, so that a snapshot is one copy; the
-        # kernel keeps the state a step starts from after it (MODE_GUARD).
-        self._size = state_size(n)
-        self._buffer = np.zeros(2 * self._size)
-        self._live = self._buffer[: self._size]
-        self._tag = 1.0 + self._law.id
-        self._z, self._aux, rows, _, _, self._scalars = state_views(self._buffer, n)
-        self._scalars[S_LAW] = self._tag
-        self._rows = rows
-        view = self._read_only
-        self._tau = view(rows[C_TAU])
-        self._w = view(rows[C_W])
-        self._q_ref, self._dq_ref = view(rows[C_Q_REF]), view(rows[C_DQ_REF])
-        self._ddq_ref = view(rows[C_DDQ_REF])
-        self._qm, self._dqm = view(rows[C_QM]), view(rows[C_DQM])
-        self._s = view(self._aux[:, 0]) if self._law.has_sliding_variable else None
-        self._d_hat = view(self._aux[:, 1]) if self._law.has_estimate else None
-        # The inverse dynamics: compiled in (the analytic arm), or between the two kernels.
-        self._inverse: Any = None
-        self._rnea: Any = None
-        tau_nom = rows[C_TAU_CMD]
-        if hasattr(nominal, "dynamics_views"):
-            import pinocchio as pin
-
-            model, data, tau_nom, _ = nominal.dynamics_views()
-            self._rnea = (pin.rnea, model, data)
-        elif not isinstance(nominal, TwoLinkArm):
-            self._inverse = nominal.inverse_dynamics_into
-        self._compiled_in = self._rnea is None and self._inverse is None
-        consts, _, n_gains, n_terms = pack_constants(inp)
-        self._ddq_cmd = rows[C_DDQ_CMD]
-        self._tau_nom = tau_nom
-        self._fixed = (
-            inp.law,
-            int(inp.signals.ref_kind),
-            n_gains,
-            n_terms,
-            consts,
-            self._buffer,
-            np.zeros(RNG_STATE_SIZE, dtype=np.int64),
-        )
-        self._torque_args = (tau_nom, consts, self._buffer, n_gains, n_terms)
-        t_control = float(consts[K_T_CONTROL])
-        self._t_control = t_control
-        self._kernel: Any = controller_sample_law
-        self._torque: Any = controller_torque_jit
-        self._fast = False
+        # The buffers and the sample are the engine's (robosmc.sim.control_step); the
+        # controller checks what it is handed and names what it refuses.
+        self._control = control
+        self._step = control.step
+        self._tau = control.tau
 
     # ------------------------------------------------------------------ construction
 
@@ -566,12 +165,6 @@ class Controller:
             scenario = load_scenario(scenario)
         return cls(scenario, nominal=nominal)
 
-    @staticmethod
-    def _read_only(view: Array) -> Array:
-        out = view.view()
-        out.flags.writeable = False
-        return out
-
     # ------------------------------------------------------------------ properties
 
     @property
@@ -582,7 +175,7 @@ class Controller:
     @property
     def law(self) -> str:
         """The law's name (``"stismc"``, …)."""
-        return self._law.name
+        return self._control.law.name
 
     @property
     def scenario(self) -> Scenario:
@@ -592,17 +185,17 @@ class Controller:
     @property
     def nominal(self) -> Any:
         """The controller's model of the robot."""
-        return self._nominal
+        return self._control.nominal
 
     @property
     def stages(self) -> StageSplit:
         """The scenario's hardware stages, split at the controller (:func:`split_stages`)."""
-        return self._split
+        return self._control.split
 
     @property
     def control_period(self) -> float:
         """``control_every · dt`` [s]: the time the law's states advance per step."""
-        return self._t_control
+        return self._control.t_control
 
     @property
     def tau(self) -> Array:
@@ -612,48 +205,48 @@ class Controller:
     @property
     def w(self) -> Array:
         """The law's outer command of the latest step, acceleration units (read-only view)."""
-        return self._w
+        return self._control.w
 
     @property
     def q_ref(self) -> Array:
         """The reference at the latest step's time (read-only view)."""
-        return self._q_ref
+        return self._control.q_ref
 
     @property
     def dq_ref(self) -> Array:
         """The reference's velocity at the latest step's time (read-only view)."""
-        return self._dq_ref
+        return self._control.dq_ref
 
     @property
     def ddq_ref(self) -> Array:
         """The reference's acceleration at the latest step's time (read-only view)."""
-        return self._ddq_ref
+        return self._control.ddq_ref
 
     @property
     def q_measured(self) -> Array:
         """q as the law used it at the latest step (read-only view)."""
-        return self._qm
+        return self._control.q_measured
 
     @property
     def dq_measured(self) -> Array:
         """dq as the law used it at the latest step, after the dq estimator (read-only)."""
-        return self._dqm
+        return self._control.dq_measured
 
     @property
     def s(self) -> Array | None:
         """The sliding variable of the latest step (read-only view), None for CTC."""
-        return self._s
+        return self._control.s
 
     @property
     def d_hat(self) -> Array | None:
         """The disturbance estimate of the latest step, acceleration units (read-only
         view), None for the laws without one (all but ST-ISMC)."""
-        return self._d_hat
+        return self._control.d_hat
 
     @property
     def state(self) -> Array:
         """A snapshot of everything the controller carries (a copy; see :meth:`set_state`)."""
-        return self._live.copy()
+        return self._control.live.copy()
 
     def set_state(self, state: Array) -> None:
         """Restore a snapshot taken by :attr:`state` (of a controller of the same scenario).
@@ -669,7 +262,7 @@ class Controller:
             of another law's controller, or one whose counters no controller writes.
         """
         state = np.asarray(state)
-        size = self._size
+        size = self._control.size
         if state.dtype != _F8 or state.shape != (size,):
             per_joint = state_size(2) - state_size(1)
             other = (state.size - N_SCALARS) / per_joint if state.ndim == 1 else 0
@@ -686,7 +279,7 @@ class Controller:
             )
         scalars = state[size - N_SCALARS :]
         tag = float(scalars[S_LAW])
-        if tag != self._tag:
+        if tag != self._control.tag:
             other = _law_of_tag(tag)
             got = f"one of a {other!r} controller" if other else f"law tag {tag!r}"
             raise ValueError(
@@ -699,7 +292,7 @@ class Controller:
                 f"state must be a snapshot from Controller.state, got the counters "
                 f"ready = {ready!r}, steps = {count!r}"
             )
-        self._live[:] = state
+        self._control.live[:] = state
 
     # ------------------------------------------------------------------ the loop
 
@@ -725,37 +318,6 @@ class Controller:
             raise ValueError(f"{name} must have size {self._n}, got shape {arr.shape}")
         return np.asarray(arr, dtype=float)
 
-    def _refuse(self, code: int, t: float, q: Array, dq: Array) -> None:
-        if code == CALL_NONFINITE:
-            name, x = ("q", q) if not np.all(np.isfinite(q)) else ("dq", dq)
-            raise ValueError(f"{name} must be finite, got {_values(x)}")
-        if code == CALL_T_NOT_AFTER:
-            last = self._scalars[S_T]
-            raise ValueError(f"t must increase from one step to the next: got {t} after {last}")
-        if code == CALL_T_NONFINITE:
-            raise ValueError(f"t must be finite, got {t}")
-        if code == CALL_OUTPUT_NONFINITE:
-            raise self._overflow(t, q, dq)
-        raise RuntimeError("step before reset: call reset(t, q, dq) first")
-
-    def _overflow(self, t: float, q: Array, dq: Array) -> NonFiniteTorque:
-        """The error of a refused sample, from what it made of the state (kept by the
-        kernel after the state it restored)."""
-        z, aux, rows, _, _, _ = state_views(self._buffer[self._size :], self._n)
-        candidates = [("tau", rows[C_TAU]), ("tau_cmd", rows[C_TAU_CMD])]
-        candidates += [("ddq_cmd", rows[C_DDQ_CMD]), ("w", rows[C_W])]
-        candidates += [("s", aux[:, 0]), ("d_hat", aux[:, 1]), ("the law's state", z)]
-        candidates += [("dq_measured", rows[C_DQM]), ("the state", self._buffer[self._size :])]
-        name, value = next(c for c in candidates if not np.all(np.isfinite(c[1])))
-        return NonFiniteTorque(t, q.copy(), dq.copy(), name, value.copy())
-
-    def _clear(self, t: float) -> None:
-        """Every state zero, ready to start at ``t``."""
-        self._live[:] = 0.0
-        self._scalars[S_LAW] = self._tag
-        self._scalars[S_READY] = 1.0
-        self._scalars[S_T] = t
-
     def reset(self, t: float, q: Array, dq: Array) -> None:
         """Start over at time ``t`` [s], the robot at the measurement (q, dq).
 
@@ -775,41 +337,12 @@ class Controller:
         t = _time(t)
         q = self._vector("q", q)
         dq = self._vector("dq", dq)
+        control = self._control
         if not np.isfinite(t):
-            raise ValueError(f"t must be finite, got {t}")
-        for name, x in (("q", q), ("dq", dq)):
-            if not np.all(np.isfinite(x)):
-                raise ValueError(f"{name} must be finite, got {_values(x)}")
-        if not self._fast:
-            self._warm_up(t, q, dq)
-        self._clear(t)
-
-    def _warm_up(self, t: float, q: Array, dq: Array) -> None:
-        """Compile (or load) the kernel and run a step and a refusal on a scratch state.
-
-        The kernel is compiled for vectors of any strides, so that ``step`` can hand it
-        any float64 vector of size n as it is.
-        """
-        saved = self._buffer.copy()
-        strided = np.zeros((2, self._n, 2))[:, :, 0]  # the kernel's most general layout
-        strided[0], strided[1] = q, dq
-        args = (MODE_LAW, t, strided[0], strided[1], *self._fixed)
-        try:
-            with kernel_codegen():
-                controller_sample_law(*args)
-                if not self._compiled_in:
-                    controller_torque_jit(*self._torque_args)
-            self._kernel = _entry_point(controller_sample_law, args)
-            if not self._compiled_in:
-                self._torque = _entry_point(controller_torque_jit, self._torque_args)
-            self._fast = True
-            self._clear(t)
-            try:
-                self.step(t, strided[0], strided[1])
-            except NonFiniteTorque:  # a measurement that overflows: refused at the real step
-                pass
-        finally:
-            self._buffer[:] = saved
+            raise control.refusal(CALL_T_NONFINITE, t, q, dq)
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq))):
+            raise control.refusal(CALL_NONFINITE, t, q, dq)
+        control.reset(t, q, dq)
 
     def step(self, t: float, q: Array, dq: Array) -> Array:
         """The torque [N m] to apply from time ``t`` [s] on, for the measurement (q, dq).
@@ -848,26 +381,10 @@ class Controller:
             q = self._vector("q", q)
         if type(dq) is not np.ndarray or dq.dtype is not _F8 or dq.shape != shape:
             dq = self._vector("dq", dq)
-        if not self._fast:
-            if self._scalars[S_READY] == 0.0:
-                self._refuse(CALL_NOT_RESET, t, q, dq)
-            self._warm_up(t, q, dq)
-        kernel = self._kernel
-        if self._compiled_in:
-            code = kernel(_GUARDED_STEP, t, q, dq, *self._fixed)
-        else:
-            code = kernel(_GUARDED_LAW, t, q, dq, *self._fixed)
-            if code == CALL_OK:
-                try:
-                    if self._rnea is not None:
-                        rnea, model, data = self._rnea
-                        rnea(model, data, self._qm, self._dqm, self._ddq_cmd)
-                    else:
-                        self._inverse(self._qm, self._dqm, self._ddq_cmd, self._tau_nom)
-                except BaseException:  # the nominal model raised: undo the sample
-                    swap_back(self._buffer, self._size)
-                    raise
-                code = self._torque(*self._torque_args)
-        if code != CALL_OK:
-            self._refuse(code, t, q, dq)
+        control = self._control
+        if not control.fast:
+            if control.scalars[S_READY] == 0.0:
+                raise control.refusal(CALL_NOT_RESET, t, q, dq)
+            control.warm_up(t, q, dq)
+        self._step(t, q, dq)
         return self._tau
