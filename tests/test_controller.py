@@ -513,3 +513,19 @@ def test_arguments_that_are_not_real_numbers_are_named(call, error, message):
     # Real numbers of any numeric type are taken.
     ctrl.step(np.float32(2e-4), [1, 2], np.zeros(2, np.float32))
     ctrl.reset(0, q.astype(np.float32), (0, 0))
+
+
+def test_a_two_link_nominal_given_explicitly_is_the_default_one():
+    """The documented ``nominal=TwoLinkArm(...)`` (compiled in) steps as the default."""
+    sc = robosmc.paper_scenario("stismc")
+    nominal = build_robots(sc.robot)[1]
+    assert type(nominal).__name__ == "TwoLinkArm"
+    a, b = Controller(sc), Controller(sc, nominal=nominal)
+    q, dq = np.array(sc.initial.q0), np.array(sc.initial.dq0)
+    for c in (a, b):
+        c.reset(0.0, q, dq)
+    period = sc.sim.dt * sc.sim.control_every
+    for k in range(5):
+        np.testing.assert_array_equal(a.step(k * period, q, dq), b.step(k * period, q, dq))
+    with pytest.raises(TypeError, match="^nominal must be a robot"):
+        Controller(sc, nominal=object())

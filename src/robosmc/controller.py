@@ -46,6 +46,7 @@ from robosmc.config import Scenario, load_scenario
 from robosmc.control.laws import LAWS
 from robosmc.robots.base import Array
 from robosmc.robots.build import build_robots
+from robosmc.robots.two_link import TwoLinkArm
 from robosmc.sim.control_step import (
     CALL_NONFINITE,
     CALL_NOT_RESET,
@@ -117,7 +118,9 @@ class Controller:
         n = len(scenario.initial.q0)
         if nominal is None:
             nominal = build_robots(scenario.robot)[1]
-        elif not (hasattr(nominal, "inverse_dynamics_into") and hasattr(nominal, "n")):
+        elif not isinstance(nominal, TwoLinkArm) and not (
+            hasattr(nominal, "inverse_dynamics_into") and hasattr(nominal, "n")
+        ):
             raise TypeError(
                 "nominal must be a robot with n and inverse_dynamics_into, "
                 f"got {type(nominal).__name__}"
