@@ -527,5 +527,5 @@ def test_a_two_link_nominal_given_explicitly_is_the_default_one():
     period = sc.sim.dt * sc.sim.control_every
     for k in range(5):
         np.testing.assert_array_equal(a.step(k * period, q, dq), b.step(k * period, q, dq))
-    with pytest.raises(TypeError, match="^nominal must be a robot"):
+    with pytest.raises(TypeError, match=r"^nominal must be a robot"):
         Controller(sc, nominal=object())
