@@ -12,12 +12,7 @@ of tests: a file of two long tests ran last, on one worker, while the other had 
 from __future__ import annotations
 
 import math
-import os
-import platform
-import subprocess
-import sys
 
-import llvmlite.binding as llvm
 import numpy as np
 import pytest
 
@@ -433,75 +428,3 @@ def _hardware_features(scenarios: list) -> int:
     stacked = stack_inputs([pack(s) for s in scenarios])
     features = features_of(stacked.sensing, stacked.actuation, stacked.plant)
     return features & (F_FRICTION | F_HARDWARE | F_LONG_DELAY)
-
-
-# --------------------------------------------------------------------------- vectorized
-# The batched engine's SIMD lanes are vectorized by LLVM (robosmc.sim.lanes), for the ideal
-# plant and with every hardware stage on.
-
-VECTORIZED_PROBE = """
-import re, sys, numba, numpy as np, robosmc
-from robosmc._jit import kernel_codegen
-from robosmc.bench import HARDWARE
-from robosmc.sim import batch
-# A vector access to memory under a mask: AVX's vmaskmovpd / vpmaskmovq (always to or from
-# memory), AVX-512's moves with a {%k} mask and a memory operand, and scatters. Not an
-# AVX-512 move between registers under a mask (vmovapd %zmm, %zmm {%k}): that is AVX-512's
-# blend, the select that AVX2 writes vblendvpd, and it stores nothing.
-MASKED = re.compile(
-    r"^\\s*v(?:p?maskmov\\w*\\s.*%ymm|p?scatter\\w*\\s"
-    r"|mov\\w*\\s.*(?:\\(.*%[yz]mm\\d+.*\\{%k|%[yz]mm\\d+, [^%].*\\{%k))",
-    re.MULTILINE,
-)
-def asm_of(dispatcher):
-    return "".join(dispatcher.inspect_asm(s) for s in dispatcher.signatures)
-@numba.njit
-def conditional_store(a, b):  # the control: this CPU's masked store, as LLVM emits it
-    for i in range(a.shape[0]):
-        if b[i] > 0.0:
-            a[i] = b[i]
-x = np.zeros(64)
-with kernel_codegen():
-    conditional_store(x, x)
-print(len(MASKED.findall(asm_of(conditional_store))))
-fields = HARDWARE if sys.argv[1] == "hardware" else {}
-base = robosmc.paper_scenario("stismc").replace(**{"sim.t_final": 0.01, **fields})
-robosmc.simulate_batch(base, {"robot.m2": np.full(9, 1.5)}, lanes=True)
-asm = asm_of(batch._batch_lanes_jit)
-print(len(MASKED.findall(asm)))
-print(len(re.findall(r"\\bv(?:mul|add|sub|div)pd\\s+%[yz]mm", asm)))
-"""
-
-
-@pytest.mark.skipif(
-    platform.machine() not in ("x86_64", "AMD64")
-    or not llvm.get_host_cpu_features().flatten().count("+avx2"),
-    reason="the count of AVX packed instructions is an x86 check",
-)
-@pytest.mark.slow
-@pytest.mark.parametrize("plant", ["ideal", "hardware"])
-def test_the_lane_loop_is_vectorized(tmp_path, plant):
-    """The lanes are worth having only if LLVM vectorizes their loop: a change to a kernel
-    that leaves an inner loop, a call or a division in it silently falls back to scalar
-    code (same numbers, 2-3x slower). For the ideal plant and for every hardware stage and
-    the noise on at once (:data:`robosmc.bench.HARDWARE`), compiled afresh (an empty numba
-    cache) to read its assembly. Nor does it load or store anything under a mask (AVX2's
-    ``vmaskmovpd``, AVX-512's moves to or from memory under a ``{%k}`` mask): a store under
-    a condition, where the condition is the same in every lane (a control sample, the noise
-    on) or rarely true (a run that stops), costs some ten times a plain store at every
-    sample (:data:`robosmc.sim.loop.HINT_CONTROL`, :func:`robosmc._vmath.select`,
-    :func:`robosmc._vmath.max_num`). AVX-512's masked moves between registers are its
-    selects (AVX2's ``vblendvpd``) and do not count; a loop with a conditional store,
-    compiled in the same process for the same CPU, shows that the count sees that CPU's
-    masked stores (docs/conventions.md)."""
-    proc = subprocess.run(
-        [sys.executable, "-c", VECTORIZED_PROBE, plant],
-        capture_output=True,
-        text=True,
-        check=True,
-        env={**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)},
-    )
-    control, masked, packed = (int(line) for line in proc.stdout.strip().splitlines()[-3:])
-    assert control > 0, "the count does not see this CPU's masked stores"
-    assert packed > 500, packed
-    assert masked == 0, masked

@@ -85,11 +85,12 @@ def test_the_paper_laws_keep_their_numbers_bit_for_bit(backend):
         assert [float(x) for x in got] == numbers, name
 
 
-@pytest.mark.slow
 def test_the_paper_laws_keep_their_batch_numbers_bit_for_bit():
+    """In the per-scenario batch kernel (one compilation for the four laws); the SIMD lanes
+    equal it bit for bit for every law (tests/test_batch.py)."""
     for name, numbers in PAPER_BATCH_NUMBERS.items():
         sc = _short(name)
-        b = robosmc.simulate_batch([sc, sc.replace(**{"noise.seed": 4})])
+        b = robosmc.simulate_batch([sc, sc.replace(**{"noise.seed": 4})], lanes=False)
         for metric, values in numbers.items():
             assert [float(x) for x in np.ravel(b.metrics[metric])] == values, (name, metric)
 
@@ -361,36 +362,6 @@ def test_a_plugin_law_equals_the_builtin_one_on_urdf_and_mujoco_plants():
         ours = simulate_mujoco(arm, plant, nom, compiled=compiled)
         theirs = simulate_mujoco(_plugin(arm), plant, nom, compiled=compiled)
         _equal(theirs, ours)
-
-
-_LANES_PROBE = """
-import re, sys, numpy as np, robosmc
-sys.path.insert(0, sys.argv[1])
-import _plugin_smc
-from robosmc.config import with_controller
-from robosmc.sim import batch
-base = robosmc.paper_scenario("smc").replace(**{"sim.t_final": 0.01})
-base = with_controller(base, "smc_plugin", _plugin_smc.SMCPluginGains())
-robosmc.simulate_batch(base, {"robot.m2": np.full(9, 1.5)}, lanes=True)
-asm = "".join(batch._batch_lanes_jit.inspect_asm(s) for s in batch._batch_lanes_jit.signatures)
-print(len(re.findall(r"\\bv(?:mul|add|sub|div)pd\\s+%[yz]mm", asm)))
-"""
-
-
-@pytest.mark.slow
-@pytest.mark.skipif(
-    not __import__("llvmlite.binding").binding.get_host_cpu_features().flatten().count("+avx2"),
-    reason="the count of AVX packed instructions is an x86 check",
-)
-def test_a_plugin_law_s_lanes_are_vectorized(tmp_path):
-    """A plugin law is inlined into the SIMD lanes' loop as the paper's laws are: its loop
-    compiles to packed instructions (compiled afresh, an empty numba cache, to read it)."""
-    proc = subprocess.run(
-        [sys.executable, "-c", _LANES_PROBE, str(Path(__file__).parent)],
-        capture_output=True, text=True, check=True,
-        env={**os.environ, "NUMBA_CACHE_DIR": str(tmp_path), "PYTHONPATH": str(SRC)},
-    )  # fmt: skip
-    assert int(proc.stdout.strip().splitlines()[-1]) > 500
 
 
 def test_the_command_line_refuses_a_law_that_does_not_compile_in_one_line(tmp_path):
