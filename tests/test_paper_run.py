@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 import robosmc
+from robosmc._version import dependency_versions
 from robosmc.cli import main
 from robosmc.experiments.claims import VERDICT_WORDS
 from robosmc.experiments.paper import FIGURE_START, PAPER_CONTROLLERS, PAPER_STARTS
@@ -81,6 +82,7 @@ def test_csv_numbers_are_the_summary_of_the_paper_scenario(paper_out, controller
 def test_metrics_json_nesting_config_and_claims(paper_out):
     data = json.loads((paper_out / "metrics.json").read_text(encoding="utf-8"))
     assert data["version"] == robosmc.__version__
+    assert data["versions"] == dependency_versions()  # numba, Pinocchio, MuJoCo …
     assert data["t_final"] == T_SHORT
     assert data["dt"] == 1e-4
     assert data["n_samples"] == round(T_SHORT / 1e-4) + 1

@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from robosmc._io import atomic_output_dir
-from robosmc._version import package_version
+from robosmc._version import dependency_versions, package_version
 from robosmc.animate import AnimationOptions, animate_run, report_lines
 from robosmc.config import Scenario, with_overrides
 from robosmc.control.laws import PROPOSED_LAW
@@ -276,6 +276,7 @@ def run_paper(
         data: dict[str, Any] = {
             "package": "robosmc",
             "version": version,
+            "versions": dependency_versions(),
             "command": "robosmc paper",
             "t_final": res.t_final,
             "dt": res.dt,
