@@ -4,7 +4,6 @@ bits on every path, and a Box–Muller draw that vectorizes."""
 from __future__ import annotations
 
 import math
-import platform
 import re
 
 import numpy as np
@@ -12,6 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from numba import njit
 
+from _cpu import SIMD_ASM
 from robosmc._jit import copy2, copy3, kernel_codegen, stack_array
 from robosmc.rng import (
     A12,
@@ -115,6 +115,6 @@ def test_lanes_draw_each_stream_and_vectorize():
         want = np.empty((n, 2))
         _draw(rng_state(lane), n, want)
         np.testing.assert_array_equal(out[:, :, lane], want)
-    if platform.machine() in ("x86_64", "AMD64"):  # packed square roots and divides
+    if SIMD_ASM:  # packed square roots and divides
         asm = compiled.inspect_asm(compiled.signatures[0])
         assert re.search(r"\bv(?:sqrt|div)pd\s+%[yz]mm", asm)

@@ -4,7 +4,6 @@ the same numbers compiled, vectorized or not."""
 from __future__ import annotations
 
 import math
-import platform
 
 import numpy as np
 import pytest
@@ -12,6 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from numba import njit
 
+from _cpu import SIMD_ASM
 from robosmc._vmath import (
     cbrt,
     count_mod,
@@ -78,7 +78,7 @@ def test_compiled_and_vectorized_loops_give_the_same_bits():
     compiled(x, s_jit, c_jit)
     np.testing.assert_array_equal(s_jit, s_py)
     np.testing.assert_array_equal(c_jit, c_py)
-    if platform.machine() in ("x86_64", "AMD64"):  # packed (SIMD) multiplies: vectorized
+    if SIMD_ASM:  # packed (SIMD) multiplies: vectorized
         assert "mulpd" in compiled.inspect_asm(compiled.signatures[0])
 
 
@@ -120,7 +120,7 @@ def test_exp_compiled_and_vectorized_give_the_same_bits():
     compiled = njit(error_model="numpy")(_exp_loop)  # as robosmc._jit.compile_kernel does
     compiled(x, got)
     np.testing.assert_array_equal(got, want)
-    if platform.machine() in ("x86_64", "AMD64"):  # packed (SIMD) divides: vectorized
+    if SIMD_ASM:  # packed (SIMD) divides: vectorized
         asm = compiled.inspect_asm(compiled.signatures[0])
         assert "divpd" in asm and ("ymm" in asm or "zmm" in asm)
 
@@ -220,7 +220,7 @@ def test_log_compiled_and_vectorized_give_the_same_bits():
     compiled = njit(error_model="numpy")(_log_loop)
     compiled(x, got)
     np.testing.assert_array_equal(got, want)
-    if platform.machine() in ("x86_64", "AMD64"):  # packed (SIMD) divides: vectorized
+    if SIMD_ASM:  # packed (SIMD) divides: vectorized
         asm = compiled.inspect_asm(compiled.signatures[0])
         assert "divpd" in asm and ("ymm" in asm or "zmm" in asm)
 
@@ -269,7 +269,7 @@ def test_cube_roots_compiled_and_vectorized_give_the_same_bits():
     compiled(x, root, inv)
     np.testing.assert_array_equal(root, want_root)
     np.testing.assert_array_equal(inv, want_inv)
-    if platform.machine() in ("x86_64", "AMD64"):
+    if SIMD_ASM:
         asm = compiled.inspect_asm(compiled.signatures[0])
         assert "mulpd" in asm and ("ymm" in asm or "zmm" in asm)
 
@@ -330,7 +330,7 @@ def test_pow2_and_exponent_of_bits_are_exact_and_convert_in_simd():
         loop(n, b, powers, exponents)
         np.testing.assert_array_equal(powers, want_powers)
         np.testing.assert_array_equal(exponents, want_exponents)
-    if platform.machine() in ("x86_64", "AMD64"):
+    if SIMD_ASM:
         asm = compiled.inspect_asm(compiled.signatures[0])
         assert "vcvttsd2si" not in asm and "vcvtsi2sd" not in asm
         assert "ymm" in asm or "zmm" in asm
