@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from robosmc.errors import RobosmcError
-from robosmc.limits import ALLOW_LARGE_ENV, MAX_INT, add_allow_large
+from robosmc.limits import ALLOW_LARGE_ENV, add_allow_large, int_flag
 
 EXIT_USAGE = 2
 EXIT_OUTPUT = 1  # stdout could not be written (a full disk, a closed pipe)
@@ -151,14 +151,9 @@ def _add_set_argument(p: argparse.ArgumentParser) -> None:
 
 def _record_every(text: str) -> int:
     try:
-        value = int(text)
+        return int_flag(text, 1)
     except ValueError:
         raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
-    if value > MAX_INT:
-        raise argparse.ArgumentTypeError(f"must be at most 2**63 - 1, got {text}")
-    return value
 
 
 def _add_trajectory_arguments(p: argparse.ArgumentParser) -> None:

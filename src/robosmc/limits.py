@@ -260,6 +260,24 @@ def check_int(field: str, value: int, low: int = 0, high: int = MAX_INT) -> None
         raise ConfigError(field, f"must be an integer in [{low}, {count_text(high)}], got {shown}")
 
 
+def int_flag(text: str, low: int) -> int:
+    """A command-line integer within ``[low, MAX_INT]``, for an ``argparse`` type.
+
+    Raises
+    ------
+    ValueError
+        For text that is not an integer (``argparse`` names the flag and the text).
+    argparse.ArgumentTypeError
+        Below ``low`` or beyond :data:`MAX_INT`.
+    """
+    value = int(text)
+    if value < low:
+        raise argparse.ArgumentTypeError(f"must be >= {low}, got {value}")
+    if value > MAX_INT:
+        raise argparse.ArgumentTypeError(f"must be at most 2**63 - 1, got {text}")
+    return value
+
+
 _MODEL_TAGS = {"robot": ("link", "joint"), "mujoco": ("body", "joint", "freejoint")}
 MAX_INCLUDED_FILES = 1000  # files an MJCF may include, transitively, for the count
 

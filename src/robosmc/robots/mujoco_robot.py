@@ -584,6 +584,21 @@ def mujoco_from_urdf(
             )
         urdf, field = example_urdf_path(example), "example"
     model = load_model(urdf, lock_joints=lock_joints, field=field)
+    set_armature_and_gravity(model, armature, gravity)
+    return model
+
+
+def set_armature_and_gravity(
+    model: Any, armature: Sequence[float] | None, gravity: Sequence[float] | None
+) -> None:
+    """Set an ``MjModel``'s joint armature (one value per dof) and gravity (a 3-vector),
+    each where given (None: the file's stands).
+
+    Raises
+    ------
+    ConfigError
+        Naming ``armature`` or ``gravity``: the wrong size, not finite, a negative armature.
+    """
     if armature is not None:
         arr = np.asarray(armature, dtype=float)
         if arr.shape != (model.nv,) or not np.all(np.isfinite(arr)) or np.any(arr < 0.0):
@@ -596,7 +611,6 @@ def mujoco_from_urdf(
         if g.shape != (3,) or not np.all(np.isfinite(g)):
             raise ConfigError("gravity", f"must be 3 finite numbers, got {gravity!r}")
         model.opt.gravity[:] = g
-    return model
 
 
 # --------------------------------------------------------------------------- the robot
@@ -711,18 +725,8 @@ class MujocoModel:
     ) -> None:
         mujoco = mujoco_module()
         m = self._model
-        if armature is not None and len(armature):
-            arr = np.asarray(armature, dtype=float)
-            if arr.shape != (m.nv,) or not np.all(np.isfinite(arr)) or np.any(arr < 0.0):
-                raise ConfigError(
-                    "armature", f"must be {m.nv} finite numbers >= 0, got {list(armature)!r}"
-                )
-            m.dof_armature[:] = arr
-        if gravity is not None:
-            g = np.asarray(gravity, dtype=float)
-            if g.shape != (3,) or not np.all(np.isfinite(g)):
-                raise ConfigError("gravity", f"must be 3 finite numbers, got {gravity!r}")
-            m.opt.gravity[:] = g
+        given = armature is not None and len(armature) > 0  # () keeps the file's armature
+        set_armature_and_gravity(m, armature if given else None, gravity)
         for what in disable:
             if what not in _DISABLE_FLAGS:
                 raise ConfigError(

@@ -14,11 +14,11 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from robosmc.limits import (
-    MAX_INT,
     NO_WORKER_TIMEOUT_S,
     WORKER_TIMEOUT_ENV,
     add_allow_large,
     check_int,
+    int_flag,
 )
 
 
@@ -104,21 +104,11 @@ def _cmd_tune(args: argparse.Namespace) -> int:
 
 
 def _positive_int(text: str) -> int:
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
-    if value > MAX_INT:
-        raise argparse.ArgumentTypeError(f"must be at most 2**63 - 1, got {text}")
-    return value
+    return int_flag(text, 1)
 
 
 def _row(text: str) -> int:
-    value = int(text)
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
-    if value > MAX_INT:
-        raise argparse.ArgumentTypeError(f"must be at most 2**63 - 1, got {text}")
-    return value
+    return int_flag(text, 0)
 
 
 def _cluster_options(p: argparse.ArgumentParser) -> None:
