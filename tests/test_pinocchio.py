@@ -161,7 +161,10 @@ def test_door_loop_is_derived_from_the_one_loop():
     source = derive.door_source()
     assert "robot_forward_dynamics" not in source and "robot_inverse_dynamics" not in source
     assert source.count(f"yield {derive.DOOR_ABA_TRUE}") == 4
-    assert source.count(f"yield {derive.DOOR_RNEA_NOM}") == 1
+    # The acceleration-level command's inverse dynamics, and a torque-level law's nominal
+    # terms (robots.dispatch.nominal_terms, inlined): gravity, bias, a column of M0 per joint.
+    assert source.count(f"yield {derive.DOOR_RNEA_NOM}") == 1 + 3
+    assert "nominal_terms(" not in source
 
 
 def test_timings_count_every_pinocchio_call(panda):

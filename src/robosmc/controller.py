@@ -267,9 +267,9 @@ class Controller:
         state = np.asarray(state)
         size = self._control.size
         if state.dtype != _F8 or state.shape != (size,):
-            per_joint = state_size(2) - state_size(1)
-            other = (state.size - N_SCALARS) / per_joint if state.ndim == 1 else 0
-            of = f" (a controller of n = {other:.0f})" if other >= 1 and other.is_integer() else ""
+            sizes = {state_size(m): m for m in range(1, max(state.size, 1) + 1)}
+            other = sizes.get(state.size, 0) if state.ndim == 1 else 0
+            of = f" (a controller of n = {other})" if other else ""
             raise ValueError(
                 f"state must be a float64 array of shape ({size},) (from Controller.state "
                 f"of a controller of n = {self._n}), got {state.dtype} {state.shape}{of}"

@@ -3,10 +3,20 @@
 from __future__ import annotations
 
 import numpy as np
-import plugin_law  # noqa: F401  (registers the laws, as the entry point does)
 import pytest
-from plugin_law.laws import ASTSMCGains, CTPIDGains, ast_init, ast_step, pid_init, pid_step
+from plugin_law.laws import (
+    ASTSMCGains,
+    CTPIDGains,
+    PDGravityGains,
+    ast_init,
+    ast_step,
+    pdg_init,
+    pdg_step,
+    pid_init,
+    pid_step,
+)
 
+import plugin_law  # noqa: F401  (registers the laws, as the entry point does)
 import robosmc
 from robosmc.config import with_controller
 from robosmc.control import STATE_WIDTH, law_names
@@ -20,7 +30,7 @@ def _arrays():
 
 
 def test_the_laws_are_found_by_name():
-    assert {"ast_smc", "ct_pid"} <= set(law_names())
+    assert {"ast_smc", "ct_pid", "pd_gravity"} <= set(law_names())
 
 
 def test_zero_error_gives_zero_input():
@@ -33,6 +43,20 @@ def test_zero_error_gives_zero_input():
         init(P, np.zeros(N), np.zeros(N), z)
         step(P, z, np.zeros(N), np.zeros(N), 1e-3, w, z_next, aux)
         assert np.all(w == 0.0)
+
+
+def test_pd_with_gravity_compensation_gives_the_nominal_gravity_on_the_reference():
+    P = PDGravityGains().to_array(N)
+    z, z_next, tau, aux = _arrays()
+    ref = np.array([[0.2, 2.0], [0.1, -0.3], [0.0, 0.0]])
+    g0 = np.array([11.9, -7.4])
+    M0, c0 = np.eye(N), np.array([0.5, -0.5])
+    pdg_init(P, 0.0, ref[0], ref[1], ref, z)
+    pdg_step(P, z, 0.0, ref[0], ref[1], ref, M0, c0, g0, 1e-3, tau, z_next, aux)
+    np.testing.assert_array_equal(tau, g0)
+    e = np.array([0.01, -0.02])
+    pdg_step(P, z, 0.0, ref[0] + e, ref[1], ref, M0, c0, g0, 1e-3, tau, z_next, aux)
+    np.testing.assert_allclose(tau, g0 - PDGravityGains().kp * e)
 
 
 def test_the_adaptive_gain_grows_outside_the_band_and_shrinks_inside():
@@ -52,9 +76,11 @@ def test_the_pid_integral_accumulates_the_error():
     np.testing.assert_allclose(z_next[:, 0], [0.001, -0.002])
 
 
-@pytest.mark.parametrize("name", ["ast_smc", "ct_pid"])
+@pytest.mark.parametrize("name", ["ast_smc", "ct_pid", "pd_gravity"])
 def test_compiled_equals_readable(name):
-    gains = {"ast_smc": ASTSMCGains(), "ct_pid": CTPIDGains()}[name]
+    gains = {"ast_smc": ASTSMCGains(), "ct_pid": CTPIDGains(), "pd_gravity": PDGravityGains()}[
+        name
+    ]
     sc = with_controller(robosmc.paper_scenario("smc"), name, gains).replace(
         **{"sim.t_final": 0.05}
     )
@@ -65,7 +91,7 @@ def test_compiled_equals_readable(name):
         np.testing.assert_allclose(x, y, rtol=0, atol=1e-12 * max(1.0, np.abs(x).max()))
 
 
-def test_the_study_file_names_both_laws_beside_the_proposed_one():
+def test_the_study_file_names_a_law_of_each_level_beside_the_proposed_one():
     import tomllib
     from pathlib import Path
 
@@ -73,5 +99,5 @@ def test_the_study_file_names_both_laws_beside_the_proposed_one():
 
     path = Path(__file__).resolve().parents[1] / "study_realistic.toml"
     spec = study_from_dict(tomllib.loads(path.read_text(encoding="utf-8")), root=path.parent)
-    assert spec.controllers == ("stismc", "ast_smc", "ct_pid")
+    assert spec.controllers == ("stismc", "ast_smc", "pd_gravity")
     assert spec.base.controller.name == "stismc"

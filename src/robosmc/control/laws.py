@@ -1,13 +1,21 @@
 """The registry of control laws and the one dispatch every driver calls (docs/laws.md).
 
-Every law is a pair of pure kernels on the tracking error, robot-free (DESIGN.md)::
+Every law is a pair of pure kernels, robot-free (DESIGN.md). At the acceleration level
+(the paper's four laws), on the tracking error::
 
     init(P, e, de, z)                        # state z at the first sample
     step(P, z, e, de, dt, w, z_next, aux)    # w, z_next and aux = [s, d_hat]
 
+and the torque follows from the nominal inverse dynamics,
+``tau = M0 (ddq_ref + w) + C0 dq + G0`` (docs/model.md §3.1). At the torque level, on the
+measurement, the reference ``ref`` (3, n) = [q_ref, dq_ref, ddq_ref] and the nominal
+model's terms at the measurement (:func:`robosmc.robots.dispatch.nominal_terms`)::
+
+    init(P, t, q, dq, ref, z)
+    step(P, z, t, q, dq, ref, M0, c0, g0, dt, tau, z_next, aux)   # c0 = C0 dq, g0 = G0
+
 ``P`` is the packed gain array (n, P) of the law's :class:`~robosmc.control.gains.Gains`,
-``z`` its state (n, STATE_WIDTH). The torque follows from the nominal inverse dynamics,
-``tau = M0 (ddq_ref + w) + C0 dq + G0`` (docs/model.md §3.1).
+``z`` its state (n, STATE_WIDTH).
 
 The paper's four laws and a user's law are registered the same way,
 :func:`register_law`, directly or through the entry-point group ``robosmc.laws``
@@ -53,6 +61,10 @@ AUX_S, AUX_D_HAT = 0, 1
 
 
 FIRST_PLUGIN_ID = 4  # ids 0-3 are the paper's laws
+ACCELERATION, TORQUE = "acceleration", "torque"
+LEVELS = (ACCELERATION, TORQUE)  # what a law returns: w (then inverse dynamics), or tau
+# Positional arguments of (init, step) at each level (docs/laws.md).
+ARITY = {ACCELERATION: (4, 8), TORQUE: (6, 13)}
 STATE_WIDTH: int = 3  # columns of the per-joint state z every driver allocates
 AUX_WIDTH = 2  # columns of aux: s, d_hat
 _PLUGIN_ID_BITS = 48  # an id and the Controller's tag (1.0 + id) stay exact in a float64
@@ -91,6 +103,9 @@ class Law:
         Its two pure functions (see the module's docstring), compiled into every driver.
     paper : bool
         Whether it is one of the paper's four laws (ids 0-3).
+    level : str
+        ``"acceleration"`` (it returns the virtual input ``w``; the drivers form the torque
+        through the nominal inverse dynamics) or ``"torque"`` (it returns the torque).
     """
 
     name: str
@@ -105,6 +120,7 @@ class Law:
     init: Callable[..., None] | None = None
     step: Callable[..., None] | None = None
     paper: bool = False
+    level: str = ACCELERATION
 
     @property
     def display_label(self) -> str:
@@ -204,9 +220,10 @@ def register_law(
     has_sliding_variable: bool = False,
     has_estimate: bool = False,
     proposed: bool = False,
+    level: str = ACCELERATION,
     _paper_id: int | None = None,
 ) -> Any:
-    """Register an acceleration-level control law under ``name`` (docs/laws.md).
+    """Register a control law under ``name`` (docs/laws.md).
 
     Called with ``init`` and ``step`` it registers them and returns the :class:`Law`;
     called without, it returns a class decorator that takes them from the class's
@@ -221,10 +238,15 @@ def register_law(
         Its gains: a frozen dataclass subclass of :class:`~robosmc.control.gains.Gains`,
         every field a gain with a default, in the column order of the packed ``P``.
     init : callable
-        ``init(P, e, de, z)``: the state ``z`` (n, STATE_WIDTH) at the first sample.
+        ``init(P, e, de, z)``: the state ``z`` (n, STATE_WIDTH) at the first sample; at the
+        torque level ``init(P, t, q, dq, ref, z)``.
     step : callable
         ``step(P, z, e, de, dt, w, z_next, aux)``: one control sample, writes the virtual
-        input ``w`` (n,), the next state ``z_next`` and ``aux`` (n, 2) = ``[s, d_hat]``.
+        input ``w`` (n,), the next state ``z_next`` and ``aux`` (n, 2) = ``[s, d_hat]``; at
+        the torque level ``step(P, z, t, q, dq, ref, M0, c0, g0, dt, tau, z_next, aux)``
+        writes the torque ``tau`` (n,) instead of ``w``, from the measurement ``q``,
+        ``dq``, the reference ``ref`` (3, n) and the nominal model's ``M0`` (n, n),
+        ``c0 = C0 dq`` and ``g0 = G0`` at the measurement.
         Both in numba's nopython subset; they may call functions marked with
         :func:`robosmc.control.jitable`.
     label, description : str, optional
@@ -236,6 +258,8 @@ def register_law(
         estimate worth recording.
     proposed : bool, optional
         Whether it is the paper's proposed law (the paper's ST-ISMC only).
+    level : {"acceleration", "torque"}, optional
+        What ``step`` returns: the virtual input ``w`` (default) or the torque.
 
     Returns
     -------
@@ -262,6 +286,7 @@ def register_law(
                 has_sliding_variable=has_sliding_variable,
                 has_estimate=has_estimate,
                 proposed=proposed,
+                level=level,
             )
             return cls
 
@@ -277,8 +302,10 @@ def register_law(
     except (TypeError, ValueError) as exc:
         msg = f"law {name!r}: the defaults of {gains.__name__} are refused: {exc}"
         raise LawError(msg) from None
-    _check_function(name, "init", init, 4)
-    _check_function(name, "step", step, 8)
+    if level not in LEVELS:
+        raise LawError(f"law {name!r}: level must be one of {list(LEVELS)}, got {level!r}")
+    _check_function(name, "init", init, ARITY[level][0])
+    _check_function(name, "step", step, ARITY[level][1])
     if not isinstance(state_width, int) or not 0 <= state_width <= STATE_WIDTH:
         raise LawError(f"law {name!r}: state_width must be an integer in [0, {STATE_WIDTH}]")
     if _paper_id is None:
@@ -310,6 +337,7 @@ def register_law(
         init=init,
         step=step,
         paper=_paper_id is not None,
+        level=level,
     )
     clash = _BY_ID.get(law_id_)
     if clash is not None and clash.name != name:
@@ -474,9 +502,30 @@ def _paper_law_step(law, P, z, e, de, dt, w, z_next, aux):
             w[i] = np.nan
 
 
+def _literal_record(law: Any, level: str) -> Law | None:
+    """The record of a literal law id of ``level`` in a kernel's typing, else None."""
+    if isinstance(law, types.IntegerLiteral):
+        record = _BY_ID[law.literal_value]
+        return record if record.level == level else None
+    return None
+
+
+@jitable
+def _nan_into(x):
+    """What a dispatch writes for a law it cannot run (a branch a kernel never takes)."""
+    for i in range(x.shape[0]):
+        x[i] = np.nan
+
+
 @overload(law_init, prefer_literal=True, strict=False, jit_options={"forceinline": True})
 def _law_init_typed(law, P, e, de, z):
     """In a kernel: the law's own ``init`` for a literal id, else the paper's dispatch."""
+    if _literal_record(law, TORQUE) is not None:  # the torque-level branch runs it
+
+        def nothing(law, P, e, de, z):
+            pass
+
+        return nothing
     if isinstance(law, types.IntegerLiteral):
         init = _BY_ID[law.literal_value].init
 
@@ -490,6 +539,12 @@ def _law_init_typed(law, P, e, de, z):
 @overload(law_step, prefer_literal=True, strict=False, jit_options={"forceinline": True})
 def _law_step_typed(law, P, z, e, de, dt, w, z_next, aux):
     """In a kernel: the law's own ``step`` for a literal id, else the paper's dispatch."""
+    if _literal_record(law, TORQUE) is not None:  # the torque-level branch runs it
+
+        def nan(law, P, z, e, de, dt, w, z_next, aux):
+            _nan_into(w)
+
+        return nan
     if isinstance(law, types.IntegerLiteral):
         step = _BY_ID[law.literal_value].step
 
@@ -498,6 +553,74 @@ def _law_step_typed(law, P, z, e, de, dt, w, z_next, aux):
 
         return impl
     return _paper_law_step
+
+
+def law_is_torque(law):
+    """Whether the law with id ``law`` returns the torque (a torque-level law); in a kernel
+    a constant (False for an id known only at run time: the paper's laws)."""
+    return _BY_ID[law].level == TORQUE
+
+
+@overload(law_is_torque, prefer_literal=True, strict=False, jit_options={"forceinline": True})
+def _law_is_torque_typed(law):
+    if _literal_record(law, TORQUE) is not None:
+
+        def yes(law):
+            return True
+
+        return yes
+
+    def no(law):
+        return False
+
+    return no
+
+
+def law_torque_init(law, P, t, q, dq, ref, z):
+    """Initialise the state ``z`` of the torque-level law ``law`` at the first sample."""
+    _BY_ID[law].init(P, t, q, dq, ref, z)
+
+
+def law_torque_step(law, P, z, t, q, dq, ref, M0, c0, g0, dt, tau, z_next, aux):
+    """One control sample of the torque-level law ``law``: the torque and the next state."""
+    _BY_ID[law].step(P, z, t, q, dq, ref, M0, c0, g0, dt, tau, z_next, aux)
+
+
+@overload(law_torque_init, prefer_literal=True, strict=False, jit_options={"forceinline": True})
+def _law_torque_init_typed(law, P, t, q, dq, ref, z):
+    """In a kernel: a literal torque-level law's ``init``; else nothing (never taken)."""
+    record = _literal_record(law, TORQUE)
+    if record is not None:
+        init = record.init
+
+        def impl(law, P, t, q, dq, ref, z):
+            init(P, t, q, dq, ref, z)
+
+        return impl
+
+    def nothing(law, P, t, q, dq, ref, z):
+        pass
+
+    return nothing
+
+
+@overload(law_torque_step, prefer_literal=True, strict=False, jit_options={"forceinline": True})
+def _law_torque_step_typed(law, P, z, t, q, dq, ref, M0, c0, g0, dt, tau, z_next, aux):
+    """In a kernel: a literal torque-level law's ``step``; else NaN (never taken: the
+    branch of :func:`law_is_torque`)."""
+    record = _literal_record(law, TORQUE)
+    if record is not None:
+        step = record.step
+
+        def impl(law, P, z, t, q, dq, ref, M0, c0, g0, dt, tau, z_next, aux):
+            step(P, z, t, q, dq, ref, M0, c0, g0, dt, tau, z_next, aux)
+
+        return impl
+
+    def nan(law, P, z, t, q, dq, ref, M0, c0, g0, dt, tau, z_next, aux):
+        _nan_into(tau)
+
+    return nan
 
 
 # --------------------------------------------------------------------------- compiled calls
@@ -571,14 +694,25 @@ def _probe_step(law, P, z, e, de, dt, w, z_next, aux):
     law_step(law, P, z, e, de, dt, w, z_next, aux)
 
 
+def _probe_torque_init(law, P, t, q, dq, ref, z):
+    law_torque_init(law, P, t, q, dq, ref, z)
+
+
+def _probe_torque_step(law, P, z, t, q, dq, ref, M0, c0, g0, dt, tau, z_next, aux):
+    law_torque_step(law, P, z, t, q, dq, ref, M0, c0, g0, dt, tau, z_next, aux)
+
+
 _probe_init_jit = law_kernel(compile_kernel(_probe_init), 0)
 _probe_step_jit = law_kernel(compile_kernel(_probe_step), 0)
+_probe_torque_init_jit = law_kernel(compile_kernel(_probe_torque_init), 0)
+_probe_torque_step_jit = law_kernel(compile_kernel(_probe_torque_step), 0)
 _CHECKED: set[int] = set()
 
 
 def check_law(record: Law) -> None:
     """Compile a plugin law's ``init`` and ``step`` and run them once on a two-joint
-    error with the default gains; a law that fails to compile or writes non-finite
+    error with the default gains (at the torque level: a measurement, a reference and the
+    nominal terms of a two-link arm); a law that fails to compile or writes non-finite
     values is refused (:class:`LawError`, one line naming the law and the function).
     Once per law and process."""
     if record.id in _CHECKED or record.paper:
@@ -591,11 +725,28 @@ def check_law(record: Law) -> None:
     z_next = np.zeros((n, STATE_WIDTH))
     w = np.zeros(n)
     aux = np.zeros((n, AUX_WIDTH))
-    with kernel_codegen():
-        for role, kernel, args in (
+    if record.level == TORQUE:
+        ref = np.array([[1.0, 1.5], [0.2, -0.1], [-0.5, 0.3]])
+        q, dq = ref[0] + e, ref[1] + de
+        M0 = np.array([[3.1, 1.2], [1.2, 0.9]])
+        c0, g0 = np.array([0.4, -0.2]), np.array([25.0, 8.0])
+        probes = (
+            ("init", _probe_torque_init_jit, (record.id, P, 0.0, q, dq, ref, z)),
+            (
+                "step",
+                _probe_torque_step_jit,
+                (record.id, P, z, 0.0, q, dq, ref, M0, c0, g0, 1e-3, w, z_next, aux),
+            ),
+        )
+        w_name = "tau"
+    else:
+        probes = (
             ("init", _probe_init_jit, (record.id, P, e, de, z)),
             ("step", _probe_step_jit, (record.id, P, z, e, de, 1e-3, w, z_next, aux)),
-        ):
+        )
+        w_name = "w"
+    with kernel_codegen():
+        for role, kernel, args in probes:
             func = getattr(record, role)
             try:
                 kernel(*args)
@@ -604,7 +755,7 @@ def check_law(record: Law) -> None:
                     f"law {record.name!r}: {role} ({func.__qualname__}) does not compile: "
                     f"{getattr(exc, 'detail', exc)}"
                 ) from None
-            for label, arr in (("z", z), ("w", w), ("z_next", z_next), ("aux", aux)):
+            for label, arr in (("z", z), (w_name, w), ("z_next", z_next), ("aux", aux)):
                 if not np.all(np.isfinite(arr)):
                     _refuse_uncompiled(record, role, args[1:])
                     raise LawError(
@@ -669,3 +820,28 @@ def law_sample(
         for c in range(z_now.shape[1]):
             z_now[i, c] = z_next[i, c]
         ddq_cmd[i] = ddq_ref[i] + w[i]
+
+
+@jitable_literal
+def law_torque_sample(
+    law, P, first, t, t_control, qm, dqm, ref, e, de, w, M0, c0, g0, z_now, z_next, aux, tau
+):  # fmt: skip
+    """The law's part of one control sample for a torque-level law (docs/laws.md).
+
+    The errors ``e = qm - q_ref``, ``de = dqm - dq_ref`` (recorded as for any law; ``w``
+    is zero); the law's state started by :func:`law_torque_init` at the ``first``
+    sample; one :func:`law_torque_step` over the control period ``t_control`` from the
+    measurement, the reference ``ref`` (3, n) and the nominal terms ``M0``, ``c0 = C0 dq``,
+    ``g0 = G0`` at the measurement; the torque into ``tau``, the next state copied into
+    ``z_now``. Called by the simulator's loop and by :class:`robosmc.Controller`.
+    """
+    for i in range(e.shape[0]):
+        e[i] = qm[i] - ref[0, i]
+        de[i] = dqm[i] - ref[1, i]
+        w[i] = 0.0
+    if first:
+        law_torque_init(law, P, t, qm, dqm, ref, z_now)
+    law_torque_step(law, P, z_now, t, qm, dqm, ref, M0, c0, g0, t_control, tau, z_next, aux)
+    for i in range(e.shape[0]):
+        for c in range(z_now.shape[1]):
+            z_now[i, c] = z_next[i, c]

@@ -73,6 +73,7 @@ from robosmc.sim.lanes import (
     LANES,
     MAX_GAINS,
     N_TWO_LINK,
+    TWO_LINK_WORK_ROWS,
     advance_lanes,
     delay_rows,
     from_lanes,
@@ -84,7 +85,6 @@ from robosmc.sim.loop import (
     STATUS_OK,
     W_DQ,
     W_Q,
-    WORK_ROWS,
     advance,
     stop_reason,
 )
@@ -144,7 +144,7 @@ def _advance_scenario(
     it, and with ``F_FRICTION`` the joint friction (a zero table where a scenario has none):
     those give the stage-free numbers.
     """
-    w_s = stack_array(state.work, (WORK_ROWS, N_TWO_LINK))
+    w_s = stack_array(state.work, (TWO_LINK_WORK_ROWS, N_TWO_LINK))
     aux_s = stack_array(state.aux, (N_TWO_LINK, 2))
     z_s = stack_array(state.z, (2, N_TWO_LINK, STATE_WIDTH))
     acc_s = stack_array(state.acc, (N_TWO_LINK, ACC_WIDTH))
@@ -288,7 +288,7 @@ def _single_block(
     literally(features)
     ref_tab = stack_array(state.acc, (3, N_TWO_LINK, SINGLE_BLOCK))
     dist_tab = stack_array(state.acc, (2, N_TWO_LINK, SINGLE_BLOCK))
-    w_s = stack_array(state.work, (WORK_ROWS, N_TWO_LINK))
+    w_s = stack_array(state.work, (TWO_LINK_WORK_ROWS, N_TWO_LINK))
     aux_s = stack_array(state.aux, (N_TWO_LINK, 2))
     z_s = stack_array(state.z, (2, N_TWO_LINK, STATE_WIDTH))
     acc_s = stack_array(state.acc, (N_TWO_LINK, ACC_WIDTH))

@@ -7,10 +7,13 @@ the law's part of the sample (:func:`~robosmc.control.laws.law_sample`: the erro
 ``law_init`` / ``law_step``, the acceleration command), the nominal inverse dynamics of the
 analytic arm (:func:`~robosmc.robots.dispatch.robot_inverse_dynamics`), the torque limit
 (:func:`robosmc.sim.stages.actuate`) — and the loop's state check
-(:func:`~robosmc.sim.loop.check_state`). Any other nominal robot's inverse dynamics runs
-between that kernel and a second one that applies the torque limit
-(:func:`controller_torque`): ``pinocchio.rnea`` into the nominal model's own data, as in
-the door loop of :mod:`robosmc.sim.doors`, or the robot's ``inverse_dynamics_into``.
+(:func:`~robosmc.sim.loop.check_state`); for a torque-level law, the nominal terms
+(:func:`~robosmc.robots.dispatch.nominal_terms`) and the law's torque
+(:func:`~robosmc.control.laws.law_torque_sample`) in place of the acceleration command and
+the inverse dynamics. Any other nominal robot's inverse dynamics (or nominal terms) run
+between that kernel and a second one that ends the sample (:func:`controller_torque`):
+``pinocchio.rnea`` into the nominal model's own data, as in the door loop of
+:mod:`robosmc.sim.doors`, or the robot's ``inverse_dynamics_into``.
 
 The kernels work on two flat buffers: the run's constants (:func:`pack_constants`, read
 through :func:`constant_views`) and the controller's state (:func:`state_views`, of
@@ -28,6 +31,8 @@ share it; nothing here imports :mod:`robosmc.controller`.
 
 from __future__ import annotations
 
+import functools
+from collections.abc import Callable
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -35,12 +40,20 @@ from numba import typeof
 
 from robosmc._jit import compile_kernel, jitable, kernel_codegen
 from robosmc.config import DQ_ESTIMATORS, Scenario
-from robosmc.control.laws import STATE_WIDTH, LawKernel, law_kernel, law_record, law_sample
+from robosmc.control.laws import (
+    STATE_WIDTH,
+    LawKernel,
+    law_is_torque,
+    law_kernel,
+    law_record,
+    law_sample,
+    law_torque_sample,
+)
 from robosmc.errors import NonFiniteTorque
 from robosmc.references import reference_into
 from robosmc.rng import RNG_STATE_SIZE
 from robosmc.robots.base import Array
-from robosmc.robots.dispatch import robot_inverse_dynamics
+from robosmc.robots.dispatch import nominal_terms, robot_inverse_dynamics
 from robosmc.robots.two_link import TwoLinkArm
 from robosmc.sim.kernel_io import (
     DQ_EXACT_WEIGHTS,
@@ -78,8 +91,12 @@ MODE_STEP, MODE_LAW, MODE_GUARD = 0, 1, 2
     C_DDQ_CMD,
     C_TAU_CMD,
     C_TAU,
-) = range(11)
-N_ROWS = 11
+    C_C0,
+    C_G0,
+) = range(13)
+C_TERMS = 13  # 3 rows: the scratch of robosmc.robots.dispatch.nominal_terms
+N_ROWS = C_TERMS + 3
+C_M0 = N_ROWS  # then n rows: a torque-level law's nominal mass matrix M0
 # Scalars of the state: reset done, control samples since, the time of the last call, the
 # law's tag (1 + its id: whose snapshot it is), whether the sample under way is guarded.
 S_READY, S_COUNT, S_T, S_LAW, S_GUARD = range(5)
@@ -192,7 +209,8 @@ def state_views(state, n):
     """The controller's state in ``state``, as views: ``(z, aux, rows, sens, act, scalars)``.
 
     ``z`` (2, n, STATE_WIDTH) the law's state and its next value, ``aux`` (n, 2) the
-    law's [s, d_hat], ``rows`` (N_ROWS, n) the vectors of a control sample, ``sens``
+    law's [s, d_hat], ``rows`` (N_ROWS + n, n) the vectors of a control sample (from row
+    ``C_M0`` on, a torque-level law's M0), ``sens``
     (SENSOR_ROWS, n) and ``act`` (ACTUATOR_ROWS, n) the state of the dq estimator and of
     the torque limit (:mod:`robosmc.sim.stages`), ``scalars`` (N_SCALARS,) the flag, the
     count of control samples and the time of the last call.
@@ -202,8 +220,8 @@ def state_views(state, n):
     o += 2 * n * STATE_WIDTH
     aux = state[o : o + 2 * n].reshape((n, 2))
     o += 2 * n
-    rows = state[o : o + N_ROWS * n].reshape((N_ROWS, n))
-    o += N_ROWS * n
+    rows = state[o : o + (N_ROWS + n) * n].reshape((N_ROWS + n, n))
+    o += (N_ROWS + n) * n
     sens = state[o : o + SENSOR_ROWS * n].reshape((SENSOR_ROWS, n))
     o += SENSOR_ROWS * n
     act = state[o : o + ACTUATOR_ROWS * n].reshape((ACTUATOR_ROWS, n))
@@ -218,7 +236,8 @@ def state_size(n: int) -> int:
     The buffer a kernel is handed may be longer: a guarded call (``MODE_GUARD``) keeps the
     state it started from in the next ``state_size(n)`` entries.
     """
-    return 2 * n * STATE_WIDTH + 2 * n + (N_ROWS + SENSOR_ROWS + ACTUATOR_ROWS) * n + N_SCALARS
+    rows = N_ROWS + n + SENSOR_ROWS + ACTUATOR_ROWS
+    return 2 * n * STATE_WIDTH + 2 * n + rows * n + N_SCALARS
 
 
 @jitable
@@ -263,14 +282,17 @@ def controller_sample(
     ``e = q_m - q_ref``, ``de = dq_m - dq_ref``, the law started at the first sample after
     a reset, one step over the control period, ``ddq_cmd = ddq_ref + w``), the nominal
     inverse dynamics ``tau = M0 ddq_cmd + C0 dq_m + G0`` (docs/model.md §3.1), the torque
-    limit (:func:`~robosmc.sim.stages.actuate`).
+    limit (:func:`~robosmc.sim.stages.actuate`). For a torque-level law, the nominal terms
+    at the measurement and the law's torque in place of ``ddq_cmd`` and the inverse
+    dynamics.
 
     Parameters
     ----------
     mode : int
         ``MODE_STEP``: the whole sample, the analytic arm ``robot_nom`` compiled in;
-        ``MODE_LAW``: up to ``ddq_cmd``; the caller then computes the inverse dynamics and
-        ends the sample with :func:`controller_torque`. Plus ``MODE_GUARD``: the state is
+        ``MODE_LAW``: up to ``ddq_cmd`` (a torque-level law: up to the reference); the
+        caller then computes the inverse dynamics (the nominal terms) and ends the sample
+        with :func:`controller_torque`. Plus ``MODE_GUARD``: the state is
         kept in ``state[size:2 size]`` first (``size = state_size(n)``), and a sample that
         leaves any entry of it non-finite (the torque, ``w``, the law's states) is undone:
         ``CALL_OUTPUT_NONFINITE``, the state as before the call, what the sample made of
@@ -314,6 +336,7 @@ def controller_sample(
     ddq_cmd = rows[C_DDQ_CMD]
     tau_cmd = rows[C_TAU_CMD]
     tau = rows[C_TAU]
+    ref = rows[C_Q_REF : C_Q_REF + 3]  # q_ref, dq_ref, ddq_ref: consecutive rows
     z_now = z[0]
     z_next = z[1]
     t_control = consts[K_T_CONTROL]
@@ -337,13 +360,23 @@ def controller_sample(
     scalars[S_COUNT] = c + 1
     measure(sensing, c == 0, t_control, q, dq, rng, sens, qm, dqm)
     reference_into(ref_kind, ref_offset, ref_terms, t, q_ref, dq_ref, ddq_ref)
-    law_sample(
-        law, P, c == 0, t_control, qm, dqm, q_ref, dq_ref, ddq_ref, e, de, w, z_now, z_next, aux,
-        ddq_cmd,
-    )  # fmt: skip
-    if (mode & MODE_LAW) != 0:
-        return CALL_OK  # guarded, controller_torque checks the whole sample
-    robot_inverse_dynamics(robot_nom, qm, dqm, ddq_cmd, tau_cmd)
+    if law_is_torque(law):
+        if (mode & MODE_LAW) != 0:
+            return CALL_OK  # the caller's nominal terms, then controller_torque
+        M0 = rows[C_M0 : C_M0 + n]
+        nominal_terms(robot_nom, qm, dqm, rows[C_TERMS : C_TERMS + 3], M0, rows[C_C0], rows[C_G0])
+        law_torque_sample(
+            law, P, c == 0, t, t_control, qm, dqm, ref, e, de, w, M0, rows[C_C0], rows[C_G0],
+            z_now, z_next, aux, tau_cmd,
+        )  # fmt: skip
+    else:
+        law_sample(
+            law, P, c == 0, t_control, qm, dqm, q_ref, dq_ref, ddq_ref, e, de, w, z_now, z_next,
+            aux, ddq_cmd,
+        )  # fmt: skip
+        if (mode & MODE_LAW) != 0:
+            return CALL_OK  # guarded, controller_torque checks the whole sample
+        robot_inverse_dynamics(robot_nom, qm, dqm, ddq_cmd, tau_cmd)
     actuate(actuation, c == 0, tau_cmd, act, tau)
     if guard and not all_finite(state, size):
         swap_back(state, size)
@@ -351,22 +384,33 @@ def controller_sample(
     return CALL_OK
 
 
-def controller_torque(tau_nom, consts, state, n_gains, n_terms):
+def controller_torque(law, tau_nom, consts, state, n_gains, n_terms):
     """End a control sample begun by ``controller_sample(MODE_LAW, …)``: the torque limit
     (:func:`~robosmc.sim.stages.actuate`) of the inverse dynamics ``tau_nom`` (n,) that
-    the caller computed from the sample's ``q_m``, ``dq_m`` and ``ddq_cmd``.
+    the caller computed from the sample's ``q_m``, ``dq_m`` and ``ddq_cmd``; for a
+    torque-level law ``law``, of the law's torque from the nominal terms the caller wrote
+    into the state's rows ``C_M0 …``, ``C_C0``, ``C_G0`` (``tau_nom`` unused).
 
     Returns ``CALL_OK``; for a sample begun with ``MODE_GUARD`` whose torque (or state) is
     not finite, ``CALL_OUTPUT_NONFINITE`` with the whole sample undone, as
     :func:`controller_sample` does.
     """
     n = tau_nom.shape[0]
-    actuation = constant_views(consts, n, n_gains, n_terms)[1]
-    _, _, rows, _, act, scalars = state_views(state, n)
+    views = constant_views(consts, n, n_gains, n_terms)
+    actuation, P = views[1], views[4]
+    z, aux, rows, _, act, scalars = state_views(state, n)
     tau_cmd = rows[C_TAU_CMD]
-    for i in range(n):
-        tau_cmd[i] = tau_nom[i]
-    actuate(actuation, scalars[S_COUNT] == 1.0, tau_cmd, act, rows[C_TAU])
+    first = scalars[S_COUNT] == 1.0
+    if law_is_torque(law):
+        law_torque_sample(
+            law, P, first, scalars[S_T], consts[K_T_CONTROL], rows[C_QM], rows[C_DQM],
+            rows[C_Q_REF : C_Q_REF + 3], rows[C_E], rows[C_DE], rows[C_W],
+            rows[C_M0 : C_M0 + n], rows[C_C0], rows[C_G0], z[0], z[1], aux, tau_cmd,
+        )  # fmt: skip
+    else:
+        for i in range(n):
+            tau_cmd[i] = tau_nom[i]
+    actuate(actuation, first, tau_cmd, act, rows[C_TAU])
     size = state_size(n)
     if scalars[S_GUARD] != 0.0 and not all_finite(state, size):
         swap_back(state, size)
@@ -376,8 +420,10 @@ def controller_torque(tau_nom, consts, state, n_gains, n_terms):
 
 controller_sample_jit = compile_kernel(controller_sample)
 controller_torque_jit = compile_kernel(controller_torque)
-# For Python callers: a plugin law's id (argument 4) gets its own compiled sample (LawKernel).
+# For Python callers: a plugin law's id (argument 4, 0) gets its own compiled kernel
+# (LawKernel).
 controller_sample_law = law_kernel(controller_sample_jit, 4)
+controller_torque_law = law_kernel(controller_torque_jit, 0)
 
 
 def entry_point(dispatcher: Any, args: tuple) -> Any:
@@ -475,12 +521,17 @@ class ControlStep:
     compiled_in : bool
         The inverse dynamics are compiled into the kernel (neither ``rnea`` nor
         ``inverse``).
+    outside : callable or None
+        What runs between the two kernels where the inverse dynamics are not compiled in:
+        ``rnea`` or ``inverse`` into ``tau_nom`` (an acceleration-level law), or, for a
+        torque-level law, :func:`~robosmc.robots.dispatch.nominal_terms` of the nominal
+        model into the state's rows ``C_M0 …``, ``C_C0``, ``C_G0``; None where compiled in.
     fixed : tuple
         The arguments of :func:`controller_sample` after ``mode, t, q, dq``: ``(law,
         ref_kind, n_gains, n_terms, consts, buffer, rng)``.
     torque_args : tuple
-        The arguments of :func:`controller_torque`: ``(tau_nom, consts, buffer, n_gains,
-        n_terms)``.
+        The arguments of :func:`controller_torque`: ``(law, tau_nom, consts, buffer,
+        n_gains, n_terms)``.
     kernel, torque : callable
         The two kernels as :meth:`step` calls them: their dispatchers, then, from
         :meth:`warm_up` on, their compiled entry points (:func:`entry_point`).
@@ -516,6 +567,7 @@ class ControlStep:
         "live",
         "n",
         "nominal",
+        "outside",
         "q_measured",
         "q_ref",
         "rnea",
@@ -568,6 +620,18 @@ class ControlStep:
         consts, _, n_gains, n_terms = pack_constants(inp)
         self.ddq_cmd = rows[C_DDQ_CMD]
         self.tau_nom = tau_nom
+        qm, dqm = self.q_measured, self.dq_measured
+        self.outside: Callable[[], Any] | None = None
+        if self.compiled_in:
+            pass
+        elif self.law.level == "torque":
+            terms = (rows[C_TERMS : C_TERMS + 3], rows[C_M0 : C_M0 + n], rows[C_C0], rows[C_G0])
+            self.outside = functools.partial(nominal_terms, nominal, qm, dqm, *terms)
+        elif self.rnea is not None:
+            rnea, model, data = self.rnea
+            self.outside = functools.partial(rnea, model, data, qm, dqm, self.ddq_cmd)
+        else:
+            self.outside = functools.partial(self.inverse, qm, dqm, self.ddq_cmd, tau_nom)
         self.fixed = (
             inp.law,
             int(inp.signals.ref_kind),
@@ -577,10 +641,10 @@ class ControlStep:
             self.buffer,
             np.zeros(RNG_STATE_SIZE, dtype=np.int64),
         )
-        self.torque_args = (tau_nom, consts, self.buffer, n_gains, n_terms)
+        self.torque_args = (inp.law, tau_nom, consts, self.buffer, n_gains, n_terms)
         self.t_control = float(consts[K_T_CONTROL])
         self.kernel: Any = controller_sample_law
-        self.torque: Any = controller_torque_jit
+        self.torque: Any = controller_torque_law
         self.fast = False
 
     def clear(self, t: float) -> None:
@@ -611,10 +675,10 @@ class ControlStep:
             with kernel_codegen():
                 controller_sample_law(*args)
                 if not self.compiled_in:
-                    controller_torque_jit(*self.torque_args)
+                    controller_torque_law(*self.torque_args)
             self.kernel = entry_point(controller_sample_law, args)
             if not self.compiled_in:
-                self.torque = entry_point(controller_torque_jit, self.torque_args)
+                self.torque = entry_point(controller_torque_law, self.torque_args)
             self.fast = True
             self.clear(t)
             try:
@@ -627,8 +691,8 @@ class ControlStep:
     def step(self, t: float, q: Array, dq: Array) -> None:
         """One guarded control sample at time ``t`` [s] for the measurement ``q``, ``dq``.
 
-        The kernel with ``MODE_GUARD`` (the whole sample, or up to ``ddq_cmd``, then the
-        nominal inverse dynamics and :func:`controller_torque`); the torque is then in
+        The kernel with ``MODE_GUARD`` (the whole sample, or up to ``ddq_cmd``, then
+        :attr:`outside` and :func:`controller_torque`); the torque is then in
         :attr:`tau`. Called as it is from :meth:`robosmc.Controller.step`, which checks
         the arguments first: ``t`` a float, ``q``, ``dq`` float64 vectors of size n (any
         strides), after :meth:`warm_up`.
@@ -645,11 +709,7 @@ class ControlStep:
             code = self.kernel(_GUARDED_LAW, t, q, dq, *self.fixed)
             if code == CALL_OK:
                 try:
-                    if self.rnea is not None:
-                        rnea, model, data = self.rnea
-                        rnea(model, data, self.q_measured, self.dq_measured, self.ddq_cmd)
-                    else:
-                        self.inverse(self.q_measured, self.dq_measured, self.ddq_cmd, self.tau_nom)
+                    self.outside()  # type: ignore[misc]
                 except BaseException:  # the nominal model raised: undo the sample
                     swap_back(self.buffer, self.size)
                     raise

@@ -41,7 +41,7 @@ from robosmc.rng import RNG_STATE_SIZE, rng_state
 from robosmc.robots.base import Array
 from robosmc.robots.build import build_robots
 from robosmc.robots.two_link import TwoLinkArm
-from robosmc.sim.loop import HINT_NONE, N_RECORDED, WORK_ROWS
+from robosmc.sim.loop import HINT_NONE, N_RECORDED, work_rows
 from robosmc.sim.stages import FRICTION_ROWS, SLOTS, levant_gains, lowpass_gain
 
 NO_JOINTS = np.zeros(0)  # a per-joint field of a stage that is off
@@ -129,7 +129,7 @@ class State(NamedTuple):
     """Per-run state carried from sample to sample, and the loop's scratch.
 
     ``rng`` the noise generator (:mod:`robosmc.rng`), ``acc`` (n, ACC_WIDTH) the metrics'
-    running sums, ``work`` (WORK_ROWS, n) the loop's rows (:mod:`robosmc.sim.loop`), ``aux``
+    running sums, ``work`` (work_rows(n), n) the loop's rows (:mod:`robosmc.sim.loop`), ``aux``
     (n, 2) the law's [s, d_hat], ``z`` (2, n, 3) the law's state and its next value.
     """
 
@@ -305,7 +305,7 @@ def new_state(n: int, seed: int = 0, batch: tuple[int, ...] = ()) -> State:
     return State(
         rng=rng,
         acc=np.zeros((*batch, n, ACC_WIDTH)),
-        work=np.zeros((*batch, WORK_ROWS, n)),
+        work=np.zeros((*batch, work_rows(n), n)),
         aux=np.zeros((*batch, n, 2)),
         z=np.zeros((*batch, 2, n, STATE_WIDTH)),
     )

@@ -71,6 +71,7 @@ _LANE_BITS = LANES.bit_length() - 1  # LANES = 2 ** _LANE_BITS: a power of two
 assert LANES == 1 << _LANE_BITS
 MAX_GAINS = 8  # columns of a law's packed gains (n, P) that a lane holds
 N_TWO_LINK = 2  # joints: the batched engine runs the analytic two-link arm
+TWO_LINK_WORK_ROWS = WORK_ROWS + N_TWO_LINK  # robosmc.sim.loop.work_rows(N_TWO_LINK)
 # Features of the loop that a batch compiles in only when one of its scenarios uses them;
 # without them the loop's branches on the noise, the torque limits and the filter fold away.
 # F_HARDWARE: the sensing and actuation stages (encoder, delays, dq estimator, rate limit;
@@ -143,7 +144,7 @@ def advance_lanes(
     q0_s = stack_array(q0, (N_TWO_LINK, LANES))
     dq0_s = stack_array(dq0, (N_TWO_LINK, LANES))
     bound_s = stack_array(bound, (LANES,))
-    w_s = stack_array(work, (WORK_ROWS, N_TWO_LINK, LANES))
+    w_s = stack_array(work, (TWO_LINK_WORK_ROWS, N_TWO_LINK, LANES))
     aux_s = stack_array(aux, (N_TWO_LINK, 2, LANES))
     z_s = stack_array(z, (2, N_TWO_LINK, STATE_WIDTH, LANES))
     acc_s = stack_array(acc, (N_TWO_LINK, ACC_WIDTH, LANES))

@@ -11,8 +11,11 @@ Timing (tested in ``tests/test_sim.py``):
 * grid ``t_k = k dt``, ``k = 0 … N``; the controller runs at every ``control_every``-th
   sample, the first at ``t = 0``;
 * at a control sample: measure (q, dq) (:func:`robosmc.sim.stages.measure`: noise, and
-  where on encoder, delay, dq estimator), evaluate the reference, run the law, form
-  ``tau = M0 (ddq_ref + w) + C0 dq + G0`` and pass it through the actuator
+  where on encoder, delay, dq estimator), evaluate the reference, run the law
+  (:func:`robosmc.control.laws.law_sample`), form ``tau = M0 (ddq_ref + w) + C0 dq + G0``
+  — or, for a torque-level law, evaluate the nominal terms at the measurement
+  (:func:`robosmc.robots.dispatch.nominal_terms`) and take the law's torque
+  (:func:`robosmc.control.laws.law_torque_sample`) — and pass it through the actuator
   (:func:`robosmc.sim.stages.actuate`: delay, motor lag, rate limit, saturation); the
   law's states advance by forward Euler over the control period ``control_every · dt``;
 * the torque is held (zero-order hold) while the plant advances by one classic RK4 step
@@ -37,11 +40,15 @@ import numpy as np
 
 from robosmc._jit import compile_kernel, jitable, jitable_literal
 from robosmc._vmath import count_mod
-from robosmc.control.laws import law_init, law_kernel, law_step
+from robosmc.control.laws import law_is_torque, law_kernel, law_sample, law_torque_sample
 from robosmc.disturbances import sinusoid_sum_into
 from robosmc.metrics import metrics_update
 from robosmc.references import reference_into
-from robosmc.robots.dispatch import robot_forward_dynamics, robot_inverse_dynamics
+from robosmc.robots.dispatch import (
+    nominal_terms,
+    robot_forward_dynamics,
+    robot_inverse_dynamics,
+)
 from robosmc.sim.stages import ACTUATOR_ROWS, SENSOR_ROWS, actuate, friction_sub, measure
 
 STATUS_OK, STATUS_NONFINITE, STATUS_BOUND = 0, 1, 2
@@ -81,10 +88,22 @@ STATUS_REASONS = {
     W_DQ_S4,
     W_E_TRUE,
     W_EST_ERR,
-) = range(27)
-W_SENSOR = 27  # SENSOR_ROWS rows: the state of robosmc.sim.stages.measure
+    W_C0,
+    W_G0,
+) = range(29)
+W_TERMS = 29  # 3 rows: the scratch of robosmc.robots.dispatch.nominal_terms
+W_SENSOR = W_TERMS + 3  # SENSOR_ROWS rows: the state of robosmc.sim.stages.measure
 W_ACTUATOR = W_SENSOR + SENSOR_ROWS  # ACTUATOR_ROWS rows: the state of stages.actuate
 WORK_ROWS = W_ACTUATOR + ACTUATOR_ROWS
+# Then n rows: the nominal mass matrix M0 of a torque-level law (rows W_M0 … W_M0 + n - 1).
+W_M0 = WORK_ROWS
+
+
+def work_rows(n: int) -> int:
+    """Rows of the work buffer (WORK_ROWS, then M0's n rows) of an n-joint run."""
+    return WORK_ROWS + n
+
+
 # Signals of the record, second axis of ``rec`` (R, N_RECORDED, n).
 RECORDED = ("q", "dq", "q_ref", "dq_ref", "ddq_ref", "tau", "w", "s", "d_hat", "d")
 R_Q, R_DQ, R_Q_REF, R_DQ_REF, R_DDQ_REF, R_TAU, R_W, R_S, R_D_HAT, R_D = range(10)
@@ -153,8 +172,9 @@ def advance(
         estimator (:func:`robosmc.sim.stages.measure`).
     actuation : Actuation — delay, motor lag, rate limit and per-joint torque limit
         (:func:`robosmc.sim.stages.actuate`).
-    state : State — the generator, the metric sums (n, ACC_WIDTH), the work rows, the law's
-        [s, d_hat] and its state; carried from one call to the next.
+    state : State — the generator, the metric sums (n, ACC_WIDTH), the work rows
+        (:func:`work_rows`, n), the law's [s, d_hat] and its state; carried from one call to
+        the next.
     record : Record — every ``record.every``-th sample into ``record.rec`` (R, N_RECORDED, n);
         R = 0 keeps none.
     hint : int
@@ -224,6 +244,11 @@ def advance(
     dq_s4 = work[W_DQ_S4]
     e_true = work[W_E_TRUE]
     est_err = work[W_EST_ERR]
+    c0 = work[W_C0]
+    g0 = work[W_G0]
+    terms = work[W_TERMS : W_TERMS + 3]
+    M0 = work[W_M0 : W_M0 + n]
+    ref = work[W_Q_REF : W_Q_REF + 3]  # q_ref, dq_ref, ddq_ref: consecutive rows
     sens = work[W_SENSOR : W_SENSOR + SENSOR_ROWS]
     act = work[W_ACTUATOR : W_ACTUATOR + ACTUATOR_ROWS]
     z_now = z[0]
@@ -231,6 +256,7 @@ def advance(
     hoisted_ref = ref_tab.shape[2] > 0
     hoisted_dist = dist_tab.shape[2] > 0
     keep = rec.shape[0] > 0
+    torque_law = law_is_torque(law)  # a constant in a compiled loop
     t_control = dt * control_every
     h = 0.5 * dt
 
@@ -265,17 +291,18 @@ def advance(
         first = not inner and k == 0
         if at_control:
             measure(sensing, first, t_control, q, dq, rng, sens, qm, dqm)
-            for i in range(n):
-                e[i] = qm[i] - q_ref[i]
-                de[i] = dqm[i] - dq_ref[i]
-            if first:
-                law_init(law, P, e, de, z_now)
-            law_step(law, P, z_now, e, de, t_control, w, z_next, aux)
-            for i in range(n):
-                for c in range(z_now.shape[1]):
-                    z_now[i, c] = z_next[i, c]
-                ddq_cmd[i] = ddq_ref[i] + w[i]
-            robot_inverse_dynamics(robot_nom, qm, dqm, ddq_cmd, tau_cmd)
+            if torque_law:
+                nominal_terms(robot_nom, qm, dqm, terms, M0, c0, g0)
+                law_torque_sample(
+                    law, P, first, t, t_control, qm, dqm, ref, e, de, w, M0, c0, g0, z_now,
+                    z_next, aux, tau_cmd,
+                )  # fmt: skip
+            else:
+                law_sample(
+                    law, P, first, t_control, qm, dqm, q_ref, dq_ref, ddq_ref, e, de, w,
+                    z_now, z_next, aux, ddq_cmd,
+                )  # fmt: skip
+                robot_inverse_dynamics(robot_nom, qm, dqm, ddq_cmd, tau_cmd)
             actuate(actuation, first, tau_cmd, act, tau)
         phase += 1
         phase = 0 if phase == control_every else phase

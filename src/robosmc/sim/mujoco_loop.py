@@ -623,7 +623,7 @@ def mujoco_run(
         control = False
         if loop[L_PENDING] != 0:
             loop[L_PENDING] = 0
-            controller_torque_jit(tau_nom, consts, state, n_gains, n_terms)
+            controller_torque_jit(law, tau_nom, consts, state, n_gains, n_terms)
             control = True
         elif phase == 0:
             if k > 0:
@@ -647,7 +647,7 @@ def mujoco_run(
                     loop[L_PENDING] = 1
                     loop[L_NS] += spent
                     return RUN_INVERSE
-                controller_torque_jit(tau_nom, consts, state, n_gains, n_terms)
+                controller_torque_jit(law, tau_nom, consts, state, n_gains, n_terms)
             elif nominal == NOMINAL_MUJOCO:
                 for i in range(n):
                     nom_q[i] = qm[i]
@@ -658,7 +658,7 @@ def mujoco_run(
                     break
                 for i in range(n):
                     tau_nom[i] = nom_tau[i]
-                controller_torque_jit(tau_nom, consts, state, n_gains, n_terms)
+                controller_torque_jit(law, tau_nom, consts, state, n_gains, n_terms)
             control = True
         phase += 1
         if phase == control_every:
@@ -1186,19 +1186,19 @@ def _compiled_loop(
     nominal_m = nominal_d = 0
     if control.compiled_in:
         kind = NOMINAL_COMPILED
-    elif type(nominal) is MujocoModel and control.rnea is None and control.inverse is not None:
+    elif (
+        type(nominal) is MujocoModel
+        and control.rnea is None
+        and control.inverse is not None
+        and control.law.level != "torque"  # a torque-level law's terms: from outside
+    ):
         kind = NOMINAL_MUJOCO
         nd = nominal.data
         nominal_io = (nd.qpos, nd.qvel, nd.qacc, nd.qfrc_inverse)
         nominal_m, nominal_d = nominal.model._address, nd._address
     else:
         kind = NOMINAL_OUTSIDE
-        qm, dqm, ddq_cmd = control.q_measured, control.dq_measured, control.ddq_cmd
-        if control.rnea is not None:
-            rnea, model, data = control.rnea
-            outside = functools.partial(rnea, model, data, qm, dqm, ddq_cmd)
-        else:
-            outside = functools.partial(control.inverse, qm, dqm, ddq_cmd, tau_nom)
+        outside = control.outside  # what ControlStep.step calls between its kernels
     integrator, rk4 = _integrator_address(mujoco, m, functions)
     clock = functions["clock_gettime"] if timed else 0
     mj = np.zeros(MJ_WIDTH + len(PYTHON_API), dtype=np.int64)

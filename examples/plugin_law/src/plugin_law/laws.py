@@ -1,8 +1,11 @@
-"""The two laws, at the acceleration level (robosmc's ``docs/laws.md``).
+"""The example's laws (robosmc's ``docs/laws.md``), at both levels.
 
-Both return the virtual input ``w``; robosmc forms the torque through the nominal inverse
-dynamics, ``tau = M0 (ddq_ref + w) + C0 dq + G0``, so that ``ddot e = w + d`` with ``d`` the
-lumped disturbance in acceleration units.
+``ast_smc`` and ``ct_pid`` are acceleration-level laws: they return the virtual input ``w``;
+robosmc forms the torque through the nominal inverse dynamics,
+``tau = M0 (ddq_ref + w) + C0 dq + G0``, so that ``ddot e = w + d`` with ``d`` the lumped
+disturbance in acceleration units. ``pd_gravity`` is a torque-level law: it returns the
+torque itself, from the measurement, the reference and the nominal model's terms
+(``M0``, ``C0 dq``, ``G0`` at the measurement) that robosmc hands it.
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ A_LAM, A_ALPHA0, A_ALPHA_MIN, A_OMEGA, A_GAMMA, A_MU, A_EPS = range(7)
 Z_V, Z_ALPHA = 0, 1
 P_KP, P_KD, P_KI = range(3)
 Z_INT_E = 0
+G_KP, G_KD = range(2)
 
 
 @jitable
@@ -164,4 +168,55 @@ register_law(
     label="CT-PID",
     description="computed-torque control with integral action",
     state_width=1,
+)
+
+
+@dataclasses.dataclass(frozen=True)
+class PDGravityGains(Gains):
+    """Gains of PD control with gravity compensation: ``tau = G0(q) - kp e - kd de``.
+
+    Attributes
+    ----------
+    kp : float or tuple
+        Stiffness [N m/rad].
+    kd : float or tuple
+        Damping [N m s/rad].
+    """
+
+    kp: GainValue = 2500.0
+    kd: GainValue = 200.0
+
+
+def pdg_init(P, t, q, dq, ref, z):
+    """No state."""
+    for i in range(q.shape[0]):
+        for c in range(z.shape[1]):
+            z[i, c] = 0.0
+
+
+def pdg_step(P, z, t, q, dq, ref, M0, c0, g0, dt, tau, z_next, aux):
+    """One sample of PD control with gravity compensation (Takegaki & Arimoto, "A new
+    feedback method for dynamic control of manipulators", J. Dyn. Sys. Meas. Control
+    103(2), 1981), written for tracking: ``tau = g0 - kp (q - q_ref) - kd (dq - dq_ref)``,
+    with ``g0 = G0(q)`` the nominal model's gravity at the measurement. It uses no model of
+    the inertia, so it tracks a moving reference with an error that falls as the gains
+    rise; at rest on the reference with an exact model it holds the arm with ``G(q)``.
+    ``aux``: none (zeros)."""
+    for i in range(q.shape[0]):
+        e = q[i] - ref[0, i]
+        de = dq[i] - ref[1, i]
+        tau[i] = g0[i] - P[i, G_KP] * e - P[i, G_KD] * de
+        z_next[i, 0] = 0.0
+        aux[i, 0] = 0.0
+        aux[i, 1] = 0.0
+
+
+register_law(
+    "pd_gravity",
+    gains=PDGravityGains,
+    init=pdg_init,
+    step=pdg_step,
+    label="PD+G",
+    description="PD control with gravity compensation, at the torque level",
+    level="torque",
 )

@@ -15,10 +15,13 @@ The generator is derived mechanically from ``advance``'s source (:func:`door_sou
 statement ``robot_inverse_dynamics(robot, q, dq, ddq, out)`` or
 ``robot_forward_dynamics(robot, q, dq, tau, out)`` becomes "load the inputs; ``yield`` the
 door; copy the result into ``out``", and ``return status, k`` becomes a write into an
-``outcome`` buffer. Nothing of the loop is typed twice, so a change to the loop reaches both
-paths, and the tests hold them together to 1e-12. The derived source is written once per
-loop version to a cache folder (``$ROBOSMC_CACHE_DIR``, default ``~/.cache/robosmc``) so that
-numba can cache its compiled code between processes.
+``outcome`` buffer. A statement calling one of the helpers of :data:`INLINED` (the nominal
+terms of a torque-level law, :func:`robosmc.robots.dispatch.nominal_terms`) is replaced by
+the helper's body first, so that its dynamics calls become doors too. Nothing of the loop
+is typed twice, so a change to the loop reaches both paths, and the tests hold them together
+to 1e-12. The derived source is written once per loop version to a cache folder
+(``$ROBOSMC_CACHE_DIR``, default ``~/.cache/robosmc``) so that numba can cache its compiled
+code between processes.
 """
 
 from __future__ import annotations
@@ -37,6 +40,7 @@ from typing import Any
 
 from robosmc._jit import compile_kernel, jitable
 from robosmc.control.laws import law_kernel
+from robosmc.robots.dispatch import nominal_terms
 from robosmc.sim import loop as _loop
 
 # What the compiled loop asks for at a door (the value it yields).
@@ -65,6 +69,9 @@ DOOR_ARGS = (
     "outcome",
 )
 GENERATED_NAME = "advance_doors"
+# Helpers whose calls in the loop are replaced by their bodies (their dynamics calls are
+# doors): plain functions of positional arguments that return nothing.
+INLINED = {"nominal_terms": nominal_terms}
 
 
 @jitable
@@ -97,6 +104,12 @@ class _DoorsToYields(ast.NodeTransformer):
         if not (isinstance(call, ast.Call) and isinstance(call.func, ast.Name)):
             return node
         door = call.func.id
+        if door in INLINED:
+            body: list[ast.stmt] = []
+            for stmt in _inlined_body(INLINED[door], call):
+                out = self.visit(stmt)
+                body.extend(out if isinstance(out, list) else [out])
+            return body
         if door not in ("robot_inverse_dynamics", "robot_forward_dynamics"):
             return node
         if len(call.args) != 5 or call.keywords or not isinstance(call.args[0], ast.Name):
@@ -117,6 +130,37 @@ class _DoorsToYields(ast.NodeTransformer):
             raise RuntimeError(f"cannot derive the door loop: unexpected {ast.unparse(node)}")
         status, k = (ast.unparse(e) for e in value.elts)
         return ast.parse(f"outcome[0] = {status}\noutcome[1] = {k}\nreturn").body
+
+
+class _Rename(ast.NodeTransformer):
+    def __init__(self, names: dict[str, ast.expr]):
+        self.names = names
+
+    def visit_Name(self, node: ast.Name) -> Any:
+        new = self.names.get(node.id)
+        if new is None:
+            return node
+        if isinstance(new, ast.Name):
+            return ast.Name(id=new.id, ctx=node.ctx)
+        return copy.deepcopy(new)
+
+
+def _inlined_body(func: Any, call: ast.Call) -> list[ast.stmt]:
+    """The body of ``func`` for the statement ``call``: its parameters replaced by the
+    call's arguments, its local names prefixed (``_<func>_<name>``), its docstring left."""
+    fn = ast.parse(textwrap.dedent(inspect.getsource(func))).body[0]
+    assert isinstance(fn, ast.FunctionDef)
+    params = [a.arg for a in fn.args.args]
+    if len(call.args) != len(params) or call.keywords:
+        raise RuntimeError(f"cannot derive the door loop: unexpected {ast.unparse(call)}")
+    names: dict[str, ast.expr] = dict(zip(params, call.args, strict=True))
+    for node in ast.walk(fn):
+        if isinstance(node, ast.Name) and isinstance(node.ctx, ast.Store):
+            names.setdefault(node.id, ast.Name(id=f"_{fn.name}_{node.id}", ctx=ast.Store()))
+    body = fn.body
+    if body and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant):
+        body = body[1:]
+    return [_Rename(names).visit(copy.deepcopy(stmt)) for stmt in body]
 
 
 class _InlineViews(ast.NodeTransformer):
