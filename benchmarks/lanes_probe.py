@@ -6,10 +6,11 @@ assembly).
 
 The lanes are worth having only if LLVM vectorizes their loop: a change to a kernel that
 leaves an inner loop, a call or a division in it silently falls back to scalar code (the
-same numbers, 2-3x slower). For three kernels of :func:`robosmc.sim.batch._batch_lanes_jit`
+same numbers, 2-3x slower). For four kernels of :func:`robosmc.sim.batch._batch_lanes_jit`
 — the ideal plant, every hardware stage and the noise on at once
-(:data:`robosmc.bench.HARDWARE`), both under the proposed law, and the paper's SMC written
-as a plugin law (``tests/_plugin_smc.py``, docs/laws.md) — this prints the packed
+(:data:`robosmc.bench.HARDWARE`), both under the proposed law, the paper's SMC written
+as a plugin law (``tests/_plugin_smc.py``, docs/laws.md) and the paper's CTC written as a
+torque-level plugin law (``tests/_plugin_torque.py``) — this prints the packed
 arithmetic instructions (``v{mul,add,sub,div}pd`` on ``%ymm``/``%zmm``: expected hundreds)
 and the vector loads and stores under a mask (AVX2's ``vmaskmovpd``, AVX-512's moves to or
 from memory under a ``{%k}`` mask, scatters: expected none). A store under a condition,
@@ -41,7 +42,7 @@ from robosmc.bench import HARDWARE
 from robosmc.config import with_controller
 from robosmc.sim import batch
 sys.path.insert(0, sys.argv[2])
-import _plugin_smc
+import _plugin_smc, _plugin_torque
 MASKED = re.compile(
     r"^\s*v(?:p?maskmov\w*\s.*%ymm|p?scatter\w*\s"
     r"|mov\w*\s.*(?:\(.*%[yz]mm\d+.*\{%k|%[yz]mm\d+, [^%].*\{%k))",
@@ -60,17 +61,19 @@ with kernel_codegen():
 print(len(MASKED.findall(asm_of(conditional_store))))
 kind = sys.argv[1]
 fields = HARDWARE if kind == "hardware" else {}
-law = "smc" if kind == "plugin" else "stismc"
+law = {"plugin": "smc", "torque": "ctc"}.get(kind, "stismc")
 base = robosmc.paper_scenario(law).replace(**{"sim.t_final": 0.01, **fields})
 if kind == "plugin":
     base = with_controller(base, "smc_plugin", _plugin_smc.SMCPluginGains())
+if kind == "torque":
+    base = with_controller(base, "ctc_torque", _plugin_torque.CTCTorqueGains())
 robosmc.simulate_batch(base, {"robot.m2": np.full(9, 1.5)}, lanes=True)
 asm = asm_of(batch._batch_lanes_jit)
 print(len(MASKED.findall(asm)))
 print(len(re.findall(r"\bv(?:mul|add|sub|div)pd\s+%[yz]mm", asm)))
 """
 
-KERNELS = ("ideal", "hardware", "plugin")
+KERNELS = ("ideal", "hardware", "plugin", "torque")
 MIN_PACKED = 500  # packed arithmetic instructions of a vectorized lanes kernel
 
 

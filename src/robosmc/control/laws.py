@@ -221,7 +221,6 @@ def register_law(
     has_estimate: bool = False,
     proposed: bool = False,
     level: str = ACCELERATION,
-    _paper_id: int | None = None,
 ) -> Any:
     """Register a control law under ``name`` (docs/laws.md).
 
@@ -308,10 +307,8 @@ def register_law(
     _check_function(name, "step", step, ARITY[level][1])
     if not isinstance(state_width, int) or not 0 <= state_width <= STATE_WIDTH:
         raise LawError(f"law {name!r}: state_width must be an integer in [0, {STATE_WIDTH}]")
-    if _paper_id is None:
-        law_id_ = _plugin_id(name, law_code_digest((init, step)))
-    else:
-        law_id_ = _paper_id
+    paper = _PAPER_FUNCTIONS.get(name) == (init, step)  # robosmc's own functions
+    law_id_ = _PAPER_IDS[name] if paper else _plugin_id(name, law_code_digest((init, step)))
     old = LAWS.get(name)
     if old is not None and (old.paper or (old.init, old.step) != (init, step)):
         same_place = not old.paper and (
@@ -336,7 +333,7 @@ def register_law(
         proposed=proposed,
         init=init,
         step=step,
-        paper=_paper_id is not None,
+        paper=paper,
         level=level,
     )
     clash = _BY_ID.get(law_id_)
@@ -379,28 +376,34 @@ def load_entry_points() -> None:
             )
 
 
-for _name, _label, _text, _id, _gains, _init, _step, _s, _d, _w in (
-    ("ctc", "CTC", "computed torque control", LAW_CTC, CTCGains, ctc_init, ctc_step,
-     False, False, 0),
-    ("smc", "SMC", "boundary-layer sliding mode control", LAW_SMC, SMCGains, smc_init,
-     smc_step, True, False, 0),
-    ("ntsmc", "NTSMC", "nonsingular terminal sliding mode control", LAW_NTSMC, NTSMCGains,
-     ntsmc_init, ntsmc_step, True, False, 0),
+# The paper's four laws: ids 0-3 (a run-time value in the compiled loop), for these
+# functions under these names; registered below through the public register_law.
+_PAPER_IDS = {"ctc": LAW_CTC, "smc": LAW_SMC, "ntsmc": LAW_NTSMC, "stismc": LAW_STISMC}
+_PAPER_FUNCTIONS = {
+    "ctc": (ctc_init, ctc_step),
+    "smc": (smc_init, smc_step),
+    "ntsmc": (ntsmc_init, ntsmc_step),
+    "stismc": (stismc_init, stismc_step),
+}
+for _name, _label, _text, _gains, _s, _d, _w in (
+    ("ctc", "CTC", "computed torque control", CTCGains, False, False, 0),
+    ("smc", "SMC", "boundary-layer sliding mode control", SMCGains, True, False, 0),
+    ("ntsmc", "NTSMC", "nonsingular terminal sliding mode control", NTSMCGains, True, False,
+     0),
     ("stismc", "ST-ISMC", "super-twisting integral sliding mode control (proposed)",
-     LAW_STISMC, STISMCGains, stismc_init, stismc_step, True, True, Z_DE0 + 1),
+     STISMCGains, True, True, Z_DE0 + 1),
 ):  # fmt: skip
     register_law(
         _name,
         gains=_gains,
-        init=_init,
-        step=_step,
+        init=_PAPER_FUNCTIONS[_name][0],
+        step=_PAPER_FUNCTIONS[_name][1],
         label=_label,
         description=_text,
         state_width=_w,
         has_sliding_variable=_s,
         has_estimate=_d,
         proposed=_name == "stismc",
-        _paper_id=_id,
     )
 
 LAW_RECORDS: tuple[Law, ...] = tuple(LAWS.values())  # the paper's four laws
@@ -626,40 +629,72 @@ def _law_torque_step_typed(law, P, z, t, q, dq, ref, M0, c0, g0, dt, tau, z_next
 # --------------------------------------------------------------------------- compiled calls
 
 
+def type_key(value: Any) -> Any:
+    """What numba's type of ``value`` depends on, for arrays, records of them and scalars:
+    cheaper to compute than the type itself (``numba.typeof``, a quarter of a millisecond
+    for a single run's arguments)."""
+    if isinstance(value, np.ndarray):
+        f = value.flags
+        return (
+            value.dtype.str,
+            value.ndim,
+            f.c_contiguous,
+            f.f_contiguous,
+            f.writeable,
+            f.aligned,
+        )
+    if isinstance(value, tuple):
+        return (type(value), tuple(type_key(v) for v in value))
+    return type(value)
+
+
 class LawKernel:
     """A compiled driver whose argument ``law_arg`` is a law id (docs/laws.md).
 
     Called with a paper law's id it is the kernel as compiled (the id a run-time value,
     one kernel for the four laws); with a plugin's id, the kernel compiled (and cached on
-    disk) for that id as a literal, the law's functions inlined in it. Any other attribute
-    is the numba dispatcher's.
+    disk) for that id as a literal, the law's functions inlined in it. The arguments at
+    ``literal_args`` (a feature set, say) are compiled as literals for every law. Any other
+    attribute is the numba dispatcher's.
     """
 
-    def __init__(self, dispatcher: Any, law_arg: int) -> None:
+    def __init__(self, dispatcher: Any, law_arg: int, literal_args: tuple[int, ...] = ()):
         self.dispatcher = dispatcher
         self.law_arg = law_arg
+        self.literal_args = literal_args
         self._entries: dict[tuple, Any] = {}
 
     def __getattr__(self, attr: str) -> Any:
         return getattr(self.dispatcher, attr)
 
     def entry(self, args: tuple) -> Any:
-        """What to call with ``args``: the dispatcher, or the plugin's compiled entry."""
+        """What to call with ``args``: the dispatcher, or the compiled entry for the law (a
+        plugin's id) and the literal arguments.
+
+        Compiled (or loaded from the cache) for the literals directly: called with plain
+        integers, numba would first try, and count as a cache miss, a compilation without
+        them. Kept per law, literal values and :func:`type_key` of the arguments.
+        """
         law_ = int(args[self.law_arg])
-        if law_ < FIRST_PLUGIN_ID:
+        plugin = law_ >= FIRST_PLUGIN_ID
+        if not plugin and not self.literal_args:
             return self.dispatcher
-        arg_types = tuple(typeof(a) for a in args)
-        key = (law_, arg_types)
+        literals = tuple(int(args[i]) for i in self.literal_args)
+        key = (law_ if plugin else -1, literals, type_key(args))
         entry = self._entries.get(key)
         if entry is None:
-            record = law_by_id(law_)
-            sig = list(arg_types)
-            sig[self.law_arg] = types.literal(law_)
+            sig = [typeof(a) for a in args]
+            for i, value in zip(self.literal_args, literals, strict=True):
+                sig[i] = types.literal(value)
+            if plugin:
+                sig[self.law_arg] = types.literal(law_)
             try:
                 entry = self.dispatcher.compile(tuple(sig))
             except Exception as exc:
+                if not plugin:
+                    raise
                 error = LawError(
-                    f"law {record.name!r} does not compile into "
+                    f"law {law_by_id(law_).name!r} does not compile into "
                     f"{self.dispatcher.py_func.__name__}: {_first_line(exc)}"
                 )
                 error.detail = _first_line(exc)
@@ -671,10 +706,11 @@ class LawKernel:
         return self.entry(args)(*args)
 
 
-def law_kernel(dispatcher: Any, law_arg: int) -> LawKernel:
+def law_kernel(dispatcher: Any, law_arg: int, literal_args: tuple[int, ...] = ()) -> LawKernel:
     """Wrap a compiled driver (:func:`robosmc._jit.compile_kernel`) whose argument
-    ``law_arg`` is the law's id, so that it runs every registered law (:class:`LawKernel`)."""
-    return LawKernel(dispatcher, law_arg)
+    ``law_arg`` is the law's id, so that it runs every registered law (:class:`LawKernel`);
+    ``literal_args``: arguments compiled as literals."""
+    return LawKernel(dispatcher, law_arg, literal_args)
 
 
 def _first_line(exc: BaseException) -> str:

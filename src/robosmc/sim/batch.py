@@ -28,7 +28,7 @@ from typing import Any
 
 import numba
 import numpy as np
-from numba import literally, prange, typeof, types
+from numba import literally, prange
 
 from robosmc._jit import (
     call_with_literals,
@@ -41,7 +41,7 @@ from robosmc._jit import (
     stack_array,
 )
 from robosmc.config import Scenario
-from robosmc.control.laws import FIRST_PLUGIN_ID, HAS_ESTIMATE, STATE_WIDTH
+from robosmc.control.laws import HAS_ESTIMATE, STATE_WIDTH, law_kernel
 from robosmc.disturbances import sinusoid_sum_table_into
 from robosmc.errors import ConfigError, SimulationDiverged
 from robosmc.metrics import ACC_WIDTH, ALL_METRICS, N_METRICS, TABLE_METRICS, metrics_finalize
@@ -187,24 +187,48 @@ def _advance_scenario(
         law,
         P[b],
         Plant(
-            plant.robot_true[b], plant.robot_nom[b], plant.q0[b], plant.dq0[b], plant.bound[b],
-            friction_s, friction,
+            robot_true=plant.robot_true[b],
+            robot_nom=plant.robot_nom[b],
+            q0=plant.q0[b],
+            dq0=plant.dq0[b],
+            bound=plant.bound[b],
+            friction=friction_s,
+            has_friction=friction,
         ),
         Signals(
-            signals.ref_kind, signals.ref_offset, signals.ref_terms, dist_terms[b],
-            signals.ref_tab, signals.dist_tab,
+            ref_kind=signals.ref_kind,
+            ref_offset=signals.ref_offset,
+            ref_terms=signals.ref_terms,
+            dist_terms=dist_terms[b],
+            ref_tab=signals.ref_tab,
+            dist_tab=signals.dist_tab,
         ),
         grid,
         Sensing(
-            noise_s, hardware, resolution_s, s_delay, weights_s, lowpass, levant_s, rows, False
+            noise_std=noise_s,
+            on=hardware,
+            resolution=resolution_s,
+            delay=s_delay,
+            dq_weights=weights_s,
+            lowpass=lowpass,
+            levant=levant_s,
+            rows=rows,
+            draw_always=False,
         ),
-        Actuation(limits_s, alpha, hardware, a_delay, rate_s, rows),
-        State(rng_s, acc_s, w_s, aux_s, z_s),
-        Record(record.every, record.rec[b]),
+        Actuation(
+            tau_max=limits_s,
+            filter_alpha=alpha,
+            on=hardware,
+            delay=a_delay,
+            rate_step=rate_s,
+            rows=rows,
+        ),
+        State(rng=rng_s, acc=acc_s, work=w_s, aux=aux_s, z=z_s),
+        Record(every=record.every, rec=record.rec[b]),
         k0,
         k1,
         HINT_NONE,
-    )  # fmt: skip
+    )
     copy2(state.work[b], w_s, w_s)
     copy2(state.aux[b], aux_s, aux_s)
     copy3(state.z[b], z_s, z_s)
@@ -340,25 +364,48 @@ def _single_block(
             law,
             gains_s,
             Plant(
-                true_s, nom_s, plant.q0[0], plant.dq0[0], plant.bound[0], friction_s,
-                friction,
+                robot_true=true_s,
+                robot_nom=nom_s,
+                q0=plant.q0[0],
+                dq0=plant.dq0[0],
+                bound=plant.bound[0],
+                friction=friction_s,
+                has_friction=friction,
             ),
             Signals(
-                signals.ref_kind, signals.ref_offset, signals.ref_terms, dist_terms[0],
-                ref_tab, dist_tab,
+                ref_kind=signals.ref_kind,
+                ref_offset=signals.ref_offset,
+                ref_terms=signals.ref_terms,
+                dist_terms=dist_terms[0],
+                ref_tab=ref_tab,
+                dist_tab=dist_tab,
             ),
             grid,
             Sensing(
-                noise_s, hardware, resolution_s, s_delay, weights_s, lowpass, levant_s, SLOTS,
-                False,
+                noise_std=noise_s,
+                on=hardware,
+                resolution=resolution_s,
+                delay=s_delay,
+                dq_weights=weights_s,
+                lowpass=lowpass,
+                levant=levant_s,
+                rows=SLOTS,
+                draw_always=False,
             ),
-            Actuation(limits_s, actuation.filter_alpha[0], hardware, a_delay, rate_s, SLOTS),
-            State(rng_s, acc_s, w_s, aux_s, z_s),
-            Record(record.every, record.rec[0]),
+            Actuation(
+                tau_max=limits_s,
+                filter_alpha=actuation.filter_alpha[0],
+                on=hardware,
+                delay=a_delay,
+                rate_step=rate_s,
+                rows=SLOTS,
+            ),
+            State(rng=rng_s, acc=acc_s, work=w_s, aux=aux_s, z=z_s),
+            Record(every=record.every, rec=record.rec[0]),
             k0,
             k1,
             HINT_NONE,
-        )  # fmt: skip
+        )
         if status != STATUS_OK:
             break
     # Copied back at constant indices only (a loop over the work rows would keep them all
@@ -376,47 +423,10 @@ def _single_block(
 
 
 _single_block_jit = compile_kernel(_single_block)
+# The features (argument 0) compiled as a literal; a plugin law's id (argument 1) too.
+_single_block_law = law_kernel(_single_block_jit, 1, literal_args=(0,))
 # What a single run's kernel compiles in; its delay lines use all their rows (Sensing.rows).
 SINGLE_FEATURES = F_NOISE | F_HARDWARE | F_FRICTION
-_SINGLE_ENTRIES: dict[tuple, Any] = {}
-
-
-def _type_key(value: Any) -> Any:
-    """What numba's type of ``value`` depends on, for arrays, records of them and scalars:
-    cheaper to compute than the type itself (``numba.typeof``, a quarter of a millisecond
-    for a single run's arguments)."""
-    if isinstance(value, np.ndarray):
-        f = value.flags
-        return (
-            value.dtype.str,
-            value.ndim,
-            f.c_contiguous,
-            f.f_contiguous,
-            f.writeable,
-            f.aligned,
-        )
-    if isinstance(value, tuple):
-        return (type(value), tuple(_type_key(v) for v in value))
-    return type(value)
-
-
-def _single_entry(features: int, args: tuple) -> Any:
-    """The compiled :func:`_single_block` for ``features`` and the types of ``args``.
-
-    Compiled (or loaded from the cache) for the literal ``features`` directly: called with
-    a plain integer, numba would first try, and count as a cache miss, a compilation
-    without the literal. Kept per ``features`` and :func:`_type_key` of the arguments.
-    """
-    law = int(args[0])
-    key = (features, law if law >= FIRST_PLUGIN_ID else -1, _type_key(args))
-    entry = _SINGLE_ENTRIES.get(key)
-    if entry is None:
-        arg_types = tuple(typeof(a) for a in args)
-        if law >= FIRST_PLUGIN_ID:  # a plugin law: compiled for its id as a literal
-            arg_types = (types.literal(law), *arg_types[1:])
-        entry = _single_block_jit.compile((types.literal(features), *arg_types))
-        _SINGLE_ENTRIES[key] = entry
-    return entry
 
 
 def features_of(sensing: Sensing, actuation: Actuation, plant: Plant) -> int:
@@ -469,12 +479,12 @@ def run_single(inp: RunInputs, record_every: int = 1) -> tuple[int, int, State, 
         stacked.actuation, state, record, signals, grid,
     )  # fmt: skip
     with kernel_codegen():
-        status, k_next = _single_entry(features, args)(features, *args)
+        status, k_next = _single_block_law(features, *args)
     return (
         int(status),
         int(k_next),
         State(*(a[0] for a in state)),
-        Record(record.every, record.rec[0]),
+        Record(every=record.every, rec=record.rec[0]),
     )
 
 

@@ -167,17 +167,19 @@ def constant_views(consts, n, n_gains, n_terms):
     P = consts[o : o + n * n_gains].reshape((n, n_gains))
     o += n * n_gains
     sensing = Sensing(
-        zeros[0:2],
-        consts[K_ESTIMATOR_ON] != 0.0,
-        zeros[2:],
-        0,
-        consts[K_DQ_WEIGHTS:N_HEAD],
-        consts[K_LOWPASS],
-        consts[K_LEVANT : K_LEVANT + 3],
-        SLOTS,
-        False,
+        noise_std=zeros[0:2],
+        on=consts[K_ESTIMATOR_ON] != 0.0,
+        resolution=zeros[2:],
+        delay=0,
+        dq_weights=consts[K_DQ_WEIGHTS:N_HEAD],
+        lowpass=consts[K_LOWPASS],
+        levant=consts[K_LEVANT : K_LEVANT + 3],
+        rows=SLOTS,
+        draw_always=False,
     )
-    actuation = Actuation(tau_max, 0.0, False, 0, zeros[0:0], SLOTS)
+    actuation = Actuation(
+        tau_max=tau_max, filter_alpha=0.0, on=False, delay=0, rate_step=zeros[0:0], rows=SLOTS
+    )
     return sensing, actuation, ref_offset, ref_terms, P, consts[o:]
 
 

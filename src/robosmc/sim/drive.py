@@ -67,14 +67,28 @@ def run_loop(inp: RunInputs, *, backend: Backend = "jit", record_every: int = 1)
     check_choice("backend", backend, BACKENDS)
     if backend == "jit" and isinstance(inp.plant.robot_true, np.ndarray) and inp.n == N_TWO_LINK:
         status, k_next, state, record = run_single(inp, record_every)
-        return LoopOutput(status, k_next, record.rec, state.acc, state.work, record.every)
+        return LoopOutput(
+            status=status,
+            k_next=k_next,
+            rec=record.rec,
+            acc=state.acc,
+            work=state.work,
+            every=record.every,
+        )
     args, state, record = whole_run_args(inp, record_every)
     if backend == "jit":
         with kernel_codegen():
             status, k_next = advance_jit(*args)
     else:
         status, k_next = advance(*args)
-    return LoopOutput(int(status), int(k_next), record.rec, state.acc, state.work, record.every)
+    return LoopOutput(
+        status=int(status),
+        k_next=int(k_next),
+        rec=record.rec,
+        acc=state.acc,
+        work=state.work,
+        every=record.every,
+    )
 
 
 def result_from_loop(

@@ -1003,7 +1003,15 @@ def run_loop_mujoco(
     work[W_Q] = qpos
     work[W_DQ] = qvel
     reason = _stop_reason(status, inp.plant.bound, error, d)
-    return LoopOutput(int(status), int(k_next), rec, acc, work, every, reason)
+    return LoopOutput(
+        status=int(status),
+        k_next=int(k_next),
+        rec=rec,
+        acc=acc,
+        work=work,
+        every=every,
+        reason=reason,
+    )
 
 
 def _stages(inp: Any, control: ControlStep) -> tuple:

@@ -124,7 +124,12 @@ def simulate_lock_step(
     results = []
     for sc, inp, (_, state, record, outcome) in zip(scenarios, inputs, keep, strict=True):
         out = LoopOutput(
-            int(outcome[0]), int(outcome[1]), record.rec, state.acc, state.work, record.every
+            status=int(outcome[0]),
+            k_next=int(outcome[1]),
+            rec=record.rec,
+            acc=state.acc,
+            work=state.work,
+            every=record.every,
         )
         results.append(result_from_loop(sc, inp, out, on_divergence=on_divergence))
     del gens, active, keep

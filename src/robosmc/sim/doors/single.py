@@ -134,7 +134,12 @@ def run_loop_doors(
         timings.n_aba += counts[DOOR_ABA_TRUE] + counts[DOOR_ABA_NOM]
     del gen, args
     return LoopOutput(
-        int(outcome[0]), int(outcome[1]), record.rec, state.acc, state.work, record.every
+        status=int(outcome[0]),
+        k_next=int(outcome[1]),
+        rec=record.rec,
+        acc=state.acc,
+        work=state.work,
+        every=record.every,
     )
 
 
