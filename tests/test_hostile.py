@@ -9,9 +9,7 @@ tests run a stand-in task that returns zeros.
 
 from __future__ import annotations
 
-import functools
 import http.server
-import importlib
 import os
 import signal
 import socket
@@ -24,6 +22,9 @@ from pathlib import Path
 
 import pytest
 
+from _cli import one_line
+from _dask import local_cluster, worker_process, zeros
+from _studies import GOOD, STUDY, STUDY_TOML, URDF
 from robosmc.cli import main
 from robosmc.config import scenario_from_dict
 from robosmc.errors import ConfigError
@@ -36,35 +37,11 @@ from robosmc.limits import (
 )
 from robosmc.studies.spec import FULL_GRID_CHECK, StudySpec, study_from_dict
 
-STUDY = {
-    "study": {"name": "hostile", "controllers": ["smc"], "seed": 1},
-    "base": {"sim": {"t_final": 0.05}},
-    "random": {"samples": 24, "mass_scale": {"low": 0.8, "high": 1.2}},
-}
-STUDY_TOML = """
-[study]
-name = "hostile"
-controllers = ["smc"]
-seed = 1
-[base]
-sim.t_final = 0.05
-[random]
-samples = 24
-mass_scale = { low = 0.8, high = 1.2 }
-"""
-
 
 def _write(tmp_path: Path, text: str, name: str = "study.toml") -> Path:
     path = tmp_path / name
     path.write_text(textwrap.dedent(text), encoding="utf-8")
     return path
-
-
-def _one_line(capsys) -> str:
-    err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1, err
-    assert "Traceback" not in err
-    return err
 
 
 def _study(**sections) -> dict:
@@ -104,7 +81,7 @@ def test_run_cli_refuses_a_huge_horizon_in_one_line(tmp_path, capsys, monkeypatc
     path = _write(tmp_path, "[sim]\nt_final = 1e9\n", "big.toml")
     out = tmp_path / "out"
     assert main(["run", str(path), "--out", str(out)]) == 2
-    assert "sim.t_final" in _one_line(capsys)
+    assert "sim.t_final" in one_line(capsys)
     assert not out.exists()
     assert os.environ.get(ALLOW_LARGE_ENV) is None
 
@@ -117,7 +94,7 @@ def test_run_cli_refuses_a_record_that_cannot_fit(tmp_path, capsys, monkeypatch)
     path = _write(tmp_path, "[sim]\nt_final = 1000.0\n", "long.toml")  # 10^7 steps
     out = tmp_path / "out"
     assert main(["run", str(path), "--out", str(out)]) == 2
-    err = _one_line(capsys)
+    err = one_line(capsys)
     assert "sim.t_final: recording 1 run(s)" in err and "GiB" in err
     assert not out.exists()
 
@@ -130,7 +107,7 @@ def test_paper_cli_refuses_records_that_cannot_fit(tmp_path, capsys, monkeypatch
     out = tmp_path / "out"
     # 10^6 steps per run is within the step limit; five records of them are not in 1 GiB.
     assert main(["paper", "--t-final", "100", "--no-refine", "--out", str(out)]) == 2
-    err = _one_line(capsys)
+    err = one_line(capsys)
     assert err.startswith("robosmc: error: t_final: recording 5 runs") and "GiB" in err
     assert not out.exists()
 
@@ -240,7 +217,7 @@ def test_sweep_refuses_a_million_workers(tmp_path, capsys):
     study = _write(tmp_path, STUDY_TOML)
     out = tmp_path / "out"
     assert main(["sweep", str(study), "--out", str(out), "--workers", "1000000"]) == 2
-    assert "--workers" in _one_line(capsys)
+    assert "--workers" in one_line(capsys)
     assert not out.exists()
 
 
@@ -269,7 +246,7 @@ def test_malformed_scheduler_is_a_usage_error(address, tmp_path, capsys):
     study = _write(tmp_path, STUDY_TOML)
     out = tmp_path / "out"
     assert main(["sweep", str(study), "--out", str(out), "--scheduler", address]) == 2
-    assert "--scheduler" in _one_line(capsys)
+    assert "--scheduler" in one_line(capsys)
     assert not out.exists()
 
 
@@ -298,12 +275,12 @@ def test_scheduler_that_is_a_web_server(tmp_path, capsys, monkeypatch):
         tic = time.perf_counter()
         assert main(["sweep", str(study), "--out", str(out), "--scheduler", address]) == 1
         assert time.perf_counter() - tic < 10.0
-        assert "cannot reach a Dask scheduler" in _one_line(capsys)
+        assert "cannot reach a Dask scheduler" in one_line(capsys)
         assert not out.exists()
         # Nothing listening at all: the same, at once.
         closed = f"tcp://127.0.0.1:{_free_port()}"
         assert main(["sweep", str(study), "--out", str(out), "--scheduler", closed]) == 1
-        assert "cannot reach a Dask scheduler" in _one_line(capsys)
+        assert "cannot reach a Dask scheduler" in one_line(capsys)
     finally:
         server.shutdown()
         server.server_close()
@@ -312,59 +289,27 @@ def test_scheduler_that_is_a_web_server(tmp_path, capsys, monkeypatch):
 def test_scheduler_without_workers_and_its_dashboard(tmp_path, capsys, monkeypatch):
     pytest.importorskip("distributed")
     pytest.importorskip("pyarrow")
-    from distributed import LocalCluster
-
     import robosmc.studies.run as run
 
     monkeypatch.setattr(run, "CONNECT_TIMEOUT_S", 1.0)
     study = _write(tmp_path, STUDY_TOML)
-    options = {"host": "127.0.0.1", "silence_logs": 50, "processes": False, "protocol": "tcp"}
-    with LocalCluster(n_workers=0, dashboard_address=":0", **options) as cl:
+    with local_cluster() as cl:
         argv = ["sweep", str(study), "--out", str(tmp_path / "a"), "--quiet"]
         tic = time.perf_counter()
         code = main([*argv, "--scheduler", cl.scheduler_address, "--worker-timeout", "1"])
         assert code == 1 and time.perf_counter() - tic < 10.0
-        assert "no Dask worker" in _one_line(capsys)
+        assert "no Dask worker" in one_line(capsys)
         assert os.environ.get(WORKER_TIMEOUT_ENV) is None  # set for the command only
         link = cl.dashboard_link
         if link:
             port = link.split("//", 1)[1].split("/", 1)[0].rsplit(":", 1)[1]
             argv = ["sweep", str(study), "--out", str(tmp_path / "b"), "--quiet"]
             assert main([*argv, "--scheduler", f"tcp://127.0.0.1:{port}"]) == 1
-            assert "cannot reach a Dask scheduler" in _one_line(capsys)
+            assert "cannot reach a Dask scheduler" in one_line(capsys)
             assert not (tmp_path / "b").exists()
 
 
 # --------------------------------------------------------------------------- workers die
-
-
-def _zeros(delay: float):
-    """A stand-in task (pickled by value: a closure) that returns zeros after ``delay``."""
-
-    def zeros(task):
-        import time
-
-        import numpy as np
-
-        time.sleep(delay)
-        n = task.stop - task.start
-        return {
-            "start": task.start,
-            "stop": task.stop,
-            "metrics": {"rms": np.zeros((n, 2))},
-            "status": np.zeros(n, dtype=np.int64),
-            "t_stop": np.full(n, np.nan),
-            "reasons": [None] * n,
-            "wall_s": 0.0,
-            "host": "stand-in",
-        }
-
-    return zeros
-
-
-# Run on a worker before a sweep: the imports of its first task hold the worker's event
-# loop, and with it the heartbeat, for seconds on a busy machine.
-_import_robosmc = functools.partial(importlib.import_module, "robosmc.studies.run")
 
 
 def test_every_worker_dies_then_the_sweep_stops_and_resumes(tmp_path, monkeypatch):
@@ -372,26 +317,14 @@ def test_every_worker_dies_then_the_sweep_stops_and_resumes(tmp_path, monkeypatc
     the sweep stops after the no-worker timeout with what was stored, and resumes."""
     pytest.importorskip("distributed")
     pytest.importorskip("pyarrow")
-    from distributed import Client, LocalCluster
-
     from robosmc.studies.run import StudyError, run_study
     from robosmc.studies.store import ChunkStore
 
     spec = study_from_dict(STUDY)
     out = tmp_path / "study"
     monkeypatch.setenv(WORKER_TIMEOUT_ENV, "2")
-    options = {"host": "127.0.0.1", "dashboard_address": ":0", "silence_logs": 50}
-    with LocalCluster(n_workers=0, processes=False, protocol="tcp", **options) as cl:
-        argv = ["--no-nanny", "--nthreads", "1", "--no-dashboard"]
-        worker = subprocess.Popen(
-            [sys.executable, "-m", "distributed.cli.dask_worker", cl.scheduler_address, *argv],
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
-        )
-        try:
-            with Client(cl) as client:
-                client.wait_for_workers(1, timeout=60)
-                client.run(_import_robosmc)  # its heartbeat is the watchdog's pulse
+    with local_cluster() as cl:
+        with worker_process(cl.scheduler_address) as worker:
 
             def kill_the_worker(record) -> None:
                 if worker.poll() is None:
@@ -404,15 +337,11 @@ def test_every_worker_dies_then_the_sweep_stops_and_resumes(tmp_path, monkeypatc
                     out,
                     scheduler=cl.scheduler_address,
                     chunk_size=4,
-                    evaluate=_zeros(0.2),
+                    evaluate=zeros(0.2),
                     on_chunk=kill_the_worker,
                     progress=False,
                     report=False,
                 )
-        finally:
-            if worker.poll() is None:
-                worker.kill()
-                worker.wait()
         stored = ChunkStore(out, spec).scan().n_done
         assert 4 <= stored < spec.n_rows  # what was stored before it died is kept
         # A worker again, and the same folder: only the rest is computed.
@@ -422,7 +351,7 @@ def test_every_worker_dies_then_the_sweep_stops_and_resumes(tmp_path, monkeypatc
             out,
             scheduler=cl.scheduler_address,
             chunk_size=4,
-            evaluate=_zeros(0.0),
+            evaluate=zeros(0.0),
             progress=False,
             report=False,
         )
@@ -436,8 +365,6 @@ def test_the_scheduler_dies_mid_sweep_then_one_line_and_results_kept(tmp_path, m
     line (not Dask's tracebacks), and what was stored is kept."""
     pytest.importorskip("distributed")
     pytest.importorskip("pyarrow")
-    from distributed import Client
-
     from robosmc.studies.run import StudyError, run_study
     from robosmc.studies.store import ChunkStore
 
@@ -445,75 +372,42 @@ def test_the_scheduler_dies_mid_sweep_then_one_line_and_results_kept(tmp_path, m
     out = tmp_path / "study"
     monkeypatch.setenv(WORKER_TIMEOUT_ENV, "2")
     address = f"tcp://127.0.0.1:{_free_port()}"
-    quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL}
     port = address.rsplit(":", 1)[1]
     scheduler_argv = ["--host", "127.0.0.1", "--port", port, "--dashboard-address", ":0"]
     scheduler = subprocess.Popen(
-        [sys.executable, "-m", "distributed.cli.dask_scheduler", *scheduler_argv], **quiet
-    )
-    worker_argv = [address, "--no-nanny", "--nthreads", "1", "--no-dashboard"]
-    worker = subprocess.Popen(
-        [sys.executable, "-m", "distributed.cli.dask_worker", *worker_argv], **quiet
+        [sys.executable, "-m", "distributed.cli.dask_scheduler", *scheduler_argv],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
     )
     try:
-        with Client(address, timeout=60) as client:
-            client.wait_for_workers(1, timeout=60)
-            client.run(_import_robosmc)  # its heartbeat is the watchdog's pulse
+        with worker_process(address):
 
-        def kill_the_scheduler(record) -> None:
-            if scheduler.poll() is None:
-                scheduler.send_signal(signal.SIGKILL)
-                scheduler.wait()
+            def kill_the_scheduler(record) -> None:
+                if scheduler.poll() is None:
+                    scheduler.send_signal(signal.SIGKILL)
+                    scheduler.wait()
 
-        with pytest.raises(StudyError, match="Dask scheduler") as info:
-            run_study(
-                spec,
-                out,
-                scheduler=address,
-                chunk_size=4,
-                evaluate=_zeros(0.2),
-                on_chunk=kill_the_scheduler,
-                progress=False,
-                report=False,
-            )
-        assert "\n" not in str(info.value)
+            with pytest.raises(StudyError, match="Dask scheduler") as info:
+                run_study(
+                    spec,
+                    out,
+                    scheduler=address,
+                    chunk_size=4,
+                    evaluate=zeros(0.2),
+                    on_chunk=kill_the_scheduler,
+                    progress=False,
+                    report=False,
+                )
+            assert "\n" not in str(info.value)
     finally:
-        for proc in (worker, scheduler):
-            if proc.poll() is None:
-                proc.kill()
-                proc.wait()
+        if scheduler.poll() is None:
+            scheduler.kill()
+            scheduler.wait()
     stored = ChunkStore(out, spec).scan().n_done
     assert 4 <= stored < spec.n_rows  # what was stored before it died is kept
 
 
 # --------------------------------------------------------------------------- URDF files
-
-URDF = """<?xml version="1.0"?>
-<robot name="hostile">
-  <link name="base"/>
-  <joint name="joint1" type="revolute">
-    <parent link="base"/><child link="link1"/>
-    <axis xyz="0 0 1"/><limit lower="-3" upper="3" effort="100" velocity="10"/>
-  </joint>
-  <link name="link1">
-    <inertial>
-      <origin xyz="0.5 0 0"/><mass value="{m1}"/>
-      <inertia ixx="{ixx}" ixy="0" ixz="0" iyy="{iyy}" iyz="0" izz="{izz}"/>
-    </inertial>
-  </link>
-  <joint name="joint2" type="revolute">
-    <parent link="link1"/><child link="link2"/><origin xyz="1 0 0"/>
-    <axis xyz="0 0 1"/><limit lower="-3" upper="3" effort="100" velocity="10"/>
-  </joint>
-  <link name="link2">
-    <inertial>
-      <origin xyz="0.5 0 0"/><mass value="{m2}"/>
-      <inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/>
-    </inertial>
-  </link>
-</robot>
-"""
-GOOD = {"m1": 1.0, "m2": 1.0, "ixx": 0.01, "iyy": 0.01, "izz": 0.01}
 
 
 def _urdf(tmp_path: Path, name: str = "arm.urdf", **changes) -> Path:
@@ -567,7 +461,7 @@ def test_urdf_path_nobody_can_open_is_one_line(urdf, tmp_path, capsys):
     path = _write(tmp_path, f'[robot]\nkind = "urdf"\nurdf = "{urdf}"\n', "s.toml")
     out = tmp_path / "out"
     assert main(["run", str(path), "--out", str(out)]) == 2
-    assert "robot.urdf" in _one_line(capsys)
+    assert "robot.urdf" in one_line(capsys)
     assert not out.exists()
 
 
@@ -580,6 +474,6 @@ def test_urdf_study_is_checked_before_any_work(tmp_path, capsys):
     tic = time.perf_counter()
     assert main(["sweep", str(study), "--out", str(out)]) == 2
     assert time.perf_counter() - tic < 10.0
-    err = _one_line(capsys)
+    err = one_line(capsys)
     assert "study.base.robot.urdf" in err and "link 'link1'" in err
     assert not out.exists()

@@ -17,14 +17,14 @@ import signal
 import stat
 import subprocess
 import sys
-import textwrap
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 pytest.importorskip("pyarrow")
 
+from _dask import NO_SCHEDULER
+from _studies import TUNE, fake_result, filled, write_study
 from robosmc._io import atomic_output_dir, atomic_write_text
 from robosmc.cli import main
 from robosmc.errors import ConfigError
@@ -47,60 +47,8 @@ from robosmc.outdir import (
 from robosmc.studies.spec import load_study
 from robosmc.studies.store import ChunkStore, open_study_folder
 
-STUDY = """
-[study]
-name = "{name}"
-controllers = ["smc", "stismc"]
-seed = 7
-{base}
-[base]
-sim.t_final = 0.05
-
-[grid]
-controller.k1 = [1.0, 2.0]
-
-[random]
-samples = 2
-mass_scale = {{ low = 0.8, high = 1.25 }}
-{tune}"""
-
-TUNE = """
-[tune]
-controller = "smc"
-generations = 1
-population = 2
-held_out = 1
-[tune.gains]
-k2 = [0.5, 20.0]
-"""
-
-NO_SCHEDULER = ["--scheduler", "tcp://127.0.0.1:9"]  # a check that passes reaches it: exit 1
-
-
-def _study(folder: Path, name: str = "s", *, base: str = "", tune: str = "") -> Path:
-    folder.mkdir(parents=True, exist_ok=True)
-    path = folder / f"{name}.toml"
-    grid_free = STUDY.replace("[grid]\ncontroller.k1 = [1.0, 2.0]\n", "") if tune else STUDY
-    text = grid_free.format(name=name, base=base, tune=tune)
-    path.write_text(textwrap.dedent(text), encoding="utf-8")
-    return path
-
-
-def _fake_result(n_rows: int) -> dict:
-    return {
-        "metrics": {"rms": np.arange(2.0 * n_rows).reshape(n_rows, 2)},
-        "status": np.zeros(n_rows, dtype=int),
-        "t_stop": np.full(n_rows, np.nan),
-        "reasons": [None] * n_rows,
-    }
-
-
-def _filled(spec, out: Path, chunk: int = 4) -> ChunkStore:
-    with open_study_folder(spec, out) as store:
-        for a in range(0, spec.n_rows, chunk):
-            b = min(a + chunk, spec.n_rows)
-            store.write_chunk(a, b, _fake_result(b - a))
-    return store
+# Two samples: a study of eight rows, two chunks of four.
+_study = functools.partial(write_study, samples=2)
 
 
 def _tree(folder: Path) -> dict[str, object]:
@@ -138,7 +86,7 @@ def sweep(tmp_path):
     """A filled study folder D, its study file outside it."""
     spec = load_study(_study(tmp_path / "src"))
     out = tmp_path / "D"
-    _filled(spec, out)
+    filled(spec, out)
     return spec, out
 
 
@@ -387,7 +335,7 @@ def test_odd_chunk_entries_are_not_read_and_their_rows_recomputed(sweep, tmp_pat
         with open_study_folder(spec, out) as writer:  # the writer quarantines it
             scan = writer.scan()
             assert scan.n_done == spec.n_rows - 4
-            writer.write_chunk(0, 4, _fake_result(4))
+            writer.write_chunk(0, 4, fake_result(4))
     assert store.scan(quarantine=False).n_done == spec.n_rows
     assert len(list((out / "quarantine").iterdir())) == 1
     assert keep.is_file()  # what a link pointed at is left alone
@@ -710,7 +658,7 @@ def test_a_hardware_folder_holds_its_sweeps_and_nothing_else(tmp_path, capsys, n
     with claim(hw, hardware_job()):
         pass
     spec = load_study(_study(tmp_path / "src"))
-    _filled(spec, hw / "grid")  # a sweep folder of its own: accepted
+    filled(spec, hw / "grid")  # a sweep folder of its own: accepted
     assert read_manifest(hw / "grid")["kind"] == "sweep"
     scenario = tmp_path / "sc.toml"
     scenario.write_text("[sim]\nt_final = 0.01\n")
@@ -731,7 +679,7 @@ def test_every_output_takes_the_umasks_mode(tmp_path, umask, sweep):
             (stage / "rates.png").write_bytes(b"png")
         out = tmp_path / "D2"
         with open_study_folder(spec, out) as store:
-            chunk = store.write_chunk(0, 4, _fake_result(4))
+            chunk = store.write_chunk(0, 4, fake_result(4))
         with atomic_output_dir(tmp_path / "R2", Job("run", "x")) as stage:
             (stage / "report.md").write_text("r")
         modes = {

@@ -27,6 +27,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from _cli import one_line
+from _dask import local_cluster, worker_process, zeros
+from _studies import GOOD, STUDY, URDF
 from robosmc.cli import main
 from robosmc.config import Scenario, load_scenario, scenario_from_dict
 from robosmc.errors import ConfigError
@@ -42,11 +45,6 @@ from robosmc.limits import (
 )
 from robosmc.studies.spec import load_study, study_from_dict
 
-HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE))
-from test_hostile import STUDY, URDF, _zeros  # noqa: E402
-
-GOOD = {"m1": 1.0, "m2": 1.0, "ixx": 0.01, "iyy": 0.01, "izz": 0.01}
 FLAT = {  # a URDF arm's scenario: no reference or disturbance terms, the arm at rest
     "initial": {"q0": [0.0, 0.0], "dq0": [0.0, 0.0]},
     "reference": {"offset": [0.0, 0.0], "terms": [[], []]},
@@ -66,13 +64,6 @@ def _exit(argv: list[str]) -> int:
         return main(argv)
     except SystemExit as exc:
         return int(exc.code)
-
-
-def _one_line(capsys) -> str:
-    err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1, err
-    assert "Traceback" not in err
-    return err
 
 
 def _names(exc: ConfigError, field: str) -> None:
@@ -132,19 +123,16 @@ def test_a_sweep_on_an_edited_urdf_reuses_nothing(tmp_path):
     pytest.importorskip("distributed")
     pytest.importorskip("pyarrow")
     pytest.importorskip("pinocchio")
-    from distributed import LocalCluster
-
     from robosmc.outdir import OutputDirError
     from robosmc.studies.run import run_study
     from robosmc.studies.store import StoreError
 
     path = _urdf_study(tmp_path)
     out = tmp_path / "out"
-    options = {"host": "127.0.0.1", "silence_logs": 50, "processes": False, "protocol": "tcp"}
     run = functools.partial(
-        run_study, chunk_size=4, evaluate=_zeros(0.0), progress=False, report=False
+        run_study, chunk_size=4, evaluate=zeros(0.0), progress=False, report=False
     )
-    with LocalCluster(n_workers=1, threads_per_worker=1, dashboard_address=":0", **options) as cl:
+    with local_cluster(1, threads_per_worker=1) as cl:
         first = run(load_study(path), out, scheduler=cl.scheduler_address)
         assert first.rows_computed == 8
         chunks = sorted((out / "chunks").iterdir())
@@ -273,7 +261,7 @@ def test_stopped_workers_of_its_own_cluster_stop_the_sweep(tmp_path, monkeypatch
     options = {"chunk_size": 4, "progress": False, "report": False}
     try:
         with pytest.raises(StudyError, match=r"no Dask worker .* for 2 s") as info:
-            run_study(spec, out, workers=1, evaluate=_zeros(0.2), on_chunk=stop, **options)
+            run_study(spec, out, workers=1, evaluate=zeros(0.2), on_chunk=stop, **options)
         waited = time.monotonic() - stopped[0]
     finally:
         for pid in pids:  # killed on the way out; if not, let it go
@@ -283,12 +271,9 @@ def test_stopped_workers_of_its_own_cluster_stop_the_sweep(tmp_path, monkeypatch
     assert waited < 2 + 8  # the timeout, a poll, and a close that waits for no stopped worker
     stored = ChunkStore(out, spec).scan().n_done
     assert 4 <= stored < spec.n_rows
-    from distributed import LocalCluster
-
-    local = {"host": "127.0.0.1", "silence_logs": 50, "processes": False, "protocol": "tcp"}
-    with LocalCluster(n_workers=1, threads_per_worker=1, dashboard_address=":0", **local) as cl:
+    with local_cluster(1, threads_per_worker=1) as cl:
         again = run_study(
-            spec, out, scheduler=cl.scheduler_address, evaluate=_zeros(0.0), **options
+            spec, out, scheduler=cl.scheduler_address, evaluate=zeros(0.0), **options
         )
     assert again.rows_reused == stored and again.rows_computed == spec.n_rows - stored
 
@@ -298,45 +283,28 @@ def test_stopped_workers_behind_a_scheduler_stop_the_sweep(tmp_path, monkeypatch
     sweep stops after --worker-timeout all the same, with one line, results kept."""
     pytest.importorskip("distributed")
     pytest.importorskip("pyarrow")
-    from distributed import Client, LocalCluster
-
     from robosmc.studies.run import StudyError, run_study
     from robosmc.studies.store import ChunkStore
 
     spec = study_from_dict(STUDY)
     out = tmp_path / "study"
     monkeypatch.setenv(WORKER_TIMEOUT_ENV, "3")
-    options = {"host": "127.0.0.1", "dashboard_address": ":0", "silence_logs": 50}
-    with LocalCluster(n_workers=0, processes=False, protocol="tcp", **options) as cl:
-        argv = ["--no-nanny", "--nthreads", "1", "--no-dashboard"]
-        worker = subprocess.Popen(
-            [sys.executable, "-m", "distributed.cli.dask_worker", cl.scheduler_address, *argv],
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
-        )
+    with local_cluster() as cl:
         stopped: list[float] = []
-        try:
-            with Client(cl) as client:
-                client.wait_for_workers(1, timeout=60)
-                # robosmc imported before the sweep: its import holds the worker's event
-                # loop, and so its heartbeat, for seconds on a busy machine
-                client.run(lambda: __import__("robosmc.studies.run"))
+        with worker_process(cl.scheduler_address) as worker:
             with pytest.raises(StudyError, match=r"no Dask worker .* for 3 s"):
                 run_study(
                     spec,
                     out,
                     scheduler=cl.scheduler_address,
                     chunk_size=4,
-                    evaluate=_zeros(0.2),
+                    evaluate=zeros(0.2),
                     on_chunk=_stop_once([worker.pid], stopped),
                     progress=False,
                     report=False,
                 )
             assert time.monotonic() - stopped[0] < 3 + 8
             assert len(cl.scheduler.workers) == 1  # the scheduler still counts it
-        finally:
-            worker.kill()
-            worker.wait()
     stored = ChunkStore(out, spec).scan().n_done
     assert 4 <= stored < spec.n_rows
 
@@ -383,7 +351,7 @@ def test_flags_obey_the_limits_of_their_file_fields(argv, flag, tmp_path, capsys
     tic = time.perf_counter()
     assert _exit(argv) == 2
     assert time.perf_counter() - tic < 30.0
-    assert flag in _one_line(capsys)
+    assert flag in one_line(capsys)
     assert not out.exists()
 
 
@@ -428,7 +396,7 @@ def test_huge_strings_through_replace_and_the_files(tmp_path, capsys):
     tic = time.perf_counter()
     assert main(["run", str(scenario), "--out", str(out)]) == 2
     assert time.perf_counter() - tic < 5.0
-    assert _one_line(capsys).startswith("robosmc: error: name: a string of 1000000")
+    assert one_line(capsys).startswith("robosmc: error: name: a string of 1000000")
     assert not out.exists()
     study = _write(tmp_path / "s.toml", f'[study]\nname = "{"s" * 300}"\n[random]\nsamples = 2\n')
     with pytest.raises(ConfigError) as err:
@@ -547,7 +515,7 @@ def test_deeply_nested_toml_is_one_line(depth, tmp_path, capsys):
         load_study(study)
     out = tmp_path / "out"
     assert main(["run", str(path), "--out", str(out)]) == 2
-    assert "nested" in _one_line(capsys)
+    assert "nested" in one_line(capsys)
     assert not out.exists()
 
 
@@ -583,7 +551,7 @@ def test_integers_beyond_int64_are_refused_naming_the_field(path, value, tmp_pat
     file = _write(tmp_path / "s.toml", f"[{section}]\n{key} = {value}\n")
     out = tmp_path / "out"
     assert main(["run", str(file), "--out", str(out)]) == 2  # the command line
-    assert path in _one_line(capsys)
+    assert path in one_line(capsys)
     assert not out.exists()
 
 
@@ -633,14 +601,14 @@ def test_bench_flags_are_checked_before_any_work(argv, flag, capsys, monkeypatch
     tic = time.perf_counter()
     assert main(["bench", *argv]) == 2
     assert time.perf_counter() - tic < 5.0
-    assert flag in _one_line(capsys)
+    assert flag in one_line(capsys)
     assert capsys.readouterr().out == ""
 
 
 def test_bench_flags_that_are_not_integers_are_usage_errors(capsys):
     with pytest.raises(SystemExit) as info:
         main(["bench", "--batch", "1e12"])
-    assert info.value.code == 2 and "--batch" in _one_line(capsys)
+    assert info.value.code == 2 and "--batch" in one_line(capsys)
 
 
 def _robosmc(*argv: str, stdout) -> subprocess.CompletedProcess:

@@ -15,14 +15,14 @@ import os
 import signal
 import subprocess
 import sys
-import textwrap
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 pytest.importorskip("pyarrow")
 
+from _dask import NO_SCHEDULER
+from _studies import TUNE, fake_result, filled, write_study
 from robosmc._io import atomic_output_dir
 from robosmc.cli import main
 from robosmc.outdir import (
@@ -45,63 +45,6 @@ from robosmc.studies.store import (
     open_study_folder,
     study_job,
 )
-
-STUDY = """
-[study]
-name = "{name}"
-controllers = {controllers}
-seed = 7
-
-[base]
-sim.t_final = 0.05
-
-{grid}
-[random]
-samples = {samples}
-mass_scale = {{ low = 0.8, high = 1.25 }}
-{tune}"""
-
-TUNE = """
-[tune]
-controller = "smc"
-generations = 1
-population = 2
-held_out = 1
-[tune.gains]
-k2 = [0.5, 20.0]
-"""
-
-
-def _study(folder: Path, name: str = "s", *, controllers=("smc", "stismc"), samples=3, tune=""):
-    folder.mkdir(parents=True, exist_ok=True)
-    path = folder / f"{name}.toml"
-    text = STUDY.format(
-        name=name,
-        controllers=json.dumps(list(controllers)),
-        samples=samples,
-        tune=tune,
-        grid="" if tune else "[grid]\ncontroller.k1 = [1.0, 2.0]\n",  # a tune study has none
-    )
-    path.write_text(textwrap.dedent(text), encoding="utf-8")
-    return path
-
-
-def _fake_result(n_rows: int, offset: float = 0.0) -> dict:
-    return {
-        "metrics": {"rms": offset + np.arange(2.0 * n_rows).reshape(n_rows, 2)},
-        "status": np.zeros(n_rows, dtype=int),
-        "t_stop": np.full(n_rows, np.nan),
-        "reasons": [None] * n_rows,
-    }
-
-
-def _filled(spec, out: Path, chunk: int = 4) -> ChunkStore:
-    """A study folder holding every row of ``spec`` (made-up results, valid files)."""
-    with open_study_folder(spec, out) as store:
-        for a in range(0, spec.n_rows, chunk):
-            b = min(a + chunk, spec.n_rows)
-            store.write_chunk(a, b, _fake_result(b - a, a))
-    return store
 
 
 def _listing(folder: Path) -> dict[str, str]:
@@ -131,10 +74,10 @@ def _refused(argv: list[str], capsys, *words: str) -> str:
 def two(tmp_path):
     """A big study filled into D, and a smaller one of the same name."""
     src = tmp_path / "src"
-    big = load_study(_study(src, "big", samples=3))
-    tiny = load_study(_study(src / "tiny", "big", samples=1))
+    big = load_study(write_study(src, "big", samples=3))
+    tiny = load_study(write_study(src / "tiny", "big", samples=1))
     out = tmp_path / "D"
-    _filled(big, out)
+    filled(big, out)
     return big, tiny, out
 
 
@@ -146,7 +89,7 @@ def two(tmp_path):
     [
         ["--report-only"],
         ["--export-sample", "0"],
-        ["--no-report", "--scheduler", "tcp://127.0.0.1:9"],  # resume: refused before Dask
+        ["--no-report", *NO_SCHEDULER],  # resume: refused before Dask
         [],
     ],
 )
@@ -162,15 +105,15 @@ def test_mismatched_study_refused_before_the_folder_is_touched(two, mode, capsys
 
 def test_tune_into_a_sweep_folder_refused_untouched(two, tmp_path, capsys):
     _, _, out = two
-    tune = _study(tmp_path / "t", "t", tune=TUNE)
+    tune = write_study(tmp_path / "t", "t", tune=TUNE)
     before = _listing(out)
-    argv = ["tune", str(tune), "--out", str(out), "--scheduler", "tcp://127.0.0.1:9"]
+    argv = ["tune", str(tune), "--out", str(out), *NO_SCHEDULER]
     _refused(argv, capsys, "sweep")
     assert _listing(out) == before
 
 
 def test_report_only_of_a_folder_without_results_writes_nothing(tmp_path, capsys):
-    spec = load_study(_study(tmp_path / "src"))
+    spec = load_study(write_study(tmp_path / "src"))
     out = tmp_path / "none"
     _refused(["sweep", str(spec.source), "--out", str(out), "--report-only"], capsys, "sweep")
     assert not out.exists()
@@ -195,32 +138,32 @@ def test_reading_quarantines_nothing(two):
 
 
 def test_fingerprint_keeps_the_controllers_order(tmp_path, capsys):
-    a = load_study(_study(tmp_path / "a", controllers=("smc", "stismc")))
-    b = load_study(_study(tmp_path / "b", controllers=("stismc", "smc")))
+    a = load_study(write_study(tmp_path / "a", controllers=("smc", "stismc")))
+    b = load_study(write_study(tmp_path / "b", controllers=("stismc", "smc")))
     assert a.row_info(0)["controller"] != b.row_info(0)["controller"]
     assert a.fingerprint != b.fingerprint
     out = tmp_path / "D"
-    _filled(a, out)
+    filled(a, out)
     before = _listing(out)
     _refused(["sweep", str(b.source), "--out", str(out), "--no-report"], capsys, "another")
     assert _listing(out) == before
 
 
 def test_chunk_whose_rows_mean_something_else_is_refused(tmp_path):
-    spec = load_study(_study(tmp_path / "src"))
-    other = load_study(_study(tmp_path / "src2", controllers=("stismc", "smc")))
+    spec = load_study(write_study(tmp_path / "src"))
+    other = load_study(write_study(tmp_path / "src2", controllers=("stismc", "smc")))
     rpc = spec.rows_per_controller
     out = tmp_path / "D"
     with open_study_folder(spec, out) as store:
-        good = store.write_chunk(0, 3, _fake_result(3))
+        good = store.write_chunk(0, 3, fake_result(3))
         # Valid Parquet, this study's fingerprint and rows, a matching checksum: but the
         # rows say they are another controller's (or another grid point's).
         infos = [other.row_info(r) for r in (3, 4, 5)]  # controller stismc, not smc
-        wrong_c = store.write_chunk(3, 6, _fake_result(3), infos=infos)
+        wrong_c = store.write_chunk(3, 6, fake_result(3), infos=infos)
         infos = [spec.row_info(r) for r in (rpc + 3, rpc + 4, rpc + 5)]  # grid point 1
         for k, info in enumerate(infos):
             info["row"] = 6 + k
-        wrong_g = store.write_chunk(6, 9, _fake_result(3), infos=infos)
+        wrong_g = store.write_chunk(6, 9, fake_result(3), infos=infos)
         read = store.scan(quarantine=False)
         assert read.n_done == 3 and {n for n, _ in read.bad} == {wrong_c.name, wrong_g.name}
         assert wrong_c.exists() and wrong_g.exists()  # reading moves nothing
@@ -234,7 +177,7 @@ def test_chunk_whose_rows_mean_something_else_is_refused(tmp_path):
 
 
 def test_row_identity_is_row_info(tmp_path):
-    spec = load_study(_study(tmp_path))
+    spec = load_study(write_study(tmp_path))
     ident = ChunkStore(tmp_path / "D", spec).row_identity(0, spec.n_rows)
     for r in range(spec.n_rows):
         info = spec.row_info(r)
@@ -323,7 +266,7 @@ print(json.dumps({"reused": res.rows_reused, "computed": res.rows_computed,
 
 def test_a_sweep_running_refuses_a_second_and_resumes_after_kill_9(tmp_path, capsys):
     pytest.importorskip("distributed")
-    spec = load_study(_study(tmp_path / "src", samples=2))  # 8 rows, chunks of 2
+    spec = load_study(write_study(tmp_path / "src", samples=2))  # 8 rows, chunks of 2
     out = tmp_path / "D"
     argv = [sys.executable, "-c", SWEEP, str(spec.source), str(out)]
     first = subprocess.Popen(  # its later chunks take 30 s each: it is killed long before
@@ -379,7 +322,7 @@ def test_other_jobs_refused_in_a_run_folder(run_folder, tmp_path, capsys):
     before = _listing(out)
     other = tmp_path / "other.toml"
     other.write_text(scenario.read_text(), encoding="utf-8")
-    study = _study(tmp_path / "src")
+    study = write_study(tmp_path / "src")
     cases = [
         (["run", str(other), "--out", str(out)], "another run"),
         (["run", str(out / "scenario.toml"), "--out", str(out)], "input"),
@@ -395,7 +338,7 @@ def test_other_jobs_refused_in_a_run_folder(run_folder, tmp_path, capsys):
 def test_input_or_foreign_files_refused(tmp_path, capsys, monkeypatch):
     scenario = tmp_path / "scenario.toml"
     scenario.write_text("[sim]\nt_final = 0.05\n", encoding="utf-8")
-    study = _study(tmp_path / "src")
+    study = write_study(tmp_path / "src")
     monkeypatch.chdir(tmp_path)
     before = _listing(tmp_path)
     _refused(["run", "scenario.toml", "--out", ".", "--quiet"], capsys, "input")
@@ -424,14 +367,14 @@ def test_sweep_folder_refuses_a_run_and_the_paper(two, tmp_path, capsys):
 
 
 def test_tune_folder_keeps_its_figures(tmp_path, capsys):
-    tune_study = load_study(_study(tmp_path / "src", "t", tune=TUNE))
+    tune_study = load_study(write_study(tmp_path / "src", "t", tune=TUNE))
     out = tmp_path / "T"
     with atomic_output_dir(out, study_job(tune_study, "tune")) as stage:
         (stage / "figures").mkdir()
         (stage / "figures" / "held_out.png").write_bytes(b"png")
     assert read_manifest(out)["kind"] == "tune"
     before = _listing(out)
-    other = _study(tmp_path / "src2", "t", tune=TUNE)
+    other = write_study(tmp_path / "src2", "t", tune=TUNE)
     _refused(["tune", str(other), "--out", str(out)], capsys, "another tune")
     _refused(["sweep", str(tune_study.source), "--out", str(out)], capsys, "robosmc tune")
     # A folder inside its figures/ (which the tune's refresh replaces whole): refused too.
@@ -496,14 +439,14 @@ def _bad_outs(tmp_path: Path) -> dict[str, Path]:
 @pytest.mark.parametrize("command", ["run", "sweep", "tune", "paper", "report-only"])
 def test_bad_out_refused_before_running_no_staging_left(tmp_path, command, capsys):
     inputs = tmp_path / "inputs"
-    study = _study(inputs, "t", tune=TUNE)
+    study = write_study(inputs, "t", tune=TUNE)
     scenario = inputs / "sc.toml"
     scenario.write_text("[sim]\nt_final = 0.05\n", encoding="utf-8")
     argv = {
         "run": ["run", str(scenario)],
-        "sweep": ["sweep", str(study), "--scheduler", "tcp://127.0.0.1:9"],
+        "sweep": ["sweep", str(study), *NO_SCHEDULER],
         "report-only": ["sweep", str(study), "--report-only"],
-        "tune": ["tune", str(study), "--scheduler", "tcp://127.0.0.1:9"],
+        "tune": ["tune", str(study), *NO_SCHEDULER],
         "paper": ["paper", "--t-final", "0.05"],
     }[command]
     outs = _bad_outs(tmp_path)
