@@ -309,3 +309,27 @@ def test_process_start_is_in_the_past():
     now = time.perf_counter()
     start = _process_start()
     assert start <= now
+
+
+@pytest.mark.parametrize(
+    "command",
+    [
+        ["sweep", "examples/study_mc.toml"],
+        ["tune", "examples/tune_stismc.toml"],
+        ["hardware"],
+    ],
+)
+def test_a_study_without_dask_is_refused_before_its_folder_is_made(
+    command, tmp_path, monkeypatch, capsys
+):
+    """A missing extra is named in one line (what to install), and nothing is written."""
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    monkeypatch.chdir(root)
+    monkeypatch.setitem(sys.modules, "distributed", None)  # as if not installed
+    out = tmp_path / "out"
+    assert main([*command, "--out", str(out), "--quiet"]) == 1
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "pip install 'robosmc[studies]'" in err
+    assert not out.exists()

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import importlib.util
 import itertools
 import logging
 import math
@@ -346,12 +347,9 @@ def dask_client(
         :data:`CONNECT_TIMEOUT_S`), or too few workers connect within
         :data:`WAIT_FOR_WORKERS_S`.
     """
-    try:
-        from distributed import Client, LocalCluster
-    except ImportError as exc:  # pragma: no cover - depends on the environment
-        raise StudyError(
-            "robosmc sweep needs Dask distributed: pip install 'robosmc[studies]'"
-        ) from exc
+    require_distributed()
+    from distributed import Client, LocalCluster
+
     with contextlib.ExitStack() as stack:
         if quiet:
             stack.enter_context(_quiet_dask())
@@ -404,13 +402,25 @@ def _client(Client, LocalCluster, scheduler, workers, quiet) -> Iterator[Any]:
         _close(cluster, CONNECT_TIMEOUT_S)
 
 
+def require_distributed() -> None:
+    """Raise :class:`StudyError`, naming the extra to install, where Dask distributed is
+    not installed; imports nothing."""
+    if importlib.util.find_spec("distributed") is None:
+        raise StudyError(
+            "robosmc sweep, tune and hardware need Dask distributed: "
+            "pip install 'robosmc[studies]'"
+        )
+
+
 def check_run_settings(scheduler: str | None, workers: int | None) -> None:
     """Every check of a sweep's cluster settings that needs no cluster; writes nothing.
 
-    The scheduler's address (:func:`check_scheduler_address`) or the LocalCluster's size
+    Dask distributed installed (:func:`require_distributed`), the scheduler's address
+    (:func:`check_scheduler_address`) or the LocalCluster's size
     (:func:`check_local_workers`), and :data:`~robosmc.limits.WORKER_TIMEOUT_ENV`
     (:func:`worker_timeout_s`): refused before any folder is made, not after.
     """
+    require_distributed()
     if scheduler:
         check_scheduler_address(scheduler)
     else:

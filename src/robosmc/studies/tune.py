@@ -45,7 +45,15 @@ from robosmc.outdir import check_before
 from robosmc.progress import Progress
 from robosmc.robots.base import Array
 from robosmc.robots.build import robot_dof
-from robosmc.studies.run import ChunkTask, TaskDone, _duration, dask_client, run_tasks
+from robosmc.studies.run import (
+    ChunkTask,
+    StudyError,
+    TaskDone,
+    _duration,
+    dask_client,
+    require_distributed,
+    run_tasks,
+)
 from robosmc.studies.spec import StudySpec, TuneSpec
 from robosmc.studies.store import study_job
 
@@ -223,7 +231,11 @@ def run_tune(
     -------
     TuneResult
     """
-    from cmaes import CMA
+    require_distributed()
+    try:
+        from cmaes import CMA
+    except ImportError:
+        raise StudyError("robosmc tune needs cmaes: pip install 'robosmc[studies]'") from None
 
     tune = spec.tune
     if tune is None:
