@@ -62,21 +62,18 @@ def test_a_torque_level_law_is_registered_with_its_level():
     assert law_id("ctc_torque") == law("ctc_torque").id  # checked: it compiles, finite
 
 
-@pytest.mark.parametrize("backend", ["python", "jit"])
-def test_a_torque_level_ctc_gives_the_builtin_ctc_s_run(backend):
+def test_a_torque_level_ctc_gives_the_builtin_ctc_s_run_on_both_paths():
+    """Each backend gives the built-in CTC's run to rounding, and the compiled path the
+    readable one's to 1e-12."""
     base = _short()
-    ours = robosmc.simulate(base, backend=backend)
-    theirs = robosmc.simulate(_torque(base), backend=backend)
-    _close(theirs, ours)
-    assert theirs.controller == "ctc_torque"
-    np.testing.assert_array_equal(theirs.w, 0.0)  # a torque-level law has no w
-
-
-def test_the_python_and_the_compiled_paths_agree_for_a_torque_level_law():
-    sc = _torque(_short(t_final=0.1), "pdg_plugin")
-    a = robosmc.simulate(sc, backend="python")
-    b = robosmc.simulate(sc, backend="jit")
-    _close(a, b, 1e-12)
+    runs = {}
+    for backend in ("python", "jit"):
+        ours = robosmc.simulate(base, backend=backend)
+        runs[backend] = robosmc.simulate(_torque(base), backend=backend)
+        _close(runs[backend], ours)
+    _close(runs["jit"], runs["python"], 1e-12)
+    assert runs["jit"].controller == "ctc_torque"
+    np.testing.assert_array_equal(runs["jit"].w, 0.0)  # a torque-level law has no w
 
 
 def test_pd_with_gravity_compensation_holds_the_arm_where_the_model_is_exact():
