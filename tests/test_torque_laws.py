@@ -139,11 +139,14 @@ def test_a_torque_level_law_runs_in_the_controller():
 
 
 @pytest.mark.slow
-def test_a_torque_level_law_runs_in_a_batch_in_the_lanes():
+def test_a_torque_level_law_runs_in_a_batch():
+    """The batched engine's per-scenario kernel (its SIMD lanes run the same ``advance``:
+    ``python benchmarks/lanes_probe.py`` reads a torque-level law's lanes, vectorized; a
+    lanes kernel of its own would cost this suite some 100 s of compiling)."""
     base = _short()
     scenarios = [base, base.replace(**{"noise.seed": 4})]
-    ours = robosmc.simulate_batch(scenarios)
-    theirs = robosmc.simulate_batch([_torque(s) for s in scenarios])
+    ours = robosmc.simulate_batch(scenarios, lanes=False)
+    theirs = robosmc.simulate_batch([_torque(s) for s in scenarios], lanes=False)
     for key in ("rms", "iae", "tau_rms", "tau_max"):
         np.testing.assert_allclose(theirs.metrics[key], ours.metrics[key], rtol=1e-9)
     one = robosmc.simulate(_torque(scenarios[1]))
@@ -224,3 +227,14 @@ def test_a_bad_torque_level_registration_is_refused_naming_the_law(kwargs, match
     with pytest.raises(LawError, match=f"'fine_torque'.*{match}"):
         register_law("fine_torque", **args)
     assert "fine_torque" not in LAWS
+
+
+def test_the_acceleration_level_kernels_compile_the_loop_without_the_torque_branch():
+    """The same source, the torque-level branch folded away (what a kernel of the paper's
+    laws types), the acceleration-level branch kept."""
+    from robosmc.sim.loop import advance, advance_acceleration
+
+    torque = {"nominal_terms", "law_torque_sample"}
+    assert torque <= set(advance.__code__.co_names)
+    assert not torque & set(advance_acceleration.__code__.co_names)
+    assert {"law_sample", "robot_inverse_dynamics"} <= set(advance_acceleration.__code__.co_names)

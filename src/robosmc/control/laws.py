@@ -558,6 +558,12 @@ def _law_step_typed(law, P, z, e, de, dt, w, z_next, aux):
     return _paper_law_step
 
 
+def literal_is_torque(law: Any) -> bool:
+    """In a kernel's typing: whether the type ``law`` is the literal id of a torque-level
+    law (an id known only at run time is one of the paper's laws: False)."""
+    return _literal_record(law, TORQUE) is not None
+
+
 def law_is_torque(law):
     """Whether the law with id ``law`` returns the torque (a torque-level law); in a kernel
     a constant (False for an id known only at run time: the paper's laws)."""

@@ -36,11 +36,23 @@ the reference and the disturbance, which depend on t only (``signals.ref_tab`` a
 
 from __future__ import annotations
 
-import numpy as np
+import ast
+import inspect
+import textwrap
+from collections.abc import Callable
 
-from robosmc._jit import compile_kernel, jitable, jitable_literal
+import numpy as np
+from numba.extending import overload
+
+from robosmc._jit import compile_kernel, jitable
 from robosmc._vmath import count_mod
-from robosmc.control.laws import law_is_torque, law_kernel, law_sample, law_torque_sample
+from robosmc.control.laws import (
+    law_is_torque,
+    law_kernel,
+    law_sample,
+    law_torque_sample,
+    literal_is_torque,
+)
 from robosmc.disturbances import sinusoid_sum_into
 from robosmc.metrics import metrics_update
 from robosmc.references import reference_into
@@ -150,7 +162,6 @@ def check_state(q, dq, bound):
     return STATUS_OK
 
 
-@jitable_literal
 def advance(
     law, P, plant, signals, grid, sensing, actuation, state, record, k_start, k_stop, hint
 ):  # fmt: skip
@@ -374,5 +385,56 @@ def advance(
     return status, k_next
 
 
+def _acceleration_only(func: Callable) -> Callable:
+    """``func`` (:func:`advance`) with its torque-level branch folded away, as the kernels of
+    an acceleration-level law compile it: numba types both branches of an ``if`` on a
+    value, a constant one too, and the torque-level branch (the nominal terms, the law's
+    torque) would cost every such kernel its compilation. The same source otherwise."""
+    tree = ast.parse(textwrap.dedent(inspect.getsource(func)))
+    fn = tree.body[0]
+    assert isinstance(fn, ast.FunctionDef)
+    folded = []
+
+    class Fold(ast.NodeTransformer):
+        def visit_If(self, node: ast.If) -> ast.AST | list[ast.stmt]:
+            self.generic_visit(node)
+            if isinstance(node.test, ast.Name) and node.test.id == "torque_law":
+                folded.append(node)
+                return node.orelse
+            return node
+
+    fn = Fold().visit(fn)
+    if len(folded) != 1:  # pragma: no cover - the loop's shape changed
+        raise RuntimeError("advance must branch once on torque_law")
+    fn.name = f"{func.__name__}_acceleration"
+    fn.decorator_list = []
+    ast.increment_lineno(tree, func.__code__.co_firstlineno - 1)  # numba's messages: loop.py
+    ast.fix_missing_locations(tree)
+    namespace: dict[str, Callable] = {}
+    exec(
+        compile(tree, inspect.getsourcefile(func) or "<loop>", "exec"), func.__globals__, namespace
+    )
+    return namespace[fn.name]
+
+
+advance_acceleration = _acceleration_only(advance)
+
+
+@overload(advance, prefer_literal=True, strict=False, jit_options={"forceinline": True})
+def _advance_typed(*args):
+    """In a kernel: :func:`advance`, typed with literal arguments where the caller has them
+    (:func:`robosmc._jit.jitable_literal`), without its torque-level branch unless the law
+    (argument 0) is a torque-level plugin's literal id."""
+    return advance if literal_is_torque(args[0]) else advance_acceleration
+
+
+def _advance_kernel(
+    law, P, plant, signals, grid, sensing, actuation, state, record, k_start, k_stop, hint
+):  # fmt: skip
+    return advance(
+        law, P, plant, signals, grid, sensing, actuation, state, record, k_start, k_stop, hint
+    )  # fmt: skip
+
+
 # A law's id is argument 0: a plugin law runs its own compiled loop (LawKernel).
-advance_jit = law_kernel(compile_kernel(advance), 0)
+advance_jit = law_kernel(compile_kernel(_advance_kernel), 0)
