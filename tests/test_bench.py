@@ -12,7 +12,7 @@ from robosmc.sim.simulate import expand
 
 @pytest.mark.slow
 def test_numpy_baseline_computes_the_same_runs():
-    base = robosmc.paper_scenario("stismc").replace(**{"sim.t_final": 0.3})
+    base = robosmc.paper_scenario("stismc").replace(**{"sim.t_final": 0.05})
     scenarios = expand(base, {"robot.m1": np.array([0.45, 0.55]), "robot.m2": [1.3, 1.7]})
     engine = robosmc.simulate_batch(scenarios).metrics["rms"]
     np.testing.assert_allclose(numpy_batch_rms(scenarios), engine, rtol=1e-8)

@@ -140,17 +140,17 @@ def test_a_torque_level_law_runs_in_the_controller():
 
 @pytest.mark.slow
 def test_a_torque_level_law_runs_in_a_batch():
-    """The batched engine's per-scenario kernel (its SIMD lanes run the same ``advance``:
-    ``python benchmarks/lanes_probe.py`` reads a torque-level law's lanes, vectorized; a
+    """The batched engine's per-scenario kernel gives each scenario's single run (whose
+    kernel the CTC test above compiled). Its SIMD lanes run the same ``advance``:
+    ``python benchmarks/lanes_probe.py`` reads a torque-level law's lanes, vectorized (a
     lanes kernel of its own would cost this suite some 100 s of compiling)."""
     base = _short()
-    scenarios = [base, base.replace(**{"noise.seed": 4})]
-    ours = robosmc.simulate_batch(scenarios, lanes=False)
-    theirs = robosmc.simulate_batch([_torque(s) for s in scenarios], lanes=False)
-    for key in ("rms", "iae", "tau_rms", "tau_max"):
-        np.testing.assert_allclose(theirs.metrics[key], ours.metrics[key], rtol=1e-9)
-    one = robosmc.simulate(_torque(scenarios[1]))
-    np.testing.assert_allclose(theirs.metrics["rms"][1], one.loop_metrics["rms"], rtol=1e-12)
+    scenarios = [_torque(base), _torque(base.replace(**{"noise.seed": 4}))]
+    batch = robosmc.simulate_batch(scenarios, lanes=False)
+    for b, sc in enumerate(scenarios):
+        one = robosmc.simulate(sc).loop_metrics
+        for key in ("rms", "iae", "tau_rms", "tau_max"):
+            np.testing.assert_allclose(batch.metrics[key][b], one[key], rtol=1e-12, atol=0)
 
 
 @pytest.mark.slow
