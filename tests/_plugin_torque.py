@@ -13,6 +13,13 @@ import dataclasses
 from robosmc.control import Gains, GainValue, register_law
 
 
+def no_state(P, t, q, dq, ref, z):
+    """The init of a torque-level law without state: z = 0."""
+    for i in range(z.shape[0]):
+        for j in range(z.shape[1]):
+            z[i, j] = 0.0
+
+
 @dataclasses.dataclass(frozen=True)
 class CTCTorqueGains(Gains):
     """The CTC's gains: Kp [1/s²], Kv [1/s]."""
@@ -25,11 +32,7 @@ class CTCTorqueGains(Gains):
 class CTCTorque:
     """the paper's CTC, at the torque level"""
 
-    @staticmethod
-    def init(P, t, q, dq, ref, z):
-        for i in range(z.shape[0]):
-            for j in range(z.shape[1]):
-                z[i, j] = 0.0
+    init = staticmethod(no_state)
 
     @staticmethod
     def step(P, z, t, q, dq, ref, M0, c0, g0, dt, tau, z_next, aux):
@@ -57,11 +60,7 @@ class PDGravityGains(Gains):
 class PDGravity:
     """PD control with gravity compensation"""
 
-    @staticmethod
-    def init(P, t, q, dq, ref, z):
-        for i in range(z.shape[0]):
-            for j in range(z.shape[1]):
-                z[i, j] = 0.0
+    init = staticmethod(no_state)
 
     @staticmethod
     def step(P, z, t, q, dq, ref, M0, c0, g0, dt, tau, z_next, aux):
