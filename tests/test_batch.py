@@ -5,9 +5,12 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from itertools import pairwise
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 import robosmc
 from _batch_scenarios import hardware_overrides
@@ -57,12 +60,24 @@ def test_lanes_keep_metrics_only():
 
 
 def test_identical_with_one_and_two_threads_and_any_block():
-    scenarios = _mixed("stismc", 8, 1.1)
+    """Three groups of lanes: two threads run spans of one and two groups side by side."""
+    scenarios = _mixed("stismc", 2 * LANES + 3, 1.1)
     one = robosmc.simulate_batch(scenarios, threads=1)
     two = robosmc.simulate_batch(scenarios, threads=2, block=777)
     for name in one.metrics:
         np.testing.assert_array_equal(one.metrics[name], two.metrics[name])
+    np.testing.assert_array_equal(one.status, two.status)
     assert two.info["threads"] == 2
+
+
+@given(units=st.integers(0, 300), threads=st.integers(1, 64))
+def test_thread_spans_cut_the_range_into_near_equal_contiguous_parts(units, threads):
+    spans = batch.thread_spans(units, threads)
+    assert 1 <= len(spans) <= max(1, min(threads, units))
+    assert spans[0][0] == 0 and spans[-1][1] == units
+    assert all(a[1] == b[0] for a, b in pairwise(spans))
+    sizes = [b - a for a, b in spans]
+    assert max(sizes) - min(sizes) <= 1
 
 
 # A batch's forms and tables work the same whatever the law: the shared-table, divergence,

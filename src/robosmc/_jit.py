@@ -258,7 +258,7 @@ class KernelCache(FunctionCache):
     _impl_class = _KernelCacheImpl
 
 
-def compile_kernel(func: F, *, parallel: bool = False) -> F:
+def compile_kernel(func: F) -> F:
     """Compile ``func`` with numba (``nopython``, ``nogil``, no runtime), cached on disk.
 
     Kernels take every buffer as an argument and allocate nothing, so they are compiled
@@ -280,8 +280,6 @@ def compile_kernel(func: F, *, parallel: bool = False) -> F:
     ----------
     func : callable
         The kernel, a plain Python function in numba's subset.
-    parallel : bool, optional
-        Compile with ``parallel=True`` (``numba.prange`` loops run on threads).
 
     Returns
     -------
@@ -289,10 +287,7 @@ def compile_kernel(func: F, *, parallel: bool = False) -> F:
         The compiled kernel. It keeps the plain function as ``.py_func``: that is the
         readable reference path, and tests hold the two together.
     """
-    options: dict[str, Any] = {"nogil": True, "_nrt": False, "error_model": "numpy"}
-    if parallel:
-        options["parallel"] = True
-    dispatcher = njit(**options)(func)
+    dispatcher = njit(nogil=True, _nrt=False, error_model="numpy")(func)
     dispatcher._cache = KernelCache(dispatcher.py_func)
     return dispatcher
 

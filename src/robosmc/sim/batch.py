@@ -1,4 +1,4 @@
-"""The batched engine: B scenarios of one controller in one parallel compiled kernel.
+"""The batched engine: B scenarios of one controller in one compiled kernel, on threads.
 
 Each scenario runs the very loop of a single run (:func:`robosmc.sim.loop.advance`), with the
 same law, model and metric kernels; nothing is written a second time. By default (metrics
@@ -21,14 +21,15 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
+from itertools import pairwise
 from typing import Any
 
 import numba
 import numpy as np
-from numba import literally, prange
+from numba import literally
 
 from robosmc._jit import (
     call_with_literals,
@@ -239,21 +240,22 @@ def _advance_scenario(
 
 
 def _batch_block(
-    law, features, P, plant, dist_terms, sensing, actuation, state, record, signals, grid, k0,
-    k1, status, k_next,
+    law, features, b0, b1, P, plant, dist_terms, sensing, actuation, state, record, signals,
+    grid, k0, k1, status, k_next,
 ):  # fmt: skip
-    """Advance every live scenario b of the batch over the samples ``k0 <= k < k1``.
+    """Advance the live scenarios ``b0 <= b < b1`` of the batch over the samples ``k0 <= k < k1``.
 
-    The arguments are those of :func:`_advance_scenario`, plus the scenarios' ``status``
-    and ``k_next`` (B,). Records enter as top-level arguments: numba's parallel loops do not
-    take them nested in a tuple. ``law`` and ``features`` are compile-time constants
-    (``numba.literally``): the kernel is compiled, and cached, once per law and set of
-    features on first use, and the loop inside is specialised to them
+    The arguments are those of :func:`_advance_scenario`, plus the span of scenarios and
+    their ``status`` and ``k_next`` (B,). ``law`` and ``features`` are compile-time
+    constants (``numba.literally``): the kernel is compiled, and cached, once per law and
+    set of features on first use, and the loop inside is specialised to them
     (:func:`robosmc._jit.jitable_literal`), with no law dispatch in the per-step work.
+    The kernel runs without the GIL; :func:`run_two_link_batch` runs the spans of its
+    threads side by side (:func:`thread_spans`).
     """
     literally(law)
     literally(features)
-    for b in prange(status.shape[0]):
+    for b in range(b0, b1):
         if status[b] != 0:
             continue
         st, kn = _advance_scenario(
@@ -264,14 +266,14 @@ def _batch_block(
         k_next[b] = kn
 
 
-_batch_block_jit = compile_kernel(_batch_block, parallel=True)
+_batch_block_jit = compile_kernel(_batch_block)
 
 
 def _batch_lanes(
-    law, features, P, plant, dist_terms, sensing, actuation, state, status, k_next, q_stop,
-    signals, grid, k0, k1,
+    law, features, g0, g1, P, plant, dist_terms, sensing, actuation, state, status, k_next,
+    q_stop, signals, grid, k0, k1,
 ):  # fmt: skip
-    """Advance every group of :data:`~robosmc.sim.lanes.LANES` scenarios over the block.
+    """Advance the groups ``g0 <= g < g1`` of :data:`~robosmc.sim.lanes.LANES` scenarios.
 
     The vectorized counterpart of :func:`_batch_block` (:mod:`robosmc.sim.lanes`), compiled
     and cached once per law and set of features likewise; the records' arrays are in the
@@ -279,14 +281,14 @@ def _batch_lanes(
     """
     literally(law)
     literally(features)
-    for g in prange(P.shape[0]):  # P: (groups, n, P, LANES)
+    for g in range(g0, g1):  # P: (groups, n, P, LANES)
         advance_lanes(
             law, features, g, P, plant, dist_terms, sensing, actuation, state, status, k_next,
             q_stop, signals, grid, k0, k1,
         )  # fmt: skip
 
 
-_batch_lanes_jit = compile_kernel(_batch_lanes, parallel=True)
+_batch_lanes_jit = compile_kernel(_batch_lanes)
 
 
 def _single_block(
@@ -607,9 +609,13 @@ def run_two_link_batch(
         per_group = (stacked.P, plant, dist_terms, sensing, actuation, state, record)
 
     signals = stacked.signals
+    kernel, tail = (_batch_lanes_jit, ()) if lanes else (_batch_block_jit, (status, k_next))
+    units = per_group[0].shape[0]  # the kernel's spans: groups of lanes, or scenarios
+    used_threads = batch_threads(threads)
+    spans = thread_spans(units, used_threads)
     t_start = time.perf_counter()
     with (
-        numba_threads(threads) as used_threads,
+        ThreadPoolExecutor(max_workers=max(len(spans) - 1, 1)) as pool,
         Progress(f"batch of {B}", n_steps + 1, enabled=progress) as bar,
     ):
         for k0 in range(0, n_steps + 1, block):
@@ -624,11 +630,18 @@ def run_two_link_batch(
             rt = np.ascontiguousarray(ref_tab[:, :, : k1 - k0])
             dtab = np.ascontiguousarray(dist_tab[:, :, : k1 - k0]) if shared_dist else dist_tab
             shared = (signals._replace(ref_tab=rt, dist_tab=dtab), grid, k0, k1)
-            kernel, tail = (
-                (_batch_lanes_jit, ()) if lanes else (_batch_block_jit, (status, k_next))
-            )
-            with kernel_codegen():
-                call_with_literals(kernel, (stacked.law, features), *per_group, *shared, *tail)
+            literals = (stacked.law, features)
+
+            def run(span: tuple[int, int], shared=shared, literals=literals) -> None:
+                call_with_literals(kernel, literals, *span, *per_group, *shared, *tail)
+
+            if k0 == 0:  # compiled (or loaded) once, here, before the threads call it
+                with kernel_codegen():
+                    run((0, 0))
+            others = [pool.submit(run, span) for span in spans[1:]]
+            run(spans[0])  # the first span on this thread, the others beside it
+            for done in others:
+                done.result()
             bar.advance(k1 - k0)
     wall = time.perf_counter() - t_start
     if lanes:
@@ -673,13 +686,17 @@ def run_two_link_batch(
     )
 
 
-@contextmanager
-def numba_threads(threads: int | None) -> Iterator[int]:
-    """numba's thread count set to ``threads`` (None: leave it) for the block; yields it."""
-    previous = numba.get_num_threads()
-    if threads is not None:
-        numba.set_num_threads(threads)
-    try:
-        yield numba.get_num_threads()
-    finally:
-        numba.set_num_threads(previous)
+def batch_threads(threads: int | None) -> int:
+    """The threads of a batch: ``threads``, or numba's thread count (every core by default)."""
+    return numba.get_num_threads() if threads is None else threads
+
+
+def thread_spans(units: int, threads: int) -> list[tuple[int, int]]:
+    """``range(units)`` cut into at most ``threads`` contiguous spans of near-equal size.
+
+    Each span is one thread's share of a block (numba's static schedule of a parallel
+    loop): the batch's kernel runs without the GIL, one call per span, side by side.
+    """
+    parts = max(1, min(threads, units))
+    edges = [units * i // parts for i in range(parts + 1)]
+    return list(pairwise(edges))

@@ -181,8 +181,9 @@ def simulate_batch(
     overrides : mapping of str to array, optional
         The compact form, ``{"robot.m2": array (B,), "initial.q0": array (B, n), ...}``.
     threads : int, optional
-        Worker threads: numba's for the analytic arm (default: every core), Pinocchio's
-        OpenMP threads for URDF robots. Results do not depend on it.
+        Worker threads: the batched engine's for the analytic arm (default: numba's thread
+        count, every core), Pinocchio's OpenMP threads for URDF robots. Results do not
+        depend on it.
     record_every : int
         Keep every ``record_every``-th sample of every signal (0: metrics only).
     block : int

@@ -207,16 +207,20 @@ def measure(sensing, first, t_control, q, dq, rng, sens, qm, dqm):
     """
     noise_std = sensing.noise_std
     n = q.shape[0]
-    for i in range(n):
-        qm[i] = q[i]
-        dqm[i] = dq[i]
     q_noisy = noise_std[0] != 0.0
     dq_noisy = noise_std[1] != 0.0
+    # Each element written once on either path: a store of select(c, x, old) after a store
+    # of old lets LLVM store x under the mask c in the batched engine's lanes (a masked
+    # store, some ten times a plain one; benchmarks/lanes_probe.py).
     if sensing.draw_always or q_noisy or dq_noisy:
         for i in range(n):  # a std of 0 adds nothing (not even a -0 to a +0)
             zq, zdq = gauss_pair(rng)
-            qm[i] = select(q_noisy, qm[i] + noise_std[0] * zq, qm[i])
-            dqm[i] = select(dq_noisy, dqm[i] + noise_std[1] * zdq, dqm[i])
+            qm[i] = select(q_noisy, q[i] + noise_std[0] * zq, q[i])
+            dqm[i] = select(dq_noisy, dq[i] + noise_std[1] * zdq, dq[i])
+    else:
+        for i in range(n):
+            qm[i] = q[i]
+            dqm[i] = dq[i]
     if not sensing.on:
         return
     resolution = sensing.resolution
