@@ -3,7 +3,7 @@
 Each scenario runs the very loop of a single run (:func:`robosmc.sim.loop.advance`), with the
 same law, model and metric kernels; nothing is written a second time. By default (metrics
 only) the scenarios run in groups of eight SIMD lanes (:mod:`robosmc.sim.lanes`); with
-traces, or ``lanes=False``, one scenario at a time per thread (:func:`_advance_scenario`).
+traces, or ``lanes=False``, one scenario at a time per thread (:func:`_batch_block`).
 Both give the same numbers, bit for bit. What all scenarios
 share — the reference and, when identical, the external torque, both functions of t only —
 is evaluated once per block of samples and read from a table. Metrics accumulate in the
@@ -37,7 +37,6 @@ from robosmc._jit import (
     copy1,
     copy2,
     copy3,
-    jitable_literal,
     kernel_codegen,
     stack_array,
 )
@@ -114,28 +113,21 @@ def _fill_tables(ref_kind, ref_offset, ref_terms, dist_terms, dt, k0, k1, ref_ta
 _fill_tables_jit = compile_kernel(_fill_tables)
 
 
-@jitable_literal
-def _advance_scenario(
-    law,
-    features,
-    b,
-    P,
-    plant,
-    dist_terms,
-    sensing,
-    actuation,
-    state,
-    record,
-    signals,
-    grid,
-    k0,
-    k1,
-):
-    """``advance`` for scenario ``b`` of a batch, on stack copies of its state.
+def _batch_block(
+    law, features, b0, b1, P, plant, dist_terms, sensing, actuation, state, record, signals,
+    grid, k0, k1, status, k_next,
+):  # fmt: skip
+    """``advance`` for the live scenarios ``b0 <= b < b1`` of a batch over ``k0 <= k < k1``.
 
-    ``law`` and ``features`` are compile-time constants. ``per_scenario`` holds the batch's
-    records with a leading axis B (:class:`~robosmc.sim.kernel_io.StackedInputs`), ``shared``
-    the block's signals, the grid and the block's bounds. The scenario's per-run state (work
+    The per-scenario kernel, without the GIL (:func:`run_two_link_batch` runs the spans of
+    its threads side by side, :func:`thread_spans`). ``law`` and ``features`` are
+    compile-time constants (``numba.literally``): the kernel is compiled, and cached, once
+    per law and set of features on first use, and the loop inside is specialised to them
+    (:func:`robosmc._jit.jitable_literal`), with no law dispatch in the per-step work.
+    ``P``, ``plant``, ``sensing``, ``actuation``, ``state`` and ``record`` are the batch's
+    records with a leading axis B (:class:`~robosmc.sim.kernel_io.StackedInputs`);
+    ``signals`` the block's tables, ``grid`` the time grid, ``status`` and ``k_next`` (B,)
+    each scenario's. The scenario's per-run state (work
     rows, law state, metric sums, noise generator) is copied into fixed-size stack arrays
     for the block and back after it: the loop then has constant sizes and private memory,
     which LLVM keeps in registers. Features the batch does not use enter as constants (zero
@@ -144,7 +136,13 @@ def _advance_scenario(
     neutral parameters (no rounding, no delay, the exact dq) where a scenario does not use
     it, and with ``F_FRICTION`` the joint friction (a zero table where a scenario has none):
     those give the stage-free numbers.
+
+    The stack arrays are allocated once, in the kernel's own frame, and each scenario
+    fills every one it reads; the loop is the kernel's own code, not a call, so that LLVM
+    optimizes the inlined call tree once (each compiled function is optimized whole).
     """
+    literally(law)
+    literally(features)
     w_s = stack_array(state.work, (TWO_LINK_WORK_ROWS, N_TWO_LINK))
     aux_s = stack_array(state.aux, (N_TWO_LINK, 2))
     z_s = stack_array(state.z, (2, N_TWO_LINK, STATE_WIDTH))
@@ -158,110 +156,87 @@ def _advance_scenario(
     weights_s = stack_array(sensing.dq_weights, (N_ESTIMATORS,))
     weights_s[0] = 1.0  # the exact dq, unless F_HARDWARE copies the scenario's weights
     rate_s = stack_array(actuation.rate_step, (N_TWO_LINK,))
-    copy2(w_s, state.work[b], w_s)
-    copy2(aux_s, state.aux[b], aux_s)
-    copy3(z_s, state.z[b], z_s)
-    copy2(acc_s, state.acc[b], acc_s)
-    if features & F_NOISE:
-        copy1(rng_s, state.rng[b], rng_s)
-        copy1(noise_s, sensing.noise_std[b], noise_s)
-    if features & F_LIMITS:
-        copy1(limits_s, actuation.tau_max[b], limits_s)
-    else:
-        for i in range(N_TWO_LINK):
-            limits_s[i] = np.inf
-    alpha = actuation.filter_alpha[b] if features & F_FILTER else 0.0
-    hardware = (features & F_HARDWARE) != 0
-    friction = (features & F_FRICTION) != 0
-    if features & F_FRICTION:
-        copy2(friction_s, plant.friction[b], friction_s)
-    if features & F_HARDWARE:
-        copy1(resolution_s, sensing.resolution[b], resolution_s)
-        copy1(levant_s, sensing.levant[b], levant_s)
-        copy1(weights_s, sensing.dq_weights[b], weights_s)
-        copy1(rate_s, actuation.rate_step[b], rate_s)
-    s_delay = sensing.delay[b] if features & F_HARDWARE else 0
-    lowpass = sensing.lowpass[b] if features & F_HARDWARE else 0.0
-    a_delay = actuation.delay[b] if features & F_HARDWARE else 0
-    rows = delay_rows(features)
-    status, k_next = advance(
-        law,
-        P[b],
-        Plant(
-            robot_true=plant.robot_true[b],
-            robot_nom=plant.robot_nom[b],
-            q0=plant.q0[b],
-            dq0=plant.dq0[b],
-            bound=plant.bound[b],
-            friction=friction_s,
-            has_friction=friction,
-        ),
-        Signals(
-            ref_kind=signals.ref_kind,
-            ref_offset=signals.ref_offset,
-            ref_terms=signals.ref_terms,
-            dist_terms=dist_terms[b],
-            ref_tab=signals.ref_tab,
-            dist_tab=signals.dist_tab,
-        ),
-        grid,
-        Sensing(
-            noise_std=noise_s,
-            on=hardware,
-            resolution=resolution_s,
-            delay=s_delay,
-            dq_weights=weights_s,
-            lowpass=lowpass,
-            levant=levant_s,
-            rows=rows,
-            draw_always=False,
-        ),
-        Actuation(
-            tau_max=limits_s,
-            filter_alpha=alpha,
-            on=hardware,
-            delay=a_delay,
-            rate_step=rate_s,
-            rows=rows,
-        ),
-        State(rng=rng_s, acc=acc_s, work=w_s, aux=aux_s, z=z_s),
-        Record(every=record.every, rec=record.rec[b]),
-        k0,
-        k1,
-        HINT_NONE,
-    )
-    copy2(state.work[b], w_s, w_s)
-    copy2(state.aux[b], aux_s, aux_s)
-    copy3(state.z[b], z_s, z_s)
-    copy2(state.acc[b], acc_s, acc_s)
-    if features & F_NOISE:
-        copy1(state.rng[b], rng_s, rng_s)
-    return status, k_next
-
-
-def _batch_block(
-    law, features, b0, b1, P, plant, dist_terms, sensing, actuation, state, record, signals,
-    grid, k0, k1, status, k_next,
-):  # fmt: skip
-    """Advance the live scenarios ``b0 <= b < b1`` of the batch over the samples ``k0 <= k < k1``.
-
-    The arguments are those of :func:`_advance_scenario`, plus the span of scenarios and
-    their ``status`` and ``k_next`` (B,). ``law`` and ``features`` are compile-time
-    constants (``numba.literally``): the kernel is compiled, and cached, once per law and
-    set of features on first use, and the loop inside is specialised to them
-    (:func:`robosmc._jit.jitable_literal`), with no law dispatch in the per-step work.
-    The kernel runs without the GIL; :func:`run_two_link_batch` runs the spans of its
-    threads side by side (:func:`thread_spans`).
-    """
-    literally(law)
-    literally(features)
     for b in range(b0, b1):
         if status[b] != 0:
             continue
-        st, kn = _advance_scenario(
-            law, features, b, P, plant, dist_terms, sensing, actuation, state, record,
-            signals, grid, k0, k1,
-        )  # fmt: skip
+        copy2(w_s, state.work[b], w_s)
+        copy2(aux_s, state.aux[b], aux_s)
+        copy3(z_s, state.z[b], z_s)
+        copy2(acc_s, state.acc[b], acc_s)
+        if features & F_NOISE:
+            copy1(rng_s, state.rng[b], rng_s)
+            copy1(noise_s, sensing.noise_std[b], noise_s)
+        if features & F_LIMITS:
+            copy1(limits_s, actuation.tau_max[b], limits_s)
+        else:
+            for i in range(N_TWO_LINK):
+                limits_s[i] = np.inf
+        alpha = actuation.filter_alpha[b] if features & F_FILTER else 0.0
+        hardware = (features & F_HARDWARE) != 0
+        friction = (features & F_FRICTION) != 0
+        if features & F_FRICTION:
+            copy2(friction_s, plant.friction[b], friction_s)
+        if features & F_HARDWARE:
+            copy1(resolution_s, sensing.resolution[b], resolution_s)
+            copy1(levant_s, sensing.levant[b], levant_s)
+            copy1(weights_s, sensing.dq_weights[b], weights_s)
+            copy1(rate_s, actuation.rate_step[b], rate_s)
+        s_delay = sensing.delay[b] if features & F_HARDWARE else 0
+        lowpass = sensing.lowpass[b] if features & F_HARDWARE else 0.0
+        a_delay = actuation.delay[b] if features & F_HARDWARE else 0
+        rows = delay_rows(features)
+        st, kn = advance(
+            law,
+            P[b],
+            Plant(
+                robot_true=plant.robot_true[b],
+                robot_nom=plant.robot_nom[b],
+                q0=plant.q0[b],
+                dq0=plant.dq0[b],
+                bound=plant.bound[b],
+                friction=friction_s,
+                has_friction=friction,
+            ),
+            Signals(
+                ref_kind=signals.ref_kind,
+                ref_offset=signals.ref_offset,
+                ref_terms=signals.ref_terms,
+                dist_terms=dist_terms[b],
+                ref_tab=signals.ref_tab,
+                dist_tab=signals.dist_tab,
+            ),
+            grid,
+            Sensing(
+                noise_std=noise_s,
+                on=hardware,
+                resolution=resolution_s,
+                delay=s_delay,
+                dq_weights=weights_s,
+                lowpass=lowpass,
+                levant=levant_s,
+                rows=rows,
+                draw_always=False,
+            ),
+            Actuation(
+                tau_max=limits_s,
+                filter_alpha=alpha,
+                on=hardware,
+                delay=a_delay,
+                rate_step=rate_s,
+                rows=rows,
+            ),
+            State(rng=rng_s, acc=acc_s, work=w_s, aux=aux_s, z=z_s),
+            Record(every=record.every, rec=record.rec[b]),
+            k0,
+            k1,
+            HINT_NONE,
+        )
+        copy2(state.work[b], w_s, w_s)
+        copy2(state.aux[b], aux_s, aux_s)
+        copy3(state.z[b], z_s, z_s)
+        copy2(state.acc[b], acc_s, acc_s)
+        if features & F_NOISE:
+            copy1(state.rng[b], rng_s, rng_s)
         status[b] = st
         k_next[b] = kn
 
@@ -269,26 +244,7 @@ def _batch_block(
 _batch_block_jit = compile_kernel(_batch_block)
 
 
-def _batch_lanes(
-    law, features, g0, g1, P, plant, dist_terms, sensing, actuation, state, status, k_next,
-    q_stop, signals, grid, k0, k1,
-):  # fmt: skip
-    """Advance the groups ``g0 <= g < g1`` of :data:`~robosmc.sim.lanes.LANES` scenarios.
-
-    The vectorized counterpart of :func:`_batch_block` (:mod:`robosmc.sim.lanes`), compiled
-    and cached once per law and set of features likewise; the records' arrays are in the
-    lane layout.
-    """
-    literally(law)
-    literally(features)
-    for g in range(g0, g1):  # P: (groups, n, P, LANES)
-        advance_lanes(
-            law, features, g, P, plant, dist_terms, sensing, actuation, state, status, k_next,
-            q_stop, signals, grid, k0, k1,
-        )  # fmt: skip
-
-
-_batch_lanes_jit = compile_kernel(_batch_lanes)
+_batch_lanes_jit = compile_kernel(advance_lanes)  # the lanes' kernel (robosmc.sim.lanes)
 
 
 def _single_block(
