@@ -244,9 +244,16 @@ def assert_metrics_equal_single(batch_metrics: dict, b: int, single: robosmc.Sim
 
 # Noise, torque limits, the motor lag, the sensing and actuation stages and friction all
 # on: the loop features of the mixed batches of the lanes test above (one kernel per law), so
-# that these tests compile no kernel of their own.
+# that these tests compile no kernel of their own; the proposed law's in the fast tier, the
+# others slow, as above.
 @pytest.mark.parametrize("control_every", [3, 10])
-@pytest.mark.parametrize("controller", robosmc.control.LAW_NAMES)
+@pytest.mark.parametrize(
+    "controller",
+    [
+        n if n == PROPOSED_LAW else pytest.param(n, marks=pytest.mark.slow)
+        for n in robosmc.control.LAW_NAMES
+    ],
+)
 def test_batch_and_lanes_equal_single_runs(controller, control_every):
     base, overrides = batch_inputs(controller, control_every, limits=True)
     scalar = robosmc.simulate_batch(base, overrides, lanes=False, record_every=1)

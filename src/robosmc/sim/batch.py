@@ -244,7 +244,28 @@ def _batch_block(
 _batch_block_jit = compile_kernel(_batch_block)
 
 
-_batch_lanes_jit = compile_kernel(advance_lanes)  # the lanes' kernel (robosmc.sim.lanes)
+def _batch_lanes(
+    law, features, g0, g1, P, plant, dist_terms, sensing, actuation, state, status, k_next,
+    q_stop, signals, grid, k0, k1,
+):  # fmt: skip
+    """Advance the groups ``g0 <= g < g1`` of :data:`~robosmc.sim.lanes.LANES` scenarios.
+
+    The vectorized counterpart of :func:`_batch_block` (:mod:`robosmc.sim.lanes`), compiled
+    and cached once per law and set of features likewise; the records' arrays are in the
+    lane layout. Each group is a call (LLVM-inlined) to a function of its own, unlike the
+    per-scenario loop: its stack arrays then live for one group only, and with the group's
+    loop written into the kernel the lanes ran a fifth slower (measured).
+    """
+    literally(law)
+    literally(features)
+    for g in range(g0, g1):  # P: (groups, n, P, LANES)
+        advance_lanes(
+            law, features, g, P, plant, dist_terms, sensing, actuation, state, status, k_next,
+            q_stop, signals, grid, k0, k1,
+        )  # fmt: skip
+
+
+_batch_lanes_jit = compile_kernel(_batch_lanes)
 
 
 def _single_block(

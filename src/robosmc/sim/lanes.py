@@ -44,7 +44,6 @@ while the other lanes of its group go on.
 from __future__ import annotations
 
 import numpy as np
-from numba import literally
 
 from robosmc._jit import copy1, copy2, copy3, jitable_literal, stack_array
 from robosmc.control.laws import STATE_WIDTH
@@ -110,29 +109,20 @@ def from_lanes(a: Array, size: int) -> Array:
     return np.ascontiguousarray(a.reshape(-1, *a.shape[2:])[:size])
 
 
+@jitable_literal
 def advance_lanes(
-    law, features, g0, g1, P, plant, dist_terms, sensing, actuation, state, status, k_next, q_stop,
+    law, features, g, P, plant, dist_terms, sensing, actuation, state, status, k_next, q_stop,
     signals, grid, k0, k1,
 ):  # fmt: skip
-    """Advance the groups ``g0 <= g < g1`` over the samples ``k0 <= k < k1``: the kernel.
+    """Advance the lanes of group ``g`` over the samples ``k0 <= k < k1`` of ``shared``.
 
-    Compiled as the batched engine's lanes kernel (:data:`robosmc.sim.batch._batch_lanes_jit`,
-    without the GIL; the batch's threads run spans of groups side by side). ``law`` and
-    ``features`` are compile-time constants (``numba.literally``), so the kernel is compiled,
-    and cached, once per law and set of features. ``P``, ``plant``, ``sensing``,
+    ``law`` and ``features`` are compile-time constants. ``P``, ``plant``, ``sensing``,
     ``actuation`` and ``state`` are the batch's records (:mod:`robosmc.sim.kernel_io`) with
     their arrays in the lane layout of :func:`to_lanes` (first axis the group, last the
     lane); ``dist_terms`` is (B, n, K, 3), ``status``, ``k_next`` (B,) and ``q_stop``
     (B, 2, n); ``signals`` the block's reference table and (when shared by every scenario)
     external-torque table, ``grid`` the time grid, ``k0 <= k < k1`` the block's samples.
-
-    The group's stack arrays are allocated once, in the kernel's own frame, and every one
-    that a group reads is filled for it before its samples. The kernel is this function
-    itself, not a call to it: each compiled function is optimized with its whole call tree
-    inlined, and a kernel that only called this one optimized that tree twice.
     """
-    literally(law)
-    literally(features)
     robot_true, robot_nom = plant.robot_true, plant.robot_nom
     q0, dq0, bound = plant.q0, plant.dq0, plant.bound
     noise_std = sensing.noise_std
@@ -140,6 +130,14 @@ def advance_lanes(
     rng, acc, work, aux, z = state
     ref_tab, dist_tab = signals.ref_tab, signals.dist_tab
     dt = grid.dt
+    n_lanes = min(LANES, status.shape[0] - g * LANES)  # the group's scenarios
+    b0 = g * LANES
+    live = 0
+    for lane in range(n_lanes):
+        if status[b0 + lane] == 0:
+            live += 1
+    if live == 0:
+        return
     rt_s = stack_array(robot_true, (N_PARAMS, LANES))
     rn_s = stack_array(robot_nom, (N_PARAMS, LANES))
     P_s = stack_array(P, (N_TWO_LINK, MAX_GAINS, LANES))
@@ -184,168 +182,159 @@ def advance_lanes(
         no_limits[i, 0] = np.inf
     no_terms = stack_array(dist_terms, (N_TWO_LINK, 0, 3))  # k >= 1: set-up code folds
     no_record = stack_array(ref_tab, (0, N_RECORDED, N_TWO_LINK))
-    for g in range(g0, g1):
-        n_lanes = min(LANES, status.shape[0] - g * LANES)  # the group's scenarios
-        b0 = g * LANES
-        live = 0
-        for lane in range(n_lanes):
-            if status[b0 + lane] == 0:
-                live += 1
-        if live == 0:
-            continue
-        copy2(rt_s, robot_true[g], rt_s)
-        copy2(rn_s, robot_nom[g], rn_s)
-        for i in range(N_TWO_LINK):  # a law's gains fill the first P.shape[2] columns
-            for c in range(min(P.shape[2], MAX_GAINS)):
-                for lane in range(LANES):
-                    P_s[i, c, lane] = P[g, i, c, lane]
-        copy2(q0_s, q0[g], q0_s)
-        copy2(dq0_s, dq0[g], dq0_s)
-        copy1(bound_s, bound[g], bound_s)
-        copy3(w_s, work[g], w_s)
-        copy3(aux_s, aux[g], aux_s)
-        copy3(z_s[0], z[g, 0], z_s[0])
-        copy3(z_s[1], z[g, 1], z_s[1])
-        copy3(acc_s, acc[g], acc_s)
-        if features & F_LIMITS:
-            copy2(limits_s, tau_max[g], limits_s)
-        if features & F_NOISE:
-            copy2(rng_s, rng[g], rng_s)
-            copy2(noise_s, noise_std[g], noise_s)
-        if features & F_FILTER:
-            copy1(alpha_s, filter_alpha[g], alpha_s)
-        if features & F_FRICTION:
-            copy3(friction_s, plant.friction[g], friction_s)
-        if features & F_HARDWARE:
-            copy2(resolution_s, sensing.resolution[g], resolution_s)
-            copy1(s_delay_s, sensing.delay[g], s_delay_s)
-            copy2(weights_s, sensing.dq_weights[g], weights_s)
-            copy1(lowpass_s, sensing.lowpass[g], lowpass_s)
-            copy2(levant_s, sensing.levant[g], levant_s)
-            copy1(a_delay_s, actuation.delay[g], a_delay_s)
-            copy2(rate_s, actuation.rate_step[g], rate_s)
-        for lane in range(LANES):  # a padding lane repeats the group's last scenario
-            status_s[lane] = status[b0 + min(lane, n_lanes - 1)]
-            k_next_s[lane] = k_next[b0 + min(lane, n_lanes - 1)]
-
-        shared_dist = dist_tab.shape[2] > 0
-        # The vectorized loop runs over every lane, padding lanes too: its trip count, LANES,
-        # is a run-time value to LLVM (a constant 8 would be unrolled before the vectorizer
-        # sees the loop) whose three low bits it knows to be zero, so the vector loop needs
-        # no remainder and loads its rows unmasked (over n_lanes, every load was masked).
-        n_vec = ((n_lanes + LANES - 1) >> _LANE_BITS) << _LANE_BITS
-        control_every = max(grid.control_every, 1)
-        n_steps = grid.n_steps
-        lanes_in = (
-            P_s, rt_s, rn_s, q0_s, dq0_s, bound_s, friction_s, noise_s, no_noise, limits_s,
-            no_limits, alpha_s, resolution_s, s_delay_s, weights_s, lowpass_s, levant_s,
-            a_delay_s, rate_s,
-        )  # fmt: skip
-        lanes_state = (rng_s, acc_s, w_s, aux_s, z_s, status_s, k_next_s, q_stop_s, st_s, kn_s)
-        for k in range(k0, k1):
-            j = k - k0
-            for a in range(3):
-                for i in range(N_TWO_LINK):
-                    ref_row[a, i, 0] = ref_tab[a, i, j]
+    copy2(rt_s, robot_true[g], rt_s)
+    copy2(rn_s, robot_nom[g], rn_s)
+    for i in range(N_TWO_LINK):  # a law's gains fill the first P.shape[2] columns
+        for c in range(min(P.shape[2], MAX_GAINS)):
             for lane in range(LANES):
-                if shared_dist:
-                    for i in range(N_TWO_LINK):
-                        dist_rows[0, i, lane, 0] = dist_tab[0, i, j]
-                        dist_rows[1, i, lane, 0] = dist_tab[1, i, j]
-                else:
-                    terms = dist_terms[b0 + min(lane, n_lanes - 1)]
-                    sinusoid_sum_into(terms, (k + 0.5) * dt, dist_rows[0, :, lane, 0])
-                    sinusoid_sum_into(terms, (k + 1) * dt, dist_rows[1, :, lane, 0])
-            # The first sample (the set-up) and the last (where the plant stops) on their own,
-            # by a call site of advance apart, on purpose: the set-up's loop over the torque's
-            # terms must not appear in the vectorized loop, and a shared helper taking the terms
-            # as an argument keeps it there (measured: the loop is then not vectorized).
-            if k == 0 or k == n_steps:
-                for lane in range(LANES):
-                    noise_l = noise_s[:, lane] if features & F_NOISE else no_noise[:, 0]
-                    limits_l = limits_s[:, lane] if features & F_LIMITS else no_limits[:, 0]
-                    alpha_l = alpha_s[lane] if features & F_FILTER else 0.0
-                    st, kn = advance(
-                        law,
-                        P_s[:, :, lane],
-                        Plant(
-                            robot_true=rt_s[:, lane],
-                            robot_nom=rn_s[:, lane],
-                            q0=q0_s[:, lane],
-                            dq0=dq0_s[:, lane],
-                            bound=bound_s[lane],
-                            friction=friction_s[:, :, lane],
-                            has_friction=friction,
-                        ),
-                        Signals(
-                            ref_kind=signals.ref_kind,
-                            ref_offset=signals.ref_offset,
-                            ref_terms=signals.ref_terms,
-                            dist_terms=dist_terms[b0 + min(lane, n_lanes - 1)],
-                            ref_tab=ref_row,
-                            dist_tab=dist_rows[:, :, lane],
-                        ),
-                        grid,
-                        Sensing(
-                            noise_std=noise_l,
-                            on=hardware,
-                            resolution=resolution_s[:, lane],
-                            delay=s_delay_s[lane],
-                            dq_weights=weights_s[:, lane],
-                            lowpass=lowpass_s[lane],
-                            levant=levant_s[:, lane],
-                            rows=rows,
-                            draw_always=noisy,
-                        ),
-                        Actuation(
-                            tau_max=limits_l,
-                            filter_alpha=alpha_l,
-                            on=hardware,
-                            delay=a_delay_s[lane],
-                            rate_step=rate_s[:, lane],
-                            rows=rows,
-                        ),
-                        State(
-                            rng=rng_s[:, lane],
-                            acc=acc_s[:, :, lane],
-                            work=w_s[:, :, lane],
-                            aux=aux_s[:, :, lane],
-                            z=z_s[:, :, :, lane],
-                        ),
-                        Record(every=1, rec=no_record),
-                        k,
-                        k + 1,
-                        HINT_NONE,
-                    )
-                    _stop_lane(st, kn, lane, status_s, k_next_s, q_stop_s, w_s)
-                continue
-            # The sample's kind is the same in every lane: told to advance as a constant, so
-            # that its branches on it fold away (loop.HINT_*; masked stores otherwise).
-            if k % control_every == 0:
-                _sample_lanes(
-                    law, features, HINT_CONTROL | HINT_INNER, n_vec, k, grid, signals, ref_row,
-                    dist_rows, no_terms, no_record, lanes_in, lanes_state,
-                )  # fmt: skip
-            else:
-                _sample_lanes(
-                    law, features, HINT_HELD | HINT_INNER, n_vec, k, grid, signals, ref_row,
-                    dist_rows, no_terms, no_record, lanes_in, lanes_state,
-                )  # fmt: skip
+                P_s[i, c, lane] = P[g, i, c, lane]
+    copy2(q0_s, q0[g], q0_s)
+    copy2(dq0_s, dq0[g], dq0_s)
+    copy1(bound_s, bound[g], bound_s)
+    copy3(w_s, work[g], w_s)
+    copy3(aux_s, aux[g], aux_s)
+    copy3(z_s[0], z[g, 0], z_s[0])
+    copy3(z_s[1], z[g, 1], z_s[1])
+    copy3(acc_s, acc[g], acc_s)
+    if features & F_LIMITS:
+        copy2(limits_s, tau_max[g], limits_s)
+    if features & F_NOISE:
+        copy2(rng_s, rng[g], rng_s)
+        copy2(noise_s, noise_std[g], noise_s)
+    if features & F_FILTER:
+        copy1(alpha_s, filter_alpha[g], alpha_s)
+    if features & F_FRICTION:
+        copy3(friction_s, plant.friction[g], friction_s)
+    if features & F_HARDWARE:
+        copy2(resolution_s, sensing.resolution[g], resolution_s)
+        copy1(s_delay_s, sensing.delay[g], s_delay_s)
+        copy2(weights_s, sensing.dq_weights[g], weights_s)
+        copy1(lowpass_s, sensing.lowpass[g], lowpass_s)
+        copy2(levant_s, sensing.levant[g], levant_s)
+        copy1(a_delay_s, actuation.delay[g], a_delay_s)
+        copy2(rate_s, actuation.rate_step[g], rate_s)
+    for lane in range(LANES):  # a padding lane repeats the group's last scenario
+        status_s[lane] = status[b0 + min(lane, n_lanes - 1)]
+        k_next_s[lane] = k_next[b0 + min(lane, n_lanes - 1)]
 
-        copy3(work[g], w_s, w_s)
-        copy3(aux[g], aux_s, aux_s)
-        copy3(z[g, 0], z_s[0], z_s[0])
-        copy3(z[g, 1], z_s[1], z_s[1])
-        copy3(acc[g], acc_s, acc_s)
-        if features & F_NOISE:
-            copy2(rng[g], rng_s, rng_s)
-        for lane in range(n_lanes):
-            if status_s[lane] != 0 and status[b0 + lane] == 0:
-                status[b0 + lane] = status_s[lane]
-                k_next[b0 + lane] = k_next_s[lane]
+    shared_dist = dist_tab.shape[2] > 0
+    # The vectorized loop runs over every lane, padding lanes too: its trip count, LANES,
+    # is a run-time value to LLVM (a constant 8 would be unrolled before the vectorizer
+    # sees the loop) whose three low bits it knows to be zero, so the vector loop needs
+    # no remainder and loads its rows unmasked (over n_lanes, every load was masked).
+    n_vec = ((n_lanes + LANES - 1) >> _LANE_BITS) << _LANE_BITS
+    control_every = max(grid.control_every, 1)
+    n_steps = grid.n_steps
+    lanes_in = (
+        P_s, rt_s, rn_s, q0_s, dq0_s, bound_s, friction_s, noise_s, no_noise, limits_s,
+        no_limits, alpha_s, resolution_s, s_delay_s, weights_s, lowpass_s, levant_s,
+        a_delay_s, rate_s,
+    )  # fmt: skip
+    lanes_state = (rng_s, acc_s, w_s, aux_s, z_s, status_s, k_next_s, q_stop_s, st_s, kn_s)
+    for k in range(k0, k1):
+        j = k - k0
+        for a in range(3):
+            for i in range(N_TWO_LINK):
+                ref_row[a, i, 0] = ref_tab[a, i, j]
+        for lane in range(LANES):
+            if shared_dist:
                 for i in range(N_TWO_LINK):
-                    q_stop[b0 + lane, 0, i] = q_stop_s[0, i, lane]
-                    q_stop[b0 + lane, 1, i] = q_stop_s[1, i, lane]
+                    dist_rows[0, i, lane, 0] = dist_tab[0, i, j]
+                    dist_rows[1, i, lane, 0] = dist_tab[1, i, j]
+            else:
+                terms = dist_terms[b0 + min(lane, n_lanes - 1)]
+                sinusoid_sum_into(terms, (k + 0.5) * dt, dist_rows[0, :, lane, 0])
+                sinusoid_sum_into(terms, (k + 1) * dt, dist_rows[1, :, lane, 0])
+        # The first sample (the set-up) and the last (where the plant stops) on their own,
+        # by a call site of advance apart, on purpose: the set-up's loop over the torque's
+        # terms must not appear in the vectorized loop, and a shared helper taking the terms
+        # as an argument keeps it there (measured: the loop is then not vectorized).
+        if k == 0 or k == n_steps:
+            for lane in range(LANES):
+                noise_l = noise_s[:, lane] if features & F_NOISE else no_noise[:, 0]
+                limits_l = limits_s[:, lane] if features & F_LIMITS else no_limits[:, 0]
+                alpha_l = alpha_s[lane] if features & F_FILTER else 0.0
+                st, kn = advance(
+                    law,
+                    P_s[:, :, lane],
+                    Plant(
+                        robot_true=rt_s[:, lane],
+                        robot_nom=rn_s[:, lane],
+                        q0=q0_s[:, lane],
+                        dq0=dq0_s[:, lane],
+                        bound=bound_s[lane],
+                        friction=friction_s[:, :, lane],
+                        has_friction=friction,
+                    ),
+                    Signals(
+                        ref_kind=signals.ref_kind,
+                        ref_offset=signals.ref_offset,
+                        ref_terms=signals.ref_terms,
+                        dist_terms=dist_terms[b0 + min(lane, n_lanes - 1)],
+                        ref_tab=ref_row,
+                        dist_tab=dist_rows[:, :, lane],
+                    ),
+                    grid,
+                    Sensing(
+                        noise_std=noise_l,
+                        on=hardware,
+                        resolution=resolution_s[:, lane],
+                        delay=s_delay_s[lane],
+                        dq_weights=weights_s[:, lane],
+                        lowpass=lowpass_s[lane],
+                        levant=levant_s[:, lane],
+                        rows=rows,
+                        draw_always=noisy,
+                    ),
+                    Actuation(
+                        tau_max=limits_l,
+                        filter_alpha=alpha_l,
+                        on=hardware,
+                        delay=a_delay_s[lane],
+                        rate_step=rate_s[:, lane],
+                        rows=rows,
+                    ),
+                    State(
+                        rng=rng_s[:, lane],
+                        acc=acc_s[:, :, lane],
+                        work=w_s[:, :, lane],
+                        aux=aux_s[:, :, lane],
+                        z=z_s[:, :, :, lane],
+                    ),
+                    Record(every=1, rec=no_record),
+                    k,
+                    k + 1,
+                    HINT_NONE,
+                )
+                _stop_lane(st, kn, lane, status_s, k_next_s, q_stop_s, w_s)
+            continue
+        # The sample's kind is the same in every lane: told to advance as a constant, so
+        # that its branches on it fold away (loop.HINT_*; masked stores otherwise).
+        if k % control_every == 0:
+            _sample_lanes(
+                law, features, HINT_CONTROL | HINT_INNER, n_vec, k, grid, signals, ref_row,
+                dist_rows, no_terms, no_record, lanes_in, lanes_state,
+            )  # fmt: skip
+        else:
+            _sample_lanes(
+                law, features, HINT_HELD | HINT_INNER, n_vec, k, grid, signals, ref_row,
+                dist_rows, no_terms, no_record, lanes_in, lanes_state,
+            )  # fmt: skip
+
+    copy3(work[g], w_s, w_s)
+    copy3(aux[g], aux_s, aux_s)
+    copy3(z[g, 0], z_s[0], z_s[0])
+    copy3(z[g, 1], z_s[1], z_s[1])
+    copy3(acc[g], acc_s, acc_s)
+    if features & F_NOISE:
+        copy2(rng[g], rng_s, rng_s)
+    for lane in range(n_lanes):
+        if status_s[lane] != 0 and status[b0 + lane] == 0:
+            status[b0 + lane] = status_s[lane]
+            k_next[b0 + lane] = k_next_s[lane]
+            for i in range(N_TWO_LINK):
+                q_stop[b0 + lane, 0, i] = q_stop_s[0, i, lane]
+                q_stop[b0 + lane, 1, i] = q_stop_s[1, i, lane]
 
 
 @jitable_literal

@@ -4,7 +4,7 @@
 calls it as it is (the readable path, which also accepts any robot object with ``*_into``
 methods); ``backend="jit"`` calls :data:`advance_jit`, the same source compiled by numba
 (the fast path); the batched engine (:mod:`robosmc.sim.batch`) calls it for each scenario
-inside a parallel kernel. ``tests/test_paths.py`` holds the paths together to 1e-12.
+inside a kernel run on threads. ``tests/test_paths.py`` holds the paths together to 1e-12.
 
 Timing (tested in ``tests/test_sim.py``):
 

@@ -65,7 +65,7 @@ WAIT_S = 0.02  # the driver's sleep between looks at its finished tasks [s]
 FETCH_TIMEOUT_S = 30.0  # a finished task's result not fetched in this long: its worker died
 WORKER_BYTES = 256 * 2**20  # memory of one LocalCluster worker process, robosmc imported
 
-_BATCH_LOCK = threading.Lock()  # numba's parallel kernels: one call at a time per process
+_BATCH_LOCK = threading.Lock()  # a batch takes the worker's threads: one at a time per process
 
 
 class StudyError(RobosmcError):
