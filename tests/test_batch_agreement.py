@@ -11,9 +11,17 @@ import pytest
 
 import robosmc
 from _batch_scenarios import mixed as _mixed
+from robosmc.control.laws import PROPOSED_LAW
 
 
-@pytest.mark.parametrize("controller", robosmc.control.LAW_NAMES)
+# The proposed law's in the fast tier, the others slow: each law's lanes are a compilation.
+@pytest.mark.parametrize(
+    "controller",
+    [
+        n if n == PROPOSED_LAW else pytest.param(n, marks=pytest.mark.slow)
+        for n in robosmc.control.LAW_NAMES
+    ],
+)
 def test_batch_equals_single_runs(controller):
     scenarios = _mixed(controller)
     res = robosmc.simulate_batch(scenarios)

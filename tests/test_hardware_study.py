@@ -213,6 +213,8 @@ def test_divergences_count_the_failed_runs_at_each_level(tmp_path):
     assert all(levels[k]["ctc"][0] == 0 for k in levels)
 
 
+# Slow: the study's four laws compile a hardware lanes kernel each on its worker.
+@pytest.mark.slow
 def test_the_command_writes_the_report_with_the_figure_and_both_verdicts(tmp_path, capsys):
     study = tmp_path / "tiny.toml"
     study.write_text(TINY)
