@@ -225,6 +225,10 @@ def advance_lanes(
     n_vec = ((n_lanes + LANES - 1) >> _LANE_BITS) << _LANE_BITS
     control_every = max(grid.control_every, 1)
     n_steps = grid.n_steps
+    # The first and last samples' hint typed as a plain integer, as _sample_lanes' is: the
+    # two call sites then share one compiled advance (a literal here compiled it twice, some
+    # 3-8 s of the kernel's compile); LLVM still folds the constant after inlining.
+    hint_none = np.int64(HINT_NONE)
     lanes_in = (
         P_s, rt_s, rn_s, q0_s, dq0_s, bound_s, friction_s, noise_s, no_noise, limits_s,
         no_limits, alpha_s, resolution_s, s_delay_s, weights_s, lowpass_s, levant_s,
@@ -304,7 +308,7 @@ def advance_lanes(
                     Record(every=1, rec=no_record),
                     k,
                     k + 1,
-                    HINT_NONE,
+                    hint_none,
                 )
                 _stop_lane(st, kn, lane, status_s, k_next_s, q_stop_s, w_s)
             continue
