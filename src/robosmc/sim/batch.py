@@ -156,6 +156,9 @@ def _batch_block(
     weights_s = stack_array(sensing.dq_weights, (N_ESTIMATORS,))
     weights_s[0] = 1.0  # the exact dq, unless F_HARDWARE copies the scenario's weights
     rate_s = stack_array(actuation.rate_step, (N_TWO_LINK,))
+    hardware = (features & F_HARDWARE) != 0
+    friction = (features & F_FRICTION) != 0
+    rows = delay_rows(features)
     for b in range(b0, b1):
         if status[b] != 0:
             continue
@@ -172,8 +175,6 @@ def _batch_block(
             for i in range(N_TWO_LINK):
                 limits_s[i] = np.inf
         alpha = actuation.filter_alpha[b] if features & F_FILTER else 0.0
-        hardware = (features & F_HARDWARE) != 0
-        friction = (features & F_FRICTION) != 0
         if features & F_FRICTION:
             copy2(friction_s, plant.friction[b], friction_s)
         if features & F_HARDWARE:
@@ -184,7 +185,6 @@ def _batch_block(
         s_delay = sensing.delay[b] if features & F_HARDWARE else 0
         lowpass = sensing.lowpass[b] if features & F_HARDWARE else 0.0
         a_delay = actuation.delay[b] if features & F_HARDWARE else 0
-        rows = delay_rows(features)
         st, kn = advance(
             law,
             P[b],
@@ -590,6 +590,11 @@ def run_two_link_batch(
     units = per_group[0].shape[0]  # the kernel's spans: groups of lanes, or scenarios
     used_threads = batch_threads(threads)
     spans = thread_spans(units, used_threads)
+    literals = (stacked.law, features)
+
+    def run(span: tuple[int, int], shared: tuple) -> None:
+        call_with_literals(kernel, literals, *span, *per_group, *shared, *tail)
+
     t_start = time.perf_counter()
     with (
         ThreadPoolExecutor(max_workers=max(len(spans) - 1, 1)) as pool,
@@ -607,16 +612,11 @@ def run_two_link_batch(
             rt = np.ascontiguousarray(ref_tab[:, :, : k1 - k0])
             dtab = np.ascontiguousarray(dist_tab[:, :, : k1 - k0]) if shared_dist else dist_tab
             shared = (signals._replace(ref_tab=rt, dist_tab=dtab), grid, k0, k1)
-            literals = (stacked.law, features)
-
-            def run(span: tuple[int, int], shared=shared, literals=literals) -> None:
-                call_with_literals(kernel, literals, *span, *per_group, *shared, *tail)
-
             if k0 == 0:  # compiled (or loaded) once, here, before the threads call it
                 with kernel_codegen():
-                    run((0, 0))
-            others = [pool.submit(run, span) for span in spans[1:]]
-            run(spans[0])  # the first span on this thread, the others beside it
+                    run((0, 0), shared)
+            others = [pool.submit(run, span, shared) for span in spans[1:]]
+            run(spans[0], shared)  # the first span on this thread, the others beside it
             for done in others:
                 done.result()
             bar.advance(k1 - k0)

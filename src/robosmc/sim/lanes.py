@@ -226,8 +226,8 @@ def advance_lanes(
     control_every = max(grid.control_every, 1)
     n_steps = grid.n_steps
     # The first and last samples' hint typed as a plain integer, as _sample_lanes' is: the
-    # two call sites then share one compiled advance (a literal here compiled it twice, some
-    # 3-8 s of the kernel's compile); LLVM still folds the constant after inlining.
+    # two call sites then share one compiled advance (a literal here compiled it twice,
+    # about a second of the kernel's compile); LLVM still folds the constant after inlining.
     hint_none = np.int64(HINT_NONE)
     lanes_in = (
         P_s, rt_s, rn_s, q0_s, dq0_s, bound_s, friction_s, noise_s, no_noise, limits_s,
